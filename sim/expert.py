@@ -1,0 +1,300 @@
+"""Scripted robot expert: solves the 7 kitchen tasks through contact physics.
+
+The expert only acts through the env's own 9-dim joint-position actions. Each task
+is a short script of end-effector targets (``TaskScript``); a damped least-squares
+IK (``sim.ik``) turns each target into arm joint angles, plus a feed-forward
+gravity term ``qfrc_bias / kp`` so the position servos hold the pose they are given.
+
+Articulated objects (doors, knobs, switches, the slide) are handled by one
+primitive, :func:`ScriptedExpert._articulate`: once the hand touches or grasps the
+object, the hand's pose is expressed in the object's moving frame and the joint is
+driven *ahead* of its measured value along its own path, so the hand pulls, pushes
+or turns it by contact. The kettle is grasped by its handle with the fingers.
+
+Episodes vary by seed: waypoint jitter, speed (0.8-1.2x) and the env's start noise.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Generator, Sequence
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from sim.env import FrankaKitchenEnv
+from sim.ik import N_ARM, ArmIK
+from sim.tasks import completed_tasks, is_complete, parse_tasks
+
+GRIP_OPEN = 0.04
+GRIP_CLOSED = 0.0
+# Grasp point: the finger pads' centre lies this far in front of the end_effector site.
+PAD_OFFSET = 0.02
+
+
+def _rot_z(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _rot_axis(axis: np.ndarray, angle: float) -> np.ndarray:
+    quat = np.zeros(4)
+    mujoco.mju_axisAngle2Quat(quat, np.asarray(axis, dtype=float), angle)
+    mat = np.zeros(9)
+    mujoco.mju_quat2Mat(mat, quat)
+    return mat.reshape(3, 3)
+
+
+# The hand pointing forward (+y, into the kitchen), fingers closing along world x:
+# the pose of the standard start. Columns are the site's x, y, z axes in world.
+R_FORWARD = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
+# The hand pointing down, fingers closing along world y (across the kettle's handle).
+R_DOWN = np.array([[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]])
+
+
+@dataclass
+class Target:
+    pos: np.ndarray
+    rot: np.ndarray
+    grip: float
+
+
+@dataclass
+class ExpertConfig:
+    speed: float = 0.028  # m per control step (0.35 m/s) before the per-episode factor
+    turn_speed: float = 0.18  # rad per control step for the hand's orientation
+    speed_range: tuple[float, float] = (0.8, 1.2)
+    jitter: float = 0.008  # m, uniform half-width on approach waypoints
+    reach_tol: float = 0.015  # m: a waypoint is reached when the site is this close
+    max_wait: int = 12  # steps to wait at a waypoint for the arm to catch up
+    task_timeout: int = 110  # steps before a task's script is abandoned
+
+
+@dataclass
+class Segment:
+    task: str
+    start: int
+    end: int
+    success: bool
+
+
+@dataclass
+class ExpertEpisode:
+    tasks: list[str]
+    observations: list[np.ndarray] = field(default_factory=list)
+    actions: list[np.ndarray] = field(default_factory=list)
+    segments: list[Segment] = field(default_factory=list)
+
+    @property
+    def success(self) -> bool:
+        return bool(self.segments) and all(s.success for s in self.segments)
+
+
+class ScriptedExpert:
+    """Drives a :class:`FrankaKitchenEnv` through a sequence of tasks."""
+
+    def __init__(self, env: FrankaKitchenEnv, seed: int = 0, config: ExpertConfig | None = None) -> None:
+        self.env = env
+        self.model, self.data = env.model, env.data
+        self.cfg = config or ExpertConfig()
+        self.rng = np.random.default_rng(seed)
+        self.speed_factor = float(self.rng.uniform(*self.cfg.speed_range))
+        self.ik = ArmIK(self.model)
+        self._kp = self.model.actuator_gainprm[:N_ARM, 0].copy()
+        self._scratch = mujoco.MjData(self.model)
+        self._cmd: Target | None = None
+
+    # -- low level -------------------------------------------------------------
+    def site(self, name: str) -> np.ndarray:
+        return self.data.site(name).xpos.copy()
+
+    def ee_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        s = self.data.site("end_effector")
+        return s.xpos.copy(), s.xmat.reshape(3, 3).copy()
+
+    def action_for(self, target: Target) -> np.ndarray:
+        q_arm = self.ik.solve(self.data.qpos, target.pos, target.rot)
+        # Feed-forward gravity: a position servo with gain kp sags by bias/kp.
+        q_arm = q_arm + self.data.qfrc_bias[:N_ARM] / self._kp
+        return np.concatenate([q_arm, [target.grip, target.grip]])
+
+    def _jit(self, p: np.ndarray, scale: float = 1.0) -> np.ndarray:
+        return p + self.rng.uniform(-1, 1, size=3) * self.cfg.jitter * scale
+
+    # -- primitives (generators of Targets, one per control step) ---------------
+    def _move(self, pos: np.ndarray, rot: np.ndarray, grip: float, tol: float | None = None,
+              speed: float | None = None) -> Generator[Target, None, None]:
+        """Straight line in position, slerp-like in orientation, at bounded speed."""
+        assert self._cmd is not None
+        tol = self.cfg.reach_tol if tol is None else tol
+        step = (speed or self.cfg.speed) * self.speed_factor
+        turn = self.cfg.turn_speed * self.speed_factor
+        start_p, start_r = self._cmd.pos.copy(), self._cmd.rot.copy()
+        dist = np.linalg.norm(pos - start_p)
+        rel = rot @ start_r.T
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, rel.flatten())
+        axis_angle = np.zeros(3)
+        mujoco.mju_quat2Vel(axis_angle, quat, 1.0)
+        angle = np.linalg.norm(axis_angle)
+        n = max(1, int(np.ceil(max(dist / step, angle / turn))))
+        for i in range(1, n + 1):
+            a = i / n
+            r = _rot_axis(axis_angle / angle, a * angle) @ start_r if angle > 1e-9 else rot
+            self._cmd = Target(start_p + a * (pos - start_p), r, grip)
+            yield self._cmd
+        self._cmd = Target(pos.copy(), rot.copy(), grip)
+        for _ in range(self.cfg.max_wait):
+            if np.linalg.norm(self.ee_pose()[0] - pos) < tol:
+                break
+            yield self._cmd
+
+    def _grip(self, grip: float, steps: int = 5) -> Generator[Target, None, None]:
+        assert self._cmd is not None
+        self._cmd = Target(self._cmd.pos, self._cmd.rot, grip)
+        for _ in range(steps):
+            yield self._cmd
+
+    def _body_pose_at(self, body: str, qadr: int, value: float) -> tuple[np.ndarray, np.ndarray]:
+        d = self._scratch
+        d.qpos[:] = self.data.qpos
+        d.qpos[qadr] = value
+        mujoco.mj_kinematics(self.model, d)
+        b = self.model.body(body).id
+        return d.xpos[b].copy(), d.xmat[b].reshape(3, 3).copy()
+
+    def _articulate(self, body: str, qadr: int, goal: float, rate: float, lead: float, grip: float,
+                    done: callable, turn_hand: bool = False) -> Generator[Target, None, None]:
+        """Drive joint ``qadr`` of ``body`` towards ``goal`` by moving the hand with the object's frame.
+
+        The hand's current command, expressed in the body's frame, is carried along
+        while the commanded joint value advances at ``rate`` per step, never more
+        than ``lead`` ahead of the measured value (the hand pushes, it does not
+        outrun the object). The hand turns with the object only with ``turn_hand``
+        (a knob); round handles let the fingers pivot around them.
+        """
+        assert self._cmd is not None
+        value0 = float(self.data.qpos[qadr])
+        bp, br = self._body_pose_at(body, qadr, value0)
+        rel_p = br.T @ (self._cmd.pos - bp)
+        rel_r = br.T @ self._cmd.rot
+        sign = np.sign(goal - value0)
+        cmd_value = value0
+        rate *= self.speed_factor
+        for _ in range(self.cfg.task_timeout):
+            if done():
+                break
+            measured = float(self.data.qpos[qadr])
+            cmd_value = cmd_value + sign * rate
+            cmd_value = measured + sign * min(abs(cmd_value - measured), lead)
+            if sign * (cmd_value - goal) > 0:
+                cmd_value = goal
+            bp, br = self._body_pose_at(body, qadr, cmd_value)
+            rot = br @ rel_r if turn_hand else self._cmd.rot
+            self._cmd = Target(bp + br @ rel_p, rot, grip)
+            yield self._cmd
+
+    # -- task scripts -------------------------------------------------------------
+    def _script(self, task: str) -> Generator[Target, None, None]:
+        done = lambda: is_complete(self.data.qpos, task)  # noqa: E731
+        fwd = np.array([0.0, 1.0, 0.0])
+        if task in ("bottom burner", "top burner"):
+            site, body, qadr = ("knob2_site", "knob 2", 11) if task == "bottom burner" else ("knob4_site", "knob 4", 15)
+            c = self.site(site)
+            grasp = c - (PAD_OFFSET + 0.01) * fwd
+            yield from self._move(self._jit(grasp - 0.12 * fwd), R_FORWARD, GRIP_OPEN)
+            yield from self._move(grasp, R_FORWARD, GRIP_OPEN, tol=0.01)
+            yield from self._grip(GRIP_CLOSED, steps=4)
+            yield from self._articulate(body, qadr, goal=-1.2, rate=0.12, lead=0.3, grip=GRIP_CLOSED,
+                                        done=lambda: self.data.qpos[qadr] < -0.95, turn_hand=True)
+            yield from self._grip(GRIP_OPEN, steps=3)
+            yield from self._move(self._cmd.pos - 0.12 * fwd, self._cmd.rot, GRIP_OPEN, tol=0.05)
+        elif task == "light switch":
+            tip = self.site("light_site")
+            start = tip + np.array([0.05, -0.005, 0.0])
+            yield from self._move(self._jit(start - 0.12 * fwd), R_FORWARD, GRIP_CLOSED)
+            yield from self._move(start, R_FORWARD, GRIP_CLOSED, tol=0.01)
+            yield from self._articulate("lightswitchroot", 17, goal=-0.7, rate=0.08, lead=0.25,
+                                        grip=GRIP_CLOSED, done=lambda: self.data.qpos[17] < -0.6)
+            yield from self._move(self._cmd.pos - 0.12 * fwd, R_FORWARD, GRIP_CLOSED, tol=0.05)
+        elif task == "slide cabinet":
+            h = self.site("slide_site")
+            start = h + np.array([-0.055, -0.01, 0.0])
+            yield from self._move(self._jit(start - 0.12 * fwd), R_FORWARD, GRIP_CLOSED)
+            yield from self._move(start, R_FORWARD, GRIP_CLOSED, tol=0.01)
+            yield from self._articulate("slidelink", 19, goal=0.44, rate=0.03, lead=0.06, grip=GRIP_CLOSED,
+                                        done=lambda: self.data.qpos[19] > 0.3)
+            yield from self._move(self._cmd.pos - 0.12 * fwd, R_FORWARD, GRIP_CLOSED, tol=0.05)
+        elif task in ("microwave", "hinge cabinet"):
+            if task == "microwave":
+                site, body, qadr, goal, yaw, stop = "microhandle_site", "microdoorroot", 22, -0.9, 0.3, -0.7
+            else:
+                site, body, qadr, goal, yaw, stop = "hinge_site2", "hingerightdoor", 21, 1.55, 0.0, 1.35
+            h = self.site(site)
+            rot = _rot_z(yaw) @ R_FORWARD
+            approach = rot[:, 2]
+            grasp = h - (PAD_OFFSET - 0.005) * approach
+            yield from self._move(self._jit(grasp - 0.12 * approach), rot, GRIP_OPEN)
+            yield from self._move(grasp, rot, GRIP_OPEN, tol=0.01)
+            yield from self._grip(GRIP_CLOSED, steps=4)
+            sign = np.sign(goal)
+            yield from self._articulate(body, qadr, goal=goal, rate=0.04, lead=0.08, grip=GRIP_CLOSED,
+                                        done=lambda: sign * self.data.qpos[qadr] > sign * stop)
+            yield from self._grip(GRIP_OPEN, steps=3)
+            yield from self._move(self._cmd.pos - 0.12 * self._cmd.rot[:, 2], self._cmd.rot, GRIP_OPEN, tol=0.05)
+        elif task == "kettle":
+            up = np.array([0.0, 0.0, 1.0])
+            grasp = self.site("kettle_site") + 0.004 * up
+            yield from self._move(self._jit(grasp + 0.10 * up, 0.5), R_DOWN, GRIP_OPEN, tol=0.005)
+            yield from self._move(grasp, R_DOWN, GRIP_OPEN, tol=0.006, speed=0.012)
+            yield from self._grip(GRIP_CLOSED, steps=5)
+            lift = 0.03 * up
+            yield from self._move(self._cmd.pos + lift, R_DOWN, GRIP_CLOSED)
+            # The handle sits 0.259 above the kettle's origin; the goal is the top-left burner.
+            # (y stops short of the goal 0.75: the arm cannot reach over it pointing down; the
+            # success test allows it.)
+            goal = np.array([-0.23, 0.71, 1.62 + 0.259]) + 0.004 * up
+            yield from self._move(goal + lift, R_DOWN, GRIP_CLOSED, speed=0.02)
+            yield from self._move(goal, R_DOWN, GRIP_CLOSED)
+            yield from self._grip(GRIP_OPEN, steps=4)
+            yield from self._move(self._cmd.pos + 0.12 * up, R_DOWN, GRIP_OPEN, tol=0.05)
+        else:  # pragma: no cover - parse_tasks rejects unknown names
+            raise ValueError(task)
+
+    # -- episodes -----------------------------------------------------------------
+    def run(self, tasks: Sequence[str] | str, max_steps: int | None = None,
+            on_step: callable | None = None) -> ExpertEpisode:
+        """Run the task sequence from the env's current state; returns the recorded episode."""
+        tasks = parse_tasks(tasks)
+        ep = ExpertEpisode(tasks=list(tasks))
+        pos, rot = self.ee_pose()
+        self._cmd = Target(pos, R_FORWARD.copy(), GRIP_OPEN)
+        step = 0
+        obs = self.env._obs()
+        for task in tasks:
+            start = step
+            for i, target in enumerate(self._script(task)):
+                if i >= self.cfg.task_timeout * 2 or (max_steps is not None and step >= max_steps):
+                    break
+                action = self.action_for(target)
+                ep.observations.append(obs)
+                ep.actions.append(action)
+                obs, _, _, _, info = self.env.step(action)
+                step += 1
+                if on_step is not None:
+                    on_step(self.env)
+            ep.segments.append(Segment(task, start, step, is_complete(self.data.qpos, task)))
+        ep.observations.append(obs)
+        return ep
+
+
+def run_expert(tasks: Sequence[str] | str, seed: int, config: ExpertConfig | None = None,
+               max_steps: int | None = None) -> tuple[ExpertEpisode, list[str]]:
+    """One seeded episode from the standard start; returns it and the tasks complete at its end."""
+    env = FrankaKitchenEnv()
+    env.reset(seed=seed)
+    expert = ScriptedExpert(env, seed=seed, config=config)
+    ep = expert.run(tasks, max_steps=max_steps)
+    final = completed_tasks(env.data.qpos)
+    env.close()
+    return ep, final
