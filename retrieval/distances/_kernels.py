@@ -1,0 +1,186 @@
+"""Compiled inner loops (numba, nopython, released GIL).
+
+Each kernel handles a batch of independent small problems serially; callers split
+big batches into chunks and run chunks on a thread pool (``retrieval.parallel``),
+which keeps the kernels free of any threading layer and safe to call from many
+request threads at once. The maths is documented in ``ot.py`` and ``tcc.py``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+# Scalings beyond this are folded into the log-potentials (Schmitzer's absorption),
+# far below float64 overflow.
+_ABSORB_AT = 1e100
+
+
+@njit(nogil=True, cache=True)
+def sinkhorn_uniform_kernel(
+    cost, reg, tol, max_iter, dist_out, err_out, iters_out
+):  # pragma: no cover - compiled
+    """Entropic OT with uniform marginals for each ``cost[p]`` (float32 ``[B, n, m]``).
+
+    Writes the transport cost ``<P, C>`` of the plan, the L1 error of the plan's row
+    marginal (the column marginal is exact after the last update) and the number of
+    iterations used.
+    """
+    n_pairs, n, m = cost.shape
+    a = 1.0 / n
+    b = 1.0 / m
+    kern = np.empty((n, m))
+    f = np.empty(n)
+    g = np.empty(m)
+    u = np.empty(n)
+    v = np.empty(m)
+    kv = np.empty(n)
+    ktu = np.empty(m)
+    for p in range(n_pairs):
+        c = cost[p]
+        # Start from f_i = min_j C_ij so that every row of the kernel holds a 1.
+        for i in range(n):
+            lo = c[i, 0]
+            for j in range(1, m):
+                if c[i, j] < lo:
+                    lo = c[i, j]
+            f[i] = lo
+        for j in range(m):
+            g[j] = 0.0
+        for i in range(n):
+            s = 0.0
+            for j in range(m):
+                k = np.exp((f[i] - c[i, j]) / reg)
+                kern[i, j] = k
+                s += k
+            kv[i] = s
+            u[i] = 1.0
+        for j in range(m):
+            v[j] = 1.0
+        err = np.inf
+        it = 0
+        while it < max_iter:
+            it += 1
+            for i in range(n):
+                u[i] = a / kv[i]
+            for j in range(m):
+                ktu[j] = 0.0
+            for i in range(n):
+                ui = u[i]
+                for j in range(m):
+                    ktu[j] += kern[i, j] * ui
+            for j in range(m):
+                v[j] = b / ktu[j]
+            err = 0.0
+            for i in range(n):
+                s = 0.0
+                for j in range(m):
+                    s += kern[i, j] * v[j]
+                kv[i] = s
+                err += abs(u[i] * s - a)
+            if err < tol:
+                break
+            big = 0.0
+            for i in range(n):
+                big = max(big, u[i], 1.0 / u[i])
+            for j in range(m):
+                big = max(big, v[j], 1.0 / v[j])
+            if big > _ABSORB_AT:
+                for i in range(n):
+                    f[i] += reg * np.log(u[i])
+                    u[i] = 1.0
+                for j in range(m):
+                    g[j] += reg * np.log(v[j])
+                    v[j] = 1.0
+                for i in range(n):
+                    s = 0.0
+                    for j in range(m):
+                        k = np.exp((f[i] + g[j] - c[i, j]) / reg)
+                        kern[i, j] = k
+                        s += k
+                    kv[i] = s
+        # u was updated before kv; the plan is u_i K_ij v_j with the latest v.
+        d = 0.0
+        for i in range(n):
+            s = 0.0
+            for j in range(m):
+                s += kern[i, j] * v[j] * c[i, j]
+            d += u[i] * s
+        dist_out[p] = d
+        err_out[p] = err
+        iters_out[p] = it
+
+
+@njit(nogil=True, cache=True)
+def _cycle_error(sim, g_src, g_dst, temperature, index_error):  # pragma: no cover - compiled
+    """Mean cycle-back error src -> dst -> src for one pair.
+
+    ``sim[t, j] = <src_t, dst_j>``, ``g_src``/``g_dst`` the Gram matrices.
+    """
+    n, m = sim.shape
+    alpha = np.empty(m)
+    logits = np.empty(n)
+    beta = np.empty(n)
+    total = 0.0
+    for t in range(n):
+        # alpha_t = softmax_j(-||src_t - dst_j||^2 / tau); the ||src_t||^2 term is constant in j.
+        hi = -np.inf
+        for j in range(m):
+            z = (2.0 * sim[t, j] - g_dst[j, j]) / temperature
+            alpha[j] = z
+            if z > hi:
+                hi = z
+        s = 0.0
+        for j in range(m):
+            alpha[j] = np.exp(alpha[j] - hi)
+            s += alpha[j]
+        for j in range(m):
+            alpha[j] /= s
+        # beta_t = softmax_k(-||z_t - src_k||^2 / tau), z_t = sum_j alpha_j dst_j, <z_t, src_k> = sum_j alpha_j sim[k, j].
+        hi = -np.inf
+        for k in range(n):
+            dot = 0.0
+            for j in range(m):
+                dot += alpha[j] * sim[k, j]
+            z = (2.0 * dot - g_src[k, k]) / temperature
+            logits[k] = z
+            if z > hi:
+                hi = z
+        s = 0.0
+        for k in range(n):
+            beta[k] = np.exp(logits[k] - hi)
+            s += beta[k]
+        for k in range(n):
+            beta[k] /= s
+        if index_error:
+            mu = 0.0
+            for k in range(n):
+                mu += beta[k] * k
+            total += (t - mu) ** 2
+        else:
+            # ||src_t - sum_k beta_k src_k||^2 = G_tt - 2 sum_k beta_k G_tk + beta^T G beta
+            cross = 0.0
+            quad = 0.0
+            for k in range(n):
+                cross += beta[k] * g_src[t, k]
+                row = 0.0
+                for q in range(n):
+                    row += beta[q] * g_src[k, q]
+                quad += beta[k] * row
+            total += g_src[t, t] - 2.0 * cross + quad
+    return total / n
+
+
+@njit(nogil=True, cache=True)
+def tcc_kernel(sim, grams_a, gram_b, temperature, index_error, out):  # pragma: no cover - compiled
+    """TCC distance per pair: ``sim[p] = A_p B^T`` (float32 ``[P, p, q]``), Grams ``grams_a[p]`` and ``gram_b``.
+
+    The distance is symmetric, so which side is the query does not matter.
+    """
+    gb = gram_b.astype(np.float64)
+    for p in range(sim.shape[0]):
+        s = sim[p].astype(np.float64)
+        ga = grams_a[p].astype(np.float64)
+        out[p] = _cycle_error(s, ga, gb, temperature, index_error) + _cycle_error(
+            s.T.copy(), gb, ga, temperature, index_error
+        )

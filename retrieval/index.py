@@ -1,0 +1,183 @@
+"""The in-memory search structures over a set of clips.
+
+Each clip is held as its resampled copy (``frames_per_clip`` evenly spaced frames,
+float32, unit rows) in one dense array ``[capacity, F, D]``, so full scans read
+contiguous memory and candidate sets are a fancy-index away. The centroids of those
+copies sit in an exact FAISS index (``IndexFlatL2`` under ``IndexIDMap2``) whose ids
+are the dense slots; deleting a clip moves the last clip into its slot, so the
+array stays dense. ``ClipStore`` keeps one of these in step with SQLite; benchmarks
+and tests can build one straight from arrays.
+
+Thread safety: ``lock`` is a readers-writer lock. ``add``/``remove`` take it for
+writing; searches hold it for reading around everything that touches slots.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from retrieval.errors import DimensionMismatch
+from retrieval.locks import ReadWriteLock
+from retrieval.resample import resample_frames
+
+
+@dataclass(frozen=True)
+class ClipInfo:
+    """What a search answer reports about a clip (no embeddings)."""
+
+    key: int  # stable integer key (the store's row id)
+    clip_id: str
+    n_frames: int  # frames as stored, before resampling
+    task: str | None = None
+    embodiment: str | None = None
+
+
+class ClipIndex:
+    def __init__(self, dim: int, frames_per_clip: int = 30, capacity: int = 1024) -> None:
+        import faiss
+
+        if dim < 1 or frames_per_clip < 1:
+            raise ValueError(f"dim and frames_per_clip must be positive, got {dim}, {frames_per_clip}")
+        self.dim = int(dim)
+        self.frames_per_clip = int(frames_per_clip)
+        self.lock = ReadWriteLock()
+        capacity = max(1, int(capacity))
+        self._emb = np.empty((capacity, self.frames_per_clip, self.dim), dtype=np.float32)
+        self._centroids = np.empty((capacity, self.dim), dtype=np.float32)
+        self._infos: list[ClipInfo] = []
+        self._slot_of: dict[int, int] = {}
+        self._faiss = faiss.IndexIDMap2(faiss.IndexFlatL2(self.dim))
+
+    # -- building -------------------------------------------------------------------------
+
+    @classmethod
+    def from_arrays(
+        cls,
+        clips: np.ndarray,
+        clip_ids: Sequence[str] | None = None,
+        tasks: Sequence[str | None] | None = None,
+        frames_per_clip: int | None = None,
+    ) -> ClipIndex:
+        """An index over ``clips [N, T, D]`` (unit rows); keys are 0..N-1, ids their strings."""
+        n_clips, n_frames, dim = clips.shape
+        index = cls(dim, frames_per_clip or n_frames, capacity=max(1, n_clips))
+        infos = [
+            ClipInfo(
+                key=i,
+                clip_id=clip_ids[i] if clip_ids is not None else str(i),
+                n_frames=n_frames,
+                task=None if tasks is None or tasks[i] is None else str(tasks[i]),
+            )
+            for i in range(n_clips)
+        ]
+        index.add(clips, infos)
+        return index
+
+    def reserve(self, capacity: int) -> None:
+        with self.lock.write():
+            self._grow_to(capacity)
+
+    def _grow_to(self, capacity: int) -> None:
+        if capacity <= len(self._emb):
+            return
+        size = len(self._infos)
+        emb = np.empty((capacity, self.frames_per_clip, self.dim), dtype=np.float32)
+        emb[:size] = self._emb[:size]
+        cen = np.empty((capacity, self.dim), dtype=np.float32)
+        cen[:size] = self._centroids[:size]
+        self._emb, self._centroids = emb, cen
+
+    def prepare(self, embeddings: np.ndarray) -> np.ndarray:
+        """The resampled copy this index scores with, for one checked clip ``[T, D]``."""
+        if embeddings.shape[-1] != self.dim:
+            raise DimensionMismatch(f"clip has dimension {embeddings.shape[-1]}, index holds {self.dim}")
+        if len(embeddings) == self.frames_per_clip:
+            return np.ascontiguousarray(embeddings, dtype=np.float32)
+        return resample_frames(np.asarray(embeddings, dtype=np.float32), self.frames_per_clip)
+
+    def add(self, clips: np.ndarray | Sequence[np.ndarray], infos: Sequence[ClipInfo]) -> None:
+        """Add clips (unit rows): an array ``[B, T, D]`` or a list of ``[T_i, D]``; resampled here if needed."""
+        if len(clips) != len(infos):
+            raise ValueError(f"{len(clips)} clips but {len(infos)} ClipInfo records")
+        if not infos:
+            return
+        if isinstance(clips, np.ndarray) and clips.shape[1:] == (self.frames_per_clip, self.dim):
+            resampled = np.asarray(clips, dtype=np.float32)
+        else:
+            resampled = np.stack([self.prepare(np.asarray(c)) for c in clips])
+        centroids = resampled.mean(axis=1, dtype=np.float64).astype(np.float32)
+        with self.lock.write():
+            for info in infos:
+                if info.key in self._slot_of:
+                    raise ValueError(f"key {info.key} is already in the index")
+            size = len(self._infos)
+            need = size + len(infos)
+            if need > len(self._emb):
+                self._grow_to(max(need, int(len(self._emb) * 1.5) + 1))
+            self._emb[size:need] = resampled
+            self._centroids[size:need] = centroids
+            self._faiss.add_with_ids(centroids, np.arange(size, need, dtype=np.int64))
+            for offset, info in enumerate(infos):
+                self._slot_of[info.key] = size + offset
+            self._infos.extend(infos)
+
+    def remove(self, keys: Sequence[int]) -> int:
+        """Remove clips by key (unknown keys are ignored); returns how many were removed."""
+        with self.lock.write():
+            return self.remove_locked(keys)
+
+    def remove_locked(self, keys: Sequence[int]) -> int:
+        """``remove`` for a caller that already holds ``lock.write()``."""
+        removed = 0
+        for key in keys:
+            slot = self._slot_of.pop(int(key), None)
+            if slot is None:
+                continue
+            last = len(self._infos) - 1
+            self._faiss.remove_ids(np.array([slot, last] if slot != last else [slot], dtype=np.int64))
+            if slot != last:
+                moved = self._infos[last]
+                self._emb[slot] = self._emb[last]
+                self._centroids[slot] = self._centroids[last]
+                self._infos[slot] = moved
+                self._slot_of[moved.key] = slot
+                self._faiss.add_with_ids(self._centroids[slot : slot + 1], np.array([slot], dtype=np.int64))
+            self._infos.pop()
+            removed += 1
+        return removed
+
+    # -- reading (hold lock.read()) ---------------------------------------------------------
+
+    def __len__(self) -> int:
+        return len(self._infos)
+
+    def __contains__(self, key: int) -> bool:
+        return int(key) in self._slot_of
+
+    @property
+    def embeddings(self) -> np.ndarray:
+        """Dense view ``[N, F, D]`` of every clip's resampled copy, slot order."""
+        return self._emb[: len(self._infos)]
+
+    @property
+    def centroids(self) -> np.ndarray:
+        return self._centroids[: len(self._infos)]
+
+    def info(self, slot: int) -> ClipInfo:
+        return self._infos[slot]
+
+    def slot_keys(self, slots: np.ndarray) -> np.ndarray:
+        return np.fromiter((self._infos[s].key for s in slots), dtype=np.int64, count=len(slots))
+
+    def nearest_centroids(self, queries: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Exact k-NN over centroids: squared L2 distances and slots, ``[Q, k]`` each, ascending."""
+        k = min(int(k), len(self._infos))
+        d2, slots = self._faiss.search(np.ascontiguousarray(queries, dtype=np.float32), k)
+        return d2, slots
+
+    def nbytes(self) -> int:
+        """Memory held by the arrays and the FAISS copy of the centroids."""
+        return int(self._emb.nbytes + self._centroids.nbytes + self._faiss.ntotal * self.dim * 4)

@@ -1,0 +1,58 @@
+"""A shared thread pool for chunked, GIL-free kernels.
+
+Kernels release the GIL, so a plain thread pool gives real parallelism without a
+native threading layer (which would be unsafe with several request threads calling
+at once, and after fork). The worker count comes from ``RHYME_THREADS`` or the CPUs
+this process may use.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from typing import TypeVar
+
+T = TypeVar("T")
+
+_pool: ThreadPoolExecutor | None = None
+_pool_lock = threading.Lock()
+
+
+def worker_count() -> int:
+    env = os.environ.get("RHYME_THREADS")
+    if env:
+        return max(1, int(env))
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _get_pool() -> ThreadPoolExecutor:
+    global _pool
+    with _pool_lock:
+        if _pool is None:
+            _pool = ThreadPoolExecutor(max_workers=worker_count(), thread_name_prefix="rhyme-kernel")
+        return _pool
+
+
+def chunk_ranges(total: int, chunk: int) -> list[tuple[int, int]]:
+    return [(start, min(start + chunk, total)) for start in range(0, total, chunk)]
+
+
+def run_chunks(fn: Callable[[int, int], T], total: int, chunk: int, min_parallel: int = 2) -> list[T]:
+    """``[fn(start, stop) for each chunk]``, on the pool when there are several chunks."""
+    ranges = chunk_ranges(total, chunk)
+    if len(ranges) < min_parallel or worker_count() == 1:
+        return [fn(start, stop) for start, stop in ranges]
+    pool = _get_pool()
+    return list(pool.map(lambda r: fn(*r), ranges))
+
+
+def split_even(total: int, parts: int, minimum: int) -> Sequence[tuple[int, int]]:
+    """At most ``parts`` contiguous ranges, none smaller than ``minimum`` unless there is one."""
+    parts = max(1, min(parts, total // max(1, minimum)))
+    step = -(-total // parts)
+    return chunk_ranges(total, step)

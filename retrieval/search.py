@@ -1,0 +1,278 @@
+"""Best-clip search for query segments: certified OT, approximate OT, full scans.
+
+All modes take the query segments already resampled (``[S, n, D]``, unit rows) and
+an index held for reading, and return one ``SegmentHit`` per segment.
+
+* ``certified_ot``: candidates come from an exact FAISS k-NN over clip centroids, in
+  ascending order of the centroid lower bound (``distances.bounds``); they are scored
+  in growing batches until the certified bound of the next unscored candidate
+  exceeds the best distance found (or every clip was scored). The answer is the
+  exhaustive top-1: every clip not scored has a distance above the best one.
+* ``approximate_ot``: a fixed number of nearest centroids is scored. The hit says
+  whether the answer happens to be certified anyway (the next bound already
+  exceeds it); the share of exact answers is measured in the benchmarks and can
+  be audited online (``imagine.RecallMonitor``).
+* ``scan``: every clip, OT or TCC, in blocks that share one GEMM for all segments.
+
+Costs are laid out ``[B, m, n]`` (candidate frames first) everywhere, so every
+path computes each pair the same way; OT and TCC are symmetric in their two
+arguments, so this changes nothing in the maths.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Literal
+
+import numpy as np
+
+from retrieval.distances import _kernels
+from retrieval.distances.bounds import certified_bound
+from retrieval.distances.ot import DEFAULT_MAX_ITER, DEFAULT_REG, DEFAULT_TOL, check_reg
+from retrieval.distances.tcc import DEFAULT_TEMPERATURE, CycleError, check_temperature
+from retrieval.index import ClipIndex
+from retrieval.parallel import run_chunks
+
+Metric = Literal["ot", "tcc"]
+
+
+@dataclass(frozen=True)
+class SearchConfig:
+    """Knobs of the search; defaults are the service's."""
+
+    reg: float = DEFAULT_REG
+    tol: float = DEFAULT_TOL  # Sinkhorn row-marginal L1 tolerance (also used by the certificate)
+    max_iter: int = DEFAULT_MAX_ITER
+    first_batch: int = 16  # candidates scored in the first round of a certified search
+    growth: int = 2  # each later round scores this many times more
+    prefetch: int = 256  # centroid neighbours fetched up front per segment
+    approx_candidates: int = 64  # candidates scored per segment in approximate mode
+    temperature: float = DEFAULT_TEMPERATURE  # TCC
+    cycle_error: CycleError = "embedding"  # TCC
+    scan_block: int = 2048  # clips per GEMM block in full scans
+    kernel_chunk: int = 256  # pairs per compiled-kernel call
+
+    def validated(self) -> SearchConfig:
+        check_reg(self.reg)
+        check_temperature(self.temperature)
+        if not (0 < self.tol < 0.1):
+            raise ValueError(f"tol must be in (0, 0.1), got {self.tol}")
+        if self.first_batch < 1 or self.growth < 1 or self.approx_candidates < 1 or self.max_iter < 1:
+            raise ValueError("first_batch, growth, approx_candidates and max_iter must be positive")
+        return self
+
+    def with_overrides(self, **overrides: object) -> SearchConfig:
+        given = {k: v for k, v in overrides.items() if v is not None}
+        return replace(self, **given).validated() if given else self
+
+
+@dataclass
+class SegmentHit:
+    slot: int
+    distance: float
+    candidates_scored: int
+    certified: bool  # provably the exhaustive top-1
+    unconverged: int = 0  # scored pairs whose Sinkhorn stopped at max_iter
+    stats: dict[str, float] = field(default_factory=dict)
+
+
+def _better(d: float, key: int, best_d: float, best_key: int) -> bool:
+    """Order by distance, then by the clip's stable key, so exact ties resolve the same in every mode."""
+    return d < best_d or (d == best_d and key < best_key)
+
+
+def _argbest(distances: np.ndarray, keys: np.ndarray) -> int:
+    return int(np.lexsort((keys, distances))[0])
+
+
+def ot_scores(
+    index: ClipIndex, query: np.ndarray, slots: np.ndarray, config: SearchConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """Sinkhorn distances and row-marginal errors from one query segment ``[n, D]`` to clips at ``slots``."""
+    cands = index.embeddings[slots]  # [B, F, D] copy
+    n_pairs, frames, dim = cands.shape
+    costs = 1.0 - (cands.reshape(n_pairs * frames, dim) @ query.T).reshape(n_pairs, frames, len(query))
+    return _solve_ot(np.ascontiguousarray(costs, dtype=np.float32), config)
+
+
+def _solve_ot(
+    costs: np.ndarray, config: SearchConfig, parallel: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
+    n_pairs = len(costs)
+    dist = np.empty(n_pairs)
+    err = np.empty(n_pairs)
+    iters = np.empty(n_pairs, dtype=np.int64)
+
+    def solve(start: int, stop: int) -> None:
+        _kernels.sinkhorn_uniform_kernel(
+            costs[start:stop],
+            config.reg,
+            config.tol,
+            config.max_iter,
+            dist[start:stop],
+            err[start:stop],
+            iters[start:stop],
+        )
+
+    if parallel:
+        run_chunks(solve, n_pairs, config.kernel_chunk)
+    else:
+        solve(0, n_pairs)
+    return dist, err
+
+
+def certified_ot(index: ClipIndex, queries: np.ndarray, config: SearchConfig) -> list[SegmentHit]:
+    """Exhaustive-equal top-1 per segment by centroid-bound pruning (see module docstring)."""
+    n_clips = len(index)
+    centroids = queries.mean(axis=1, dtype=np.float64).astype(np.float32)
+    d2_all, slots_all = index.nearest_centroids(
+        centroids, min(n_clips, max(config.prefetch, config.first_batch))
+    )
+    hits = []
+    for s, query in enumerate(queries):
+        d2, slots = d2_all[s], slots_all[s]
+        scored: set[int] = set()
+        best_d, best_key, best_slot = np.inf, np.iinfo(np.int64).max, -1
+        unconverged = 0
+        batch = config.first_batch
+        fetched = len(slots)
+        certified = False
+        while True:
+            pending = np.array([i for i, slot in enumerate(slots) if int(slot) not in scored], dtype=np.int64)
+            if len(pending):
+                # Stop once the smallest bound left can no longer beat the best distance.
+                if certified_bound(d2[pending[0]], config.tol) > best_d:
+                    certified = True
+                    break
+                take = pending[:batch]
+                batch_slots = slots[take]
+                dist, err = ot_scores(index, query, batch_slots, config)
+                unconverged += int((err >= config.tol).sum())
+                keys = index.slot_keys(batch_slots)
+                i = _argbest(dist, keys)
+                if _better(float(dist[i]), int(keys[i]), best_d, best_key):
+                    best_d, best_key, best_slot = float(dist[i]), int(keys[i]), int(batch_slots[i])
+                scored.update(int(x) for x in batch_slots)
+                batch *= config.growth
+                continue
+            if len(scored) >= n_clips:
+                certified = True  # everything scored
+                break
+            # Every clip beyond the fetched list has a bound at least that of the last one fetched.
+            if certified_bound(d2[-1], config.tol) > best_d:
+                certified = True
+                break
+            fetched = min(n_clips, fetched * 4)
+            d2_more, slots_more = index.nearest_centroids(centroids[s : s + 1], fetched)
+            d2, slots = d2_more[0], slots_more[0]
+        hits.append(
+            SegmentHit(
+                slot=best_slot,
+                distance=best_d,
+                candidates_scored=len(scored),
+                certified=certified,
+                unconverged=unconverged,
+            )
+        )
+    return hits
+
+
+def approximate_ot(index: ClipIndex, queries: np.ndarray, config: SearchConfig) -> list[SegmentHit]:
+    """Score a fixed number of nearest-centroid candidates per segment."""
+    n_clips = len(index)
+    k = min(n_clips, config.approx_candidates)
+    centroids = queries.mean(axis=1, dtype=np.float64).astype(np.float32)
+    d2_all, slots_all = index.nearest_centroids(centroids, min(n_clips, k + 1))
+    hits = []
+    for s, query in enumerate(queries):
+        slots = slots_all[s][:k]
+        dist, err = ot_scores(index, query, slots, config)
+        keys = index.slot_keys(slots)
+        i = _argbest(dist, keys)
+        best = float(dist[i])
+        certified = k >= n_clips or bool(certified_bound(d2_all[s][k], config.tol) > best)
+        hits.append(
+            SegmentHit(
+                slot=int(slots[i]),
+                distance=best,
+                candidates_scored=k,
+                certified=certified,
+                unconverged=int((err >= config.tol).sum()),
+            )
+        )
+    return hits
+
+
+def scan(index: ClipIndex, queries: np.ndarray, metric: Metric, config: SearchConfig) -> list[SegmentHit]:
+    """Every clip against every segment: exact OT or TCC by brute force, blockwise."""
+    n_segments, n, dim = queries.shape
+    n_clips = len(index)
+    frames = index.frames_per_clip
+    flat_queries = np.ascontiguousarray(queries.reshape(n_segments * n, dim), dtype=np.float32)
+    grams_q = np.einsum("snd,skd->snk", queries, queries).astype(np.float32)
+    all_dist = np.empty((n_segments, n_clips))
+    unconverged = np.zeros(n_segments, dtype=np.int64)
+    emb = index.embeddings
+    for start in range(0, n_clips, config.scan_block):
+        block = emb[start : start + config.scan_block]
+        b = len(block)
+        # One GEMM for all segments: [b * F, S * n].
+        sims = (block.reshape(b * frames, dim) @ flat_queries.T).reshape(b, frames, n_segments, n)
+        if metric == "tcc":
+            grams_c = np.matmul(block, block.transpose(0, 2, 1))
+        for s in range(n_segments):
+            seg = sims[:, :, s, :]
+            if metric == "ot":
+                costs = np.ascontiguousarray(1.0 - seg, dtype=np.float32)
+                dist, err = _solve_ot(costs, config)
+                unconverged[s] += int((err >= config.tol).sum())
+            else:
+                dist = _tcc_block(np.ascontiguousarray(seg), grams_c, grams_q[s], config)
+            all_dist[s, start : start + b] = dist
+    keys = index.slot_keys(np.arange(n_clips))
+    hits = []
+    for s in range(n_segments):
+        i = _argbest(all_dist[s], keys)
+        hits.append(
+            SegmentHit(
+                slot=i,
+                distance=float(all_dist[s, i]),
+                candidates_scored=n_clips,
+                certified=True,
+                unconverged=int(unconverged[s]),
+            )
+        )
+    return hits
+
+
+def scan_distances(index: ClipIndex, query: np.ndarray, metric: Metric, config: SearchConfig) -> np.ndarray:
+    """Distances from one segment to every clip, slot order (for tests and benchmarks)."""
+    frames = index.frames_per_clip
+    emb = index.embeddings
+    out = np.empty(len(emb))
+    for start in range(0, len(emb), config.scan_block):
+        block = emb[start : start + config.scan_block]
+        b = len(block)
+        seg = (block.reshape(b * frames, -1) @ query.T).reshape(b, frames, len(query))
+        if metric == "ot":
+            out[start : start + b] = _solve_ot(np.ascontiguousarray(1.0 - seg, dtype=np.float32), config)[0]
+        else:
+            grams_c = np.matmul(block, block.transpose(0, 2, 1))
+            out[start : start + b] = _tcc_block(np.ascontiguousarray(seg), grams_c, query @ query.T, config)
+    return out
+
+
+def _tcc_block(sims: np.ndarray, grams_c: np.ndarray, gram_q: np.ndarray, config: SearchConfig) -> np.ndarray:
+    sims = np.ascontiguousarray(sims, dtype=np.float32)
+    grams_c = np.ascontiguousarray(grams_c, dtype=np.float32)
+    gram_q = np.ascontiguousarray(gram_q, dtype=np.float32)
+    out = np.empty(len(sims))
+    index_error = config.cycle_error == "index"
+
+    def solve(start: int, stop: int) -> None:
+        _kernels.tcc_kernel(
+            sims[start:stop], grams_c[start:stop], gram_q, config.temperature, index_error, out[start:stop]
+        )
+
+    run_chunks(solve, len(sims), max(1, config.kernel_chunk // 2))
+    return out

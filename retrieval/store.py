@@ -1,0 +1,436 @@
+"""The durable play-clip store: SQLite rows plus the in-memory search index.
+
+Layout: ``DIR/clips.sqlite`` in WAL mode with ``synchronous=FULL``, so a write's
+COMMIT has reached the disk (WAL fsync) before the call returns and before the
+service acknowledges it; a ``kill -9`` right after loses nothing acknowledged.
+
+Rows hold the clip's id, embodiment, task, free JSON ``meta``, its embeddings as
+stored (float32 ``[n_frames, D]``, unit rows), the resampled copy used for scoring
+(``frames_per_clip`` evenly spaced frames; NULL when the clip already has exactly
+that many frames, to not store it twice) and the copy's centroid. On open every
+row's resampled copy is loaded into a ``ClipIndex`` (dense array + exact FAISS
+index over centroids); inserts and deletes update SQLite first, then the index.
+
+One dimension per store: fixed by ``dim`` at creation or by the first clip, kept in
+the ``store_meta`` table, and checked on every write and query.
+
+Concurrency: writes are serialised by a mutex; reads use one SQLite connection per
+thread (WAL readers never block the writer); the index has its own readers-writer
+lock. A delete takes the index write lock across its commit, so a query that holds
+the read lock can still fetch the full embeddings of every clip it found.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import sqlite3
+import threading
+import time
+import uuid
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from retrieval.embeddings import as_embedding_sequence
+from retrieval.errors import DimensionMismatch, DuplicateClip, InvalidEmbeddings, ReadOnlyStore, UnknownClip
+from retrieval.index import ClipIndex, ClipInfo
+
+DB_NAME = "clips.sqlite"
+SCHEMA_VERSION = 1
+DEFAULT_FRAMES_PER_CLIP = 30
+MAX_CLIP_FRAMES = 100_000
+CLIP_ID_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._:@/-]{0,127}$")
+_LOAD_BATCH = 2048
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS store_meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS clips (
+    key INTEGER PRIMARY KEY AUTOINCREMENT,
+    clip_id TEXT NOT NULL UNIQUE,
+    embodiment TEXT,
+    task TEXT,
+    meta TEXT NOT NULL,
+    n_frames INTEGER NOT NULL,
+    embeddings BLOB NOT NULL,
+    resampled BLOB,
+    centroid BLOB NOT NULL,
+    created_at REAL NOT NULL
+);
+"""
+
+
+@dataclass
+class NewClip:
+    """A clip to insert; ``embeddings`` any array-like ``[T, D]`` (rows are normalised on insert)."""
+
+    embeddings: Any
+    clip_id: str | None = None
+    task: str | None = None
+    embodiment: str | None = None
+    meta: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ClipRecord:
+    clip_id: str
+    task: str | None
+    embodiment: str | None
+    meta: dict[str, Any]
+    n_frames: int
+    dim: int
+    created_at: float
+    embeddings: np.ndarray | None  # float32 [n_frames, dim], unit rows
+
+
+def check_clip_id(clip_id: str) -> str:
+    if not isinstance(clip_id, str) or not CLIP_ID_PATTERN.match(clip_id):
+        raise InvalidEmbeddings(
+            f"clip id {clip_id!r} is not valid: use 1-128 characters from letters, digits and ._:@/- "
+            "starting with a letter or digit"
+        )
+    return clip_id
+
+
+class ClipStore:
+    """Durable clips and their search index; see the module docstring."""
+
+    def __init__(
+        self,
+        directory: str | Path,
+        dim: int | None = None,
+        frames_per_clip: int | None = None,
+        read_only: bool = False,
+        progress: bool = False,
+    ) -> None:
+        self.directory = Path(directory)
+        self.read_only = read_only
+        self.path = self.directory / DB_NAME
+        if read_only:
+            if not self.path.exists():
+                raise FileNotFoundError(f"no clip store at {self.directory} ({DB_NAME} missing)")
+        else:
+            self.directory.mkdir(parents=True, exist_ok=True)
+        self._write_lock = threading.Lock()
+        self._local = threading.local()
+        self._read_conns: list[sqlite3.Connection] = []
+        self._conns_lock = threading.Lock()
+        self._closed = False
+        self._conn = self._connect(writer=not read_only)
+        if not read_only:
+            with self._conn:
+                self._conn.executescript(_SCHEMA)
+        meta = self._read_meta()
+        self.dim = self._settle("dim", dim, meta)
+        self.frames_per_clip = (
+            self._settle("frames_per_clip", frames_per_clip, meta) or DEFAULT_FRAMES_PER_CLIP
+        )
+        if not read_only and "frames_per_clip" not in meta:
+            self._write_meta({"frames_per_clip": self.frames_per_clip, "schema_version": SCHEMA_VERSION})
+        self.index: ClipIndex | None = None
+        if self.dim is not None:
+            self.index = ClipIndex(self.dim, self.frames_per_clip)
+            self._load(progress)
+        else:
+            self.index = _EmptyIndex(self.frames_per_clip)
+
+    # -- connections ------------------------------------------------------------------------
+
+    def _connect(self, writer: bool) -> sqlite3.Connection:
+        if writer:
+            conn = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None, timeout=30.0)
+            conn.execute("PRAGMA journal_mode=WAL")
+            # FULL: the WAL is fsynced at every commit, so an acknowledged write survives power loss.
+            conn.execute("PRAGMA synchronous=FULL")
+        else:
+            uri = f"file:{self.path}?mode=ro" if self.read_only else f"file:{self.path}"
+            conn = sqlite3.connect(uri, uri=True, check_same_thread=False, isolation_level=None, timeout=30.0)
+        conn.execute("PRAGMA busy_timeout=30000")
+        return conn
+
+    def _reader(self) -> sqlite3.Connection:
+        if self._closed:
+            raise RuntimeError("the store is closed")
+        conn = getattr(self._local, "conn", None)
+        if conn is None:
+            conn = self._connect(writer=False)
+            self._local.conn = conn
+            with self._conns_lock:
+                self._read_conns.append(conn)
+        return conn
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        with self._conns_lock:
+            for conn in self._read_conns:
+                conn.close()
+            self._read_conns.clear()
+        with self._write_lock:
+            self._conn.close()
+
+    def __enter__(self) -> ClipStore:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- store metadata ---------------------------------------------------------------------
+
+    def _read_meta(self) -> dict[str, str]:
+        try:
+            rows = self._conn.execute("SELECT key, value FROM store_meta").fetchall()
+        except sqlite3.OperationalError:  # read-only open of a store created by a newer schema
+            return {}
+        return dict(rows)
+
+    def _write_meta(self, values: dict[str, Any]) -> None:
+        self._conn.executemany(
+            "INSERT OR REPLACE INTO store_meta (key, value) VALUES (?, ?)",
+            [(k, str(v)) for k, v in values.items()],
+        )
+
+    def _settle(self, name: str, asked: int | None, meta: dict[str, str]) -> int | None:
+        stored = int(meta[name]) if name in meta else None
+        if asked is not None and int(asked) < 1:
+            raise ValueError(f"{name} must be positive, got {asked}")
+        if stored is not None and asked is not None and int(asked) != stored:
+            raise DimensionMismatch(
+                f"the store at {self.directory} holds {name}={stored}; {asked} was asked for"
+            )
+        if stored is None and asked is not None and not self.read_only and name == "dim":
+            with self._conn:
+                self._write_meta({"dim": int(asked)})
+        return stored if stored is not None else (int(asked) if asked is not None else None)
+
+    # -- loading ----------------------------------------------------------------------------
+
+    def _load(self, progress: bool) -> None:
+        from tqdm import tqdm
+
+        assert self.dim is not None
+        count = self._conn.execute("SELECT COUNT(*) FROM clips").fetchone()[0]
+        self.index.reserve(max(count, 1))
+        frames, dim = self.frames_per_clip, self.dim
+        cursor = self._conn.execute(
+            "SELECT key, clip_id, task, embodiment, n_frames, "
+            "CASE WHEN resampled IS NULL THEN embeddings ELSE resampled END FROM clips ORDER BY key"
+        )
+        with tqdm(
+            total=count, desc=f"loading {self.directory.name}", unit="clip", disable=not progress
+        ) as bar:
+            while rows := cursor.fetchmany(_LOAD_BATCH):
+                blob = b"".join(r[5] for r in rows)
+                arr = np.frombuffer(blob, dtype=np.float32).reshape(len(rows), frames, dim)
+                infos = [
+                    ClipInfo(key=r[0], clip_id=r[1], task=r[2], embodiment=r[3], n_frames=r[4]) for r in rows
+                ]
+                self.index.add(arr, infos)
+                bar.update(len(rows))
+
+    # -- writes -----------------------------------------------------------------------------
+
+    def add(
+        self,
+        embeddings: Any,
+        clip_id: str | None = None,
+        task: str | None = None,
+        embodiment: str | None = None,
+        meta: dict[str, Any] | None = None,
+    ) -> str:
+        """Insert one clip; returns its id once the row is durable."""
+        return self.add_many([NewClip(embeddings, clip_id, task, embodiment, meta or {})])[0]
+
+    def add_many(self, clips: Sequence[NewClip]) -> list[str]:
+        """Insert clips atomically (all or none); returns their ids in order once durable."""
+        if self.read_only:
+            raise ReadOnlyStore(f"the store at {self.directory} is open read-only")
+        if not clips:
+            return []
+        prepared = [self._prepare(i, c, len(clips)) for i, c in enumerate(clips)]
+        ids = [p[0] for p in prepared]
+        seen: set[str] = set()
+        for clip_id in ids:
+            if clip_id in seen:
+                raise DuplicateClip(f"clip id {clip_id!r} appears twice in the request")
+            seen.add(clip_id)
+        widths = {p[2].shape[1] for p in prepared}
+        with self._write_lock:
+            if self._closed:
+                raise RuntimeError("the store is closed")
+            dim = self.dim
+            if dim is None:
+                if len(widths) > 1:
+                    raise DimensionMismatch(
+                        f"clips in one request have different dimensions: {sorted(widths)}"
+                    )
+                dim = widths.pop()
+            for i, p in enumerate(prepared):
+                if p[2].shape[1] != dim:
+                    raise DimensionMismatch(
+                        f"{_label(i, len(prepared))}embeddings have dimension {p[2].shape[1]} "
+                        f"but this store holds {dim}-d embeddings"
+                    )
+            keys = self._insert_rows(prepared, dim, first=self.dim is None)
+            if self.dim is None:
+                self.dim = dim
+                self.index = ClipIndex(dim, self.frames_per_clip)
+            resampled = np.stack([p[3] if p[3] is not None else p[2] for p in prepared])
+            infos = [
+                ClipInfo(key=k, clip_id=p[0], n_frames=len(p[2]), task=p[1].task, embodiment=p[1].embodiment)
+                for k, p in zip(keys, prepared, strict=True)
+            ]
+            self.index.add(resampled, infos)
+        return ids
+
+    def _prepare(self, i: int, clip: NewClip, total: int) -> tuple:
+        label = _label(i, total)
+        clip_id = check_clip_id(clip.clip_id) if clip.clip_id is not None else uuid.uuid4().hex
+        emb = as_embedding_sequence(clip.embeddings, name=f"{label}embeddings", max_frames=MAX_CLIP_FRAMES)
+        if self.dim is not None and emb.shape[1] != self.dim:
+            raise DimensionMismatch(
+                f"{label}embeddings have dimension {emb.shape[1]} but this store holds {self.dim}-d embeddings"
+            )
+        resampled = None
+        if len(emb) != self.frames_per_clip:
+            idx = np.rint(np.linspace(0, len(emb) - 1, self.frames_per_clip)).astype(np.int64)
+            resampled = np.ascontiguousarray(emb[idx])
+        for name in ("task", "embodiment"):
+            value = getattr(clip, name)
+            if value is not None and (not isinstance(value, str) or len(value) > 256):
+                raise InvalidEmbeddings(f"{label}{name} must be a string of at most 256 characters")
+        try:
+            meta_json = json.dumps(clip.meta or {}, allow_nan=False)
+        except (TypeError, ValueError) as exc:
+            raise InvalidEmbeddings(f"{label}meta must be a JSON object of finite values: {exc}") from exc
+        return clip_id, clip, emb, resampled, meta_json
+
+    def _insert_rows(self, prepared: list[tuple], dim: int, first: bool) -> list[int]:
+        conn = self._conn
+        now = time.time()
+        keys = []
+        conn.execute("BEGIN IMMEDIATE")
+        try:
+            if first:
+                self._write_meta({"dim": dim})
+            for clip_id, clip, emb, resampled, meta_json in prepared:
+                scored = resampled if resampled is not None else emb
+                centroid = scored.mean(axis=0, dtype=np.float64).astype(np.float32)
+                cur = conn.execute(
+                    "INSERT INTO clips (clip_id, embodiment, task, meta, n_frames, embeddings, resampled, "
+                    "centroid, created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    (
+                        clip_id,
+                        clip.embodiment,
+                        clip.task,
+                        meta_json,
+                        len(emb),
+                        emb.tobytes(),
+                        None if resampled is None else resampled.tobytes(),
+                        centroid.tobytes(),
+                        now,
+                    ),
+                )
+                keys.append(int(cur.lastrowid))
+            conn.execute("COMMIT")
+        except sqlite3.IntegrityError as exc:
+            conn.execute("ROLLBACK")
+            clashing = self._existing_ids([p[0] for p in prepared])
+            raise DuplicateClip(f"clip id {clashing[0]!r} already exists" if clashing else str(exc)) from exc
+        except BaseException:
+            conn.execute("ROLLBACK")
+            raise
+        return keys
+
+    def _existing_ids(self, ids: list[str]) -> list[str]:
+        found = []
+        for clip_id in ids:
+            if self._conn.execute("SELECT 1 FROM clips WHERE clip_id = ?", (clip_id,)).fetchone():
+                found.append(clip_id)
+        return found
+
+    def delete(self, clip_id: str) -> None:
+        """Delete one clip; raises UnknownClip when there is none with this id."""
+        if self.read_only:
+            raise ReadOnlyStore(f"the store at {self.directory} is open read-only")
+        with self._write_lock:
+            row = self._conn.execute("SELECT key FROM clips WHERE clip_id = ?", (clip_id,)).fetchone()
+            if row is None:
+                raise UnknownClip(f"no clip with id {clip_id!r}")
+            # Hold the index write lock across the commit so no query sees a clip whose row is gone.
+            with self.index.lock.write():
+                self._conn.execute("BEGIN IMMEDIATE")
+                try:
+                    self._conn.execute("DELETE FROM clips WHERE key = ?", (row[0],))
+                    self._conn.execute("COMMIT")
+                except BaseException:
+                    self._conn.execute("ROLLBACK")
+                    raise
+                self.index.remove_locked([row[0]])
+
+    # -- reads ------------------------------------------------------------------------------
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def get(self, clip_id: str, with_embeddings: bool = True) -> ClipRecord:
+        cols = "clip_id, task, embodiment, meta, n_frames, created_at" + (
+            ", embeddings" if with_embeddings else ""
+        )
+        row = self._reader().execute(f"SELECT {cols} FROM clips WHERE clip_id = ?", (clip_id,)).fetchone()
+        if row is None:
+            raise UnknownClip(f"no clip with id {clip_id!r}")
+        dim = int(self.dim or 0)
+        emb = None
+        if with_embeddings:
+            emb = np.frombuffer(row[6], dtype=np.float32).reshape(row[4], dim)
+        return ClipRecord(
+            clip_id=row[0],
+            task=row[1],
+            embodiment=row[2],
+            meta=json.loads(row[3]),
+            n_frames=row[4],
+            dim=dim,
+            created_at=row[5],
+            embeddings=emb,
+        )
+
+    def fetch_embeddings(self, clip_ids: Sequence[str]) -> list[np.ndarray]:
+        """Full stored embeddings for each id, in order (ids may repeat)."""
+        unique = list(dict.fromkeys(clip_ids))
+        found = {}
+        conn = self._reader()
+        for clip_id in unique:
+            row = conn.execute(
+                "SELECT n_frames, embeddings FROM clips WHERE clip_id = ?", (clip_id,)
+            ).fetchone()
+            if row is None:
+                raise UnknownClip(f"no clip with id {clip_id!r}")
+            found[clip_id] = np.frombuffer(row[1], dtype=np.float32).reshape(row[0], int(self.dim or 0))
+        return [found[c] for c in clip_ids]
+
+    def clip_ids(self) -> list[str]:
+        return [r[0] for r in self._reader().execute("SELECT clip_id FROM clips ORDER BY key")]
+
+    def count_rows(self) -> int:
+        """Rows in SQLite (equals ``len(self)`` unless a write is in flight)."""
+        return int(self._reader().execute("SELECT COUNT(*) FROM clips").fetchone()[0])
+
+    def disk_bytes(self) -> int:
+        return sum(p.stat().st_size for p in self.directory.glob(DB_NAME + "*") if p.is_file())
+
+
+class _EmptyIndex(ClipIndex):
+    """Stands in until the first clip fixes the dimension: empty, and any search says so."""
+
+    def __init__(self, frames_per_clip: int) -> None:
+        super().__init__(dim=1, frames_per_clip=frames_per_clip, capacity=1)
+        self.dim = None  # type: ignore[assignment]
+
+
+def _label(i: int, total: int) -> str:
+    return f"clip {i}: " if total > 1 else ""
