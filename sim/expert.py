@@ -22,12 +22,14 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from sim.env import FrankaKitchenEnv
+from sim.env import FRAME_SKIP, FrankaKitchenEnv
 from sim.ik import N_ARM, ArmIK
 from sim.tasks import completed_tasks, is_complete, parse_tasks
 
 GRIP_OPEN = 0.04
 GRIP_CLOSED = 0.0
+# Below this height (m) a transit first rises: the kettle and the stove sit under it.
+COUNTER_CLEAR_Z = 1.95
 # Grasp point: the finger pads' centre lies this far in front of the end_effector site.
 PAD_OFFSET = 0.02
 
@@ -48,8 +50,11 @@ def _rot_axis(axis: np.ndarray, angle: float) -> np.ndarray:
 # The hand pointing forward (+y, into the kitchen), fingers closing along world x:
 # the pose of the standard start. Columns are the site's x, y, z axes in world.
 R_FORWARD = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
-# The hand pointing down, fingers closing along world y (across the kettle's handle).
-R_DOWN = np.array([[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]])
+# For the kettle: the hand pointing down and tilted 35 degrees forward (about world x),
+# fingers closing across the handle, which runs along x. The tilt keeps the wrist back,
+# inside the arm's reach over the far burner.
+_R_DOWN = np.array([[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]])
+R_KETTLE = _rot_axis(np.array([1.0, 0.0, 0.0]), np.deg2rad(35.0)) @ _R_DOWN
 
 
 @dataclass
@@ -61,7 +66,9 @@ class Target:
 
 @dataclass
 class ExpertConfig:
-    speed: float = 0.028  # m per control step (0.35 m/s) before the per-episode factor
+    speed: float = 0.045  # m per control step (0.56 m/s) in free space, before the per-episode factor
+    approach_speed: float = 0.015  # m per step for the last few cm onto a handle
+    carry_speed: float = 0.02  # m per step while holding the kettle
     turn_speed: float = 0.18  # rad per control step for the hand's orientation
     speed_range: tuple[float, float] = (0.8, 1.2)
     jitter: float = 0.008  # m, uniform half-width on approach waypoints
@@ -101,6 +108,12 @@ class ScriptedExpert:
         self.speed_factor = float(self.rng.uniform(*self.cfg.speed_range))
         self.ik = ArmIK(self.model)
         self._kp = self.model.actuator_gainprm[:N_ARM, 0].copy()
+        self._tau = self.model.dof_damping[:N_ARM] / self._kp  # servo time constants (s)
+        self._dt = self.model.opt.timestep * FRAME_SKIP
+        self._q_prev: np.ndarray | None = None
+        # Fastest joint speeds the servos sustain (force limit / damping), with a margin.
+        force_limit = self.model.actuator_forcerange[:N_ARM, 1]
+        self._qdot_max = 0.7 * force_limit / self.model.dof_damping[:N_ARM]
         self._scratch = mujoco.MjData(self.model)
         self._cmd: Target | None = None
 
@@ -113,9 +126,16 @@ class ScriptedExpert:
         return s.xpos.copy(), s.xmat.reshape(3, 3).copy()
 
     def action_for(self, target: Target) -> np.ndarray:
-        q_arm = self.ik.solve(self.data.qpos, target.pos, target.rot)
-        # Feed-forward gravity: a position servo with gain kp sags by bias/kp.
-        q_arm = q_arm + self.data.qfrc_bias[:N_ARM] / self._kp
+        """Joint targets that make the damped position servos track the IK solution.
+
+        Each arm joint obeys ``damping * qdot ~= kp * (ctrl - q) - bias`` (inertia aside), so
+        ``ctrl = q_des + (damping / kp) * qdot_des + bias / kp`` follows ``q_des`` without
+        the lag and gravity sag a plain ``ctrl = q_des`` would have.
+        """
+        q_des = self.ik.solve(self.data.qpos, target.pos, target.rot)
+        qdot_des = np.zeros(N_ARM) if self._q_prev is None else (q_des - self._q_prev) / self._dt
+        self._q_prev = q_des
+        q_arm = q_des + self._tau * qdot_des + self.data.qfrc_bias[:N_ARM] / self._kp
         return np.concatenate([q_arm, [target.grip, target.grip]])
 
     def _jit(self, p: np.ndarray, scale: float = 1.0) -> np.ndarray:
@@ -123,8 +143,9 @@ class ScriptedExpert:
 
     # -- primitives (generators of Targets, one per control step) ---------------
     def _move(self, pos: np.ndarray, rot: np.ndarray, grip: float, tol: float | None = None,
-              speed: float | None = None) -> Generator[Target, None, None]:
-        """Straight line in position, slerp-like in orientation, at bounded speed."""
+              speed: float | None = None, max_wait: int | None = None) -> Generator[Target, None, None]:
+        """Straight line in position, slerp-like in orientation, at bounded speed; then wait
+        (at most ``max_wait`` steps) until the site is within ``tol`` of the end point."""
         assert self._cmd is not None
         tol = self.cfg.reach_tol if tol is None else tol
         step = (speed or self.cfg.speed) * self.speed_factor
@@ -137,14 +158,18 @@ class ScriptedExpert:
         axis_angle = np.zeros(3)
         mujoco.mju_quat2Vel(axis_angle, quat, 1.0)
         angle = np.linalg.norm(axis_angle)
-        n = max(1, int(np.ceil(max(dist / step, angle / turn))))
+        # Joint-space duration too: the servos are force-limited to |qdot| <= force / damping,
+        # so a pose change that needs a large joint motion is given the time it takes.
+        q_goal = self.ik.solve(self.data.qpos, pos, rot, iterations=12)
+        joint_steps = np.max(np.abs(q_goal - self.data.qpos[:N_ARM]) / (self._qdot_max * self._dt))
+        n = max(1, int(np.ceil(max(dist / step, angle / turn, joint_steps / self.speed_factor))))
         for i in range(1, n + 1):
             a = i / n
             r = _rot_axis(axis_angle / angle, a * angle) @ start_r if angle > 1e-9 else rot
             self._cmd = Target(start_p + a * (pos - start_p), r, grip)
             yield self._cmd
         self._cmd = Target(pos.copy(), rot.copy(), grip)
-        for _ in range(self.cfg.max_wait):
+        for _ in range(self.cfg.max_wait if max_wait is None else max_wait):
             if np.linalg.norm(self.ee_pose()[0] - pos) < tol:
                 break
             yield self._cmd
@@ -195,71 +220,96 @@ class ScriptedExpert:
             yield self._cmd
 
     # -- task scripts -------------------------------------------------------------
+    def _approach(self, grasp: np.ndarray, rot: np.ndarray, grip: float, direction: np.ndarray,
+                  standoff: float = 0.08) -> Generator[Target, None, None]:
+        """Fast to a jittered stand-off point behind ``grasp``, then slowly along ``direction`` onto it."""
+        stand = self._jit(grasp - standoff * direction, 0.5)
+        here = self._cmd.pos
+        if here[2] < COUNTER_CLEAR_Z and stand[2] > here[2] + 0.03:  # never sweep low across the counter
+            yield from self._move(np.array([here[0], here[1], stand[2] + 0.02]), self._cmd.rot, grip,
+                                  tol=0.04, max_wait=3)
+        yield from self._move(stand, rot, grip, tol=0.006, max_wait=20)
+        yield from self._move(grasp, rot, grip, tol=0.006, speed=self.cfg.approach_speed)
+
+    def _retreat(self, direction: np.ndarray, grip: float, dist: float = 0.1) -> Generator[Target, None, None]:
+        assert self._cmd is not None
+        yield from self._move(self._cmd.pos - dist * direction, self._cmd.rot, grip, tol=0.04, max_wait=3)
+
+    def _knob(self, site: str, body: str, qadr: int) -> Generator[Target, None, None]:
+        """Pinch the knob's bar with the hand on the knob's axis, then roll the wrist."""
+        fwd = R_FORWARD[:, 2]
+        grasp = self.site(site) - (PAD_OFFSET + 0.01) * fwd
+        yield from self._approach(grasp, R_FORWARD, GRIP_OPEN, fwd)
+        yield from self._grip(GRIP_CLOSED, steps=4)
+        # Stop inside the success band (-0.88 +/- 0.3): an overshot knob fails too.
+        yield from self._articulate(body, qadr, goal=-1.0, rate=0.12, lead=0.2, grip=GRIP_CLOSED,
+                                    done=lambda: self.data.qpos[qadr] < -0.85, turn_hand=True)
+        yield from self._grip(GRIP_OPEN, steps=3)
+        yield from self._retreat(fwd, GRIP_OPEN)
+
+    def _push(self, site: str, offset: np.ndarray, body: str, qadr: int, goal: float, stop: float,
+              rate: float, lead: float) -> Generator[Target, None, None]:
+        """Closed fingers beside a lever or handle, then push it along its joint's path."""
+        fwd = R_FORWARD[:, 2]
+        start = self.site(site) + offset
+        yield from self._approach(start, R_FORWARD, GRIP_CLOSED, fwd)
+        sign = np.sign(goal - self.data.qpos[qadr])
+        yield from self._articulate(body, qadr, goal=goal, rate=rate, lead=lead, grip=GRIP_CLOSED,
+                                    done=lambda: sign * self.data.qpos[qadr] > sign * stop)
+        yield from self._retreat(fwd, GRIP_CLOSED)
+
+    def _door(self, site: str, body: str, qadr: int, goal: float, stop: float, yaw: float,
+              rate: float, lead: float) -> Generator[Target, None, None]:
+        """Grasp a door's round handle and pull it along the door's arc."""
+        rot = _rot_z(yaw) @ R_FORWARD
+        approach = rot[:, 2]
+        grasp = self.site(site) - (PAD_OFFSET - 0.005) * approach
+        yield from self._approach(grasp, rot, GRIP_OPEN, approach)
+        yield from self._grip(GRIP_CLOSED, steps=4)
+        sign = np.sign(goal)
+        yield from self._articulate(body, qadr, goal=goal, rate=rate, lead=lead, grip=GRIP_CLOSED,
+                                    done=lambda: sign * self.data.qpos[qadr] > sign * stop)
+        yield from self._grip(GRIP_OPEN, steps=3)
+        yield from self._retreat(self._cmd.rot[:, 2], GRIP_OPEN)
+
+    def _kettle(self) -> Generator[Target, None, None]:
+        """Grasp the handle from above, lift, carry it to the top-left burner, put it down."""
+        up = np.array([0.0, 0.0, 1.0])
+        approach = R_KETTLE[:, 2]
+        # Finger pads straddle the handle (0.064 thick, 0.081 between open fingers).
+        grasp = self.site("kettle_site") - 0.004 * approach
+        yield from self._approach(grasp, R_KETTLE, GRIP_OPEN, approach, standoff=0.09)
+        yield from self._grip(GRIP_CLOSED, steps=5)
+        lift = 0.05 * up
+        yield from self._move(self._cmd.pos + lift, R_KETTLE, GRIP_CLOSED, tol=0.02, max_wait=4)
+        # The handle sits 0.259 above the kettle's origin; the goal is the top-left burner.
+        goal = np.array([-0.23, 0.75, 1.62 + 0.259]) - 0.004 * approach + 0.01 * up
+        yield from self._move(goal + 0.5 * lift, R_KETTLE, GRIP_CLOSED, speed=self.cfg.carry_speed,
+                              tol=0.03, max_wait=6)
+        yield from self._move(goal, R_KETTLE, GRIP_CLOSED, tol=0.02, max_wait=4)
+        yield from self._grip(GRIP_OPEN, steps=4)
+        yield from self._retreat(approach, GRIP_OPEN)
+
     def _script(self, task: str) -> Generator[Target, None, None]:
-        done = lambda: is_complete(self.data.qpos, task)  # noqa: E731
-        fwd = np.array([0.0, 1.0, 0.0])
-        if task in ("bottom burner", "top burner"):
-            site, body, qadr = ("knob2_site", "knob 2", 11) if task == "bottom burner" else ("knob4_site", "knob 4", 15)
-            c = self.site(site)
-            grasp = c - (PAD_OFFSET + 0.01) * fwd
-            yield from self._move(self._jit(grasp - 0.12 * fwd), R_FORWARD, GRIP_OPEN)
-            yield from self._move(grasp, R_FORWARD, GRIP_OPEN, tol=0.01)
-            yield from self._grip(GRIP_CLOSED, steps=4)
-            yield from self._articulate(body, qadr, goal=-1.2, rate=0.12, lead=0.3, grip=GRIP_CLOSED,
-                                        done=lambda: self.data.qpos[qadr] < -0.95, turn_hand=True)
-            yield from self._grip(GRIP_OPEN, steps=3)
-            yield from self._move(self._cmd.pos - 0.12 * fwd, self._cmd.rot, GRIP_OPEN, tol=0.05)
-        elif task == "light switch":
-            tip = self.site("light_site")
-            start = tip + np.array([0.05, -0.005, 0.0])
-            yield from self._move(self._jit(start - 0.12 * fwd), R_FORWARD, GRIP_CLOSED)
-            yield from self._move(start, R_FORWARD, GRIP_CLOSED, tol=0.01)
-            yield from self._articulate("lightswitchroot", 17, goal=-0.7, rate=0.08, lead=0.25,
-                                        grip=GRIP_CLOSED, done=lambda: self.data.qpos[17] < -0.6)
-            yield from self._move(self._cmd.pos - 0.12 * fwd, R_FORWARD, GRIP_CLOSED, tol=0.05)
-        elif task == "slide cabinet":
-            h = self.site("slide_site")
-            start = h + np.array([-0.055, -0.01, 0.0])
-            yield from self._move(self._jit(start - 0.12 * fwd), R_FORWARD, GRIP_CLOSED)
-            yield from self._move(start, R_FORWARD, GRIP_CLOSED, tol=0.01)
-            yield from self._articulate("slidelink", 19, goal=0.44, rate=0.03, lead=0.06, grip=GRIP_CLOSED,
-                                        done=lambda: self.data.qpos[19] > 0.3)
-            yield from self._move(self._cmd.pos - 0.12 * fwd, R_FORWARD, GRIP_CLOSED, tol=0.05)
-        elif task in ("microwave", "hinge cabinet"):
-            if task == "microwave":
-                site, body, qadr, goal, yaw, stop = "microhandle_site", "microdoorroot", 22, -0.9, 0.3, -0.7
-            else:
-                site, body, qadr, goal, yaw, stop = "hinge_site2", "hingerightdoor", 21, 1.55, 0.0, 1.35
-            h = self.site(site)
-            rot = _rot_z(yaw) @ R_FORWARD
-            approach = rot[:, 2]
-            grasp = h - (PAD_OFFSET - 0.005) * approach
-            yield from self._move(self._jit(grasp - 0.12 * approach), rot, GRIP_OPEN)
-            yield from self._move(grasp, rot, GRIP_OPEN, tol=0.01)
-            yield from self._grip(GRIP_CLOSED, steps=4)
-            sign = np.sign(goal)
-            yield from self._articulate(body, qadr, goal=goal, rate=0.04, lead=0.08, grip=GRIP_CLOSED,
-                                        done=lambda: sign * self.data.qpos[qadr] > sign * stop)
-            yield from self._grip(GRIP_OPEN, steps=3)
-            yield from self._move(self._cmd.pos - 0.12 * self._cmd.rot[:, 2], self._cmd.rot, GRIP_OPEN, tol=0.05)
-        elif task == "kettle":
-            up = np.array([0.0, 0.0, 1.0])
-            grasp = self.site("kettle_site") + 0.004 * up
-            yield from self._move(self._jit(grasp + 0.10 * up, 0.5), R_DOWN, GRIP_OPEN, tol=0.005)
-            yield from self._move(grasp, R_DOWN, GRIP_OPEN, tol=0.006, speed=0.012)
-            yield from self._grip(GRIP_CLOSED, steps=5)
-            lift = 0.03 * up
-            yield from self._move(self._cmd.pos + lift, R_DOWN, GRIP_CLOSED)
-            # The handle sits 0.259 above the kettle's origin; the goal is the top-left burner.
-            # (y stops short of the goal 0.75: the arm cannot reach over it pointing down; the
-            # success test allows it.)
-            goal = np.array([-0.23, 0.71, 1.62 + 0.259]) + 0.004 * up
-            yield from self._move(goal + lift, R_DOWN, GRIP_CLOSED, speed=0.02)
-            yield from self._move(goal, R_DOWN, GRIP_CLOSED)
-            yield from self._grip(GRIP_OPEN, steps=4)
-            yield from self._move(self._cmd.pos + 0.12 * up, R_DOWN, GRIP_OPEN, tol=0.05)
-        else:  # pragma: no cover - parse_tasks rejects unknown names
-            raise ValueError(task)
+        if task == "bottom burner":
+            return self._knob("knob2_site", "knob 2", 11)
+        if task == "top burner":
+            return self._knob("knob4_site", "knob 4", 15)
+        if task == "light switch":  # the lever tip swings to -x about a vertical hinge
+            return self._push("light_site", np.array([0.05, -0.005, 0.0]), "lightswitchroot", 17,
+                              goal=-0.7, stop=-0.6, rate=0.08, lead=0.25)
+        if task == "slide cabinet":  # push the handle's left side to +x
+            return self._push("slide_site", np.array([-0.055, -0.01, 0.0]), "slidelink", 19,
+                              goal=0.44, stop=0.3, rate=0.03, lead=0.06)
+        if task == "microwave":
+            return self._door("microhandle_site", "microdoorroot", 22, goal=-0.9, stop=-0.7, yaw=0.3,
+                              rate=0.05, lead=0.1)
+        if task == "hinge cabinet":
+            return self._door("hinge_site2", "hingerightdoor", 21, goal=1.55, stop=1.35, yaw=0.0,
+                              rate=0.06, lead=0.12)
+        if task == "kettle":
+            return self._kettle()
+        raise ValueError(f"unknown task {task!r}")
 
     # -- episodes -----------------------------------------------------------------
     def run(self, tasks: Sequence[str] | str, max_steps: int | None = None,
