@@ -5,7 +5,11 @@ float32, unit rows) in one dense array ``[capacity, F, D]``, so full scans read
 contiguous memory and candidate sets are a fancy-index away. The centroids of those
 copies sit in an exact FAISS index (``IndexFlatL2`` under ``IndexIDMap2``) whose ids
 are the dense slots; deleting a clip moves the last clip into its slot, so the
-array stays dense. ``ClipStore`` keeps one of these in step with SQLite; benchmarks
+array stays dense. Once the index holds ``SKETCH_FIT_AT`` clips it also fits ``r``
+orthonormal directions (the top principal directions of within-clip variation) and
+keeps, per clip, its sorted projections on them and its centroid's projection: the
+sliced lower bound of ``distances.bounds``, a cheap second filter before Sinkhorn.
+Any orthonormal directions give a valid bound, so they are fitted once and kept. ``ClipStore`` keeps one of these in step with SQLite; benchmarks
 and tests can build one straight from arrays.
 
 Thread safety: ``lock`` is a readers-writer lock. ``add``/``remove`` take it for
@@ -14,11 +18,13 @@ writing; searches hold it for reading around everything that touches slots.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+from retrieval.distances.bounds import block_average_matrix
 from retrieval.errors import DimensionMismatch
 from retrieval.locks import ReadWriteLock
 from retrieval.resample import resample_frames
@@ -35,10 +41,24 @@ class ClipInfo:
     embodiment: str | None = None
 
 
+SKETCH_FIT_AT = 512  # clips needed before the sliced-bound directions are fitted
+SKETCH_DIRECTIONS = 32
+_FIT_SAMPLE = 4096
+
+
 class ClipIndex:
-    def __init__(self, dim: int, frames_per_clip: int = 30, capacity: int = 1024) -> None:
+    def __init__(
+        self,
+        dim: int,
+        frames_per_clip: int = 30,
+        capacity: int = 1024,
+        sketch_directions: int = SKETCH_DIRECTIONS,
+    ) -> None:
         import faiss
 
+        # FAISS's OpenMP threads contend badly with other work on few cores (measured 5x slower
+        # with 2 threads here); searches run one per thread from our pool instead.
+        faiss.omp_set_num_threads(int(os.environ.get("RHYME_FAISS_THREADS", "1")))
         if dim < 1 or frames_per_clip < 1:
             raise ValueError(f"dim and frames_per_clip must be positive, got {dim}, {frames_per_clip}")
         self.dim = int(dim)
@@ -50,6 +70,10 @@ class ClipIndex:
         self._infos: list[ClipInfo] = []
         self._slot_of: dict[int, int] = {}
         self._faiss = faiss.IndexIDMap2(faiss.IndexFlatL2(self.dim))
+        self.sketch_directions = max(0, min(int(sketch_directions), self.dim))
+        self.directions: np.ndarray | None = None  # [D, r] orthonormal, once fitted
+        self._sorted_proj = np.empty((0, self.frames_per_clip, 0), dtype=np.float32)  # [cap, F, r]
+        self._centroid_proj = np.empty((0, 0), dtype=np.float32)  # [cap, r]
 
     # -- building -------------------------------------------------------------------------
 
@@ -89,6 +113,37 @@ class ClipIndex:
         cen = np.empty((capacity, self.dim), dtype=np.float32)
         cen[:size] = self._centroids[:size]
         self._emb, self._centroids = emb, cen
+        if self.directions is not None:
+            r = self.directions.shape[1]
+            sp = np.empty((capacity, self.frames_per_clip, r), dtype=np.float32)
+            sp[:size] = self._sorted_proj[:size]
+            cp = np.empty((capacity, r), dtype=np.float32)
+            cp[:size] = self._centroid_proj[:size]
+            self._sorted_proj, self._centroid_proj = sp, cp
+
+    def _sketch(self, resampled: np.ndarray, centroids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        assert self.directions is not None
+        proj = np.sort(resampled @ self.directions, axis=1)
+        return proj.astype(np.float32), (centroids @ self.directions).astype(np.float32)
+
+    def _fit_directions(self) -> None:
+        """Top principal directions of within-clip variation, from a deterministic sample."""
+        size = len(self._infos)
+        if self.sketch_directions == 0 or size < SKETCH_FIT_AT:
+            return
+        step = max(1, size // _FIT_SAMPLE)
+        sample = self._emb[:size:step].astype(np.float64)
+        dev = (sample - sample.mean(axis=1, keepdims=True)).reshape(-1, self.dim)
+        _, _, vt = np.linalg.svd(dev, full_matrices=False)
+        self.directions = np.ascontiguousarray(vt[: self.sketch_directions].T, dtype=np.float32)
+        r = self.directions.shape[1]
+        self._sorted_proj = np.empty((len(self._emb), self.frames_per_clip, r), dtype=np.float32)
+        self._centroid_proj = np.empty((len(self._emb), r), dtype=np.float32)
+        for start in range(0, size, 8192):
+            stop = min(size, start + 8192)
+            sp, cp = self._sketch(self._emb[start:stop], self._centroids[start:stop])
+            self._sorted_proj[start:stop] = sp
+            self._centroid_proj[start:stop] = cp
 
     def prepare(self, embeddings: np.ndarray) -> np.ndarray:
         """The resampled copy this index scores with, for one checked clip ``[T, D]``."""
@@ -120,9 +175,15 @@ class ClipIndex:
             self._emb[size:need] = resampled
             self._centroids[size:need] = centroids
             self._faiss.add_with_ids(centroids, np.arange(size, need, dtype=np.int64))
+            if self.directions is not None:
+                sp, cp = self._sketch(resampled, centroids)
+                self._sorted_proj[size:need] = sp
+                self._centroid_proj[size:need] = cp
             for offset, info in enumerate(infos):
                 self._slot_of[info.key] = size + offset
             self._infos.extend(infos)
+            if self.directions is None:
+                self._fit_directions()
 
     def remove(self, keys: Sequence[int]) -> int:
         """Remove clips by key (unknown keys are ignored); returns how many were removed."""
@@ -142,6 +203,9 @@ class ClipIndex:
                 moved = self._infos[last]
                 self._emb[slot] = self._emb[last]
                 self._centroids[slot] = self._centroids[last]
+                if self.directions is not None:
+                    self._sorted_proj[slot] = self._sorted_proj[last]
+                    self._centroid_proj[slot] = self._centroid_proj[last]
                 self._infos[slot] = moved
                 self._slot_of[moved.key] = slot
                 self._faiss.add_with_ids(self._centroids[slot : slot + 1], np.array([slot], dtype=np.int64))
@@ -178,6 +242,32 @@ class ClipIndex:
         d2, slots = self._faiss.search(np.ascontiguousarray(queries, dtype=np.float32), k)
         return d2, slots
 
+    def sliced_bounds(
+        self, query: np.ndarray, centroid_d2: np.ndarray, slots: np.ndarray
+    ) -> np.ndarray | None:
+        """The sliced lower bound (``distances.bounds``) for one query segment and clips at ``slots``.
+
+        ``centroid_d2`` are the squared centroid distances FAISS returned for those slots.
+        None until the directions are fitted.
+        """
+        if self.directions is None:
+            return None
+        u = self.directions
+        q_centroid = query.mean(axis=0, dtype=np.float64) @ u
+        q_quant = np.sort(query.astype(np.float64) @ u, axis=0)
+        if len(q_quant) != self.frames_per_clip:
+            q_quant = block_average_matrix(len(q_quant), self.frames_per_clip) @ q_quant
+        along = np.sum((self._centroid_proj[slots] - q_centroid) ** 2, axis=1)
+        perp = np.maximum(centroid_d2 - along, 0.0)
+        sliced = np.sum((self._sorted_proj[slots] - q_quant) ** 2, axis=(1, 2)) / self.frames_per_clip
+        return 0.5 * (perp + sliced)
+
     def nbytes(self) -> int:
         """Memory held by the arrays and the FAISS copy of the centroids."""
-        return int(self._emb.nbytes + self._centroids.nbytes + self._faiss.ntotal * self.dim * 4)
+        return int(
+            self._emb.nbytes
+            + self._centroids.nbytes
+            + self._faiss.ntotal * self.dim * 4
+            + self._sorted_proj.nbytes
+            + self._centroid_proj.nbytes
+        )

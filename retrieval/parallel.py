@@ -51,6 +51,13 @@ def run_chunks(fn: Callable[[int, int], T], total: int, chunk: int, min_parallel
     return list(pool.map(lambda r: fn(*r), ranges))
 
 
+def parallel_map(fn: Callable[[int], T], count: int) -> list[T]:
+    """``[fn(i) for i in range(count)]`` on the pool (for GIL-free work such as FAISS searches)."""
+    if count < 2 or worker_count() == 1:
+        return [fn(i) for i in range(count)]
+    return list(_get_pool().map(fn, range(count)))
+
+
 def split_even(total: int, parts: int, minimum: int) -> Sequence[tuple[int, int]]:
     """At most ``parts`` contiguous ranges, none smaller than ``minimum`` unless there is one."""
     parts = max(1, min(parts, total // max(1, minimum)))

@@ -27,11 +27,11 @@ from typing import Literal
 import numpy as np
 
 from retrieval.distances import _kernels
-from retrieval.distances.bounds import certified_bound
-from retrieval.distances.ot import DEFAULT_MAX_ITER, DEFAULT_REG, DEFAULT_TOL, check_reg
+from retrieval.distances.bounds import certified, certified_bound
+from retrieval.distances.ot import DEFAULT_MAX_ITER, DEFAULT_REG, DEFAULT_TOL, check_reg, solve_sims
 from retrieval.distances.tcc import DEFAULT_TEMPERATURE, CycleError, check_temperature
 from retrieval.index import ClipIndex
-from retrieval.parallel import run_chunks
+from retrieval.parallel import parallel_map, run_chunks
 
 Metric = Literal["ot", "tcc"]
 
@@ -88,93 +88,83 @@ def _argbest(distances: np.ndarray, keys: np.ndarray) -> int:
 def ot_scores(
     index: ClipIndex, query: np.ndarray, slots: np.ndarray, config: SearchConfig
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Sinkhorn distances and row-marginal errors from one query segment ``[n, D]`` to clips at ``slots``."""
+    """Sinkhorn distances and marginal errors from one query segment ``[n, D]`` to clips at ``slots``."""
     cands = index.embeddings[slots]  # [B, F, D] copy
     n_pairs, frames, dim = cands.shape
-    costs = 1.0 - (cands.reshape(n_pairs * frames, dim) @ query.T).reshape(n_pairs, frames, len(query))
-    return _solve_ot(np.ascontiguousarray(costs, dtype=np.float32), config)
+    sims = (cands.reshape(n_pairs * frames, dim) @ query.T).reshape(n_pairs, frames, len(query))
+    res = solve_sims(sims, config.reg, config.tol, config.max_iter)
+    return res.distances, res.marginal_error
 
 
-def _solve_ot(
-    costs: np.ndarray, config: SearchConfig, parallel: bool = True
-) -> tuple[np.ndarray, np.ndarray]:
-    n_pairs = len(costs)
-    dist = np.empty(n_pairs)
-    err = np.empty(n_pairs)
-    iters = np.empty(n_pairs, dtype=np.int64)
-
-    def solve(start: int, stop: int) -> None:
-        _kernels.sinkhorn_uniform_kernel(
-            costs[start:stop],
-            config.reg,
-            config.tol,
-            config.max_iter,
-            dist[start:stop],
-            err[start:stop],
-            iters[start:stop],
-        )
-
-    if parallel:
-        run_chunks(solve, n_pairs, config.kernel_chunk)
-    else:
-        solve(0, n_pairs)
-    return dist, err
+def _centroids(queries: np.ndarray) -> np.ndarray:
+    return queries.mean(axis=1, dtype=np.float64).astype(np.float32)
 
 
 def certified_ot(index: ClipIndex, queries: np.ndarray, config: SearchConfig) -> list[SegmentHit]:
-    """Exhaustive-equal top-1 per segment by centroid-bound pruning (see module docstring)."""
+    """Exhaustive-equal top-1 per segment by bound pruning (see module docstring)."""
     n_clips = len(index)
-    centroids = queries.mean(axis=1, dtype=np.float64).astype(np.float32)
-    d2_all, slots_all = index.nearest_centroids(
-        centroids, min(n_clips, max(config.prefetch, config.first_batch))
+    centroids = _centroids(queries)
+    k0 = min(n_clips, max(config.prefetch, config.first_batch))
+    # One single-query FAISS search per segment, in parallel (each is a full pass over the centroids).
+    prefetched = parallel_map(lambda s: index.nearest_centroids(centroids[s : s + 1], k0), len(queries))
+    return [
+        _certified_segment(index, query, centroids[s : s + 1], prefetched[s], config)
+        for s, query in enumerate(queries)
+    ]
+
+
+def _certified_segment(
+    index: ClipIndex,
+    query: np.ndarray,
+    centroid: np.ndarray,
+    prefetched: tuple[np.ndarray, np.ndarray],
+    config: SearchConfig,
+) -> SegmentHit:
+    n_clips = len(index)
+    d2, slots = prefetched[0][0], prefetched[1][0]
+    decided = np.zeros(n_clips, dtype=bool)  # scored, or ruled out by the sliced bound
+    best_d, best_key, best_slot = np.inf, np.iinfo(np.int64).max, -1
+    scored = unconverged = sliced_pruned = 0
+    batch = config.first_batch
+    while True:
+        pending = np.flatnonzero(~decided[slots])
+        if len(pending):
+            # Stop once the smallest centroid bound left can no longer beat the best distance:
+            # FAISS lists clips by that bound, and every clip not listed has a larger one.
+            if certified_bound(d2[pending[0]], config.tol) > best_d:
+                break
+            take = pending[:batch]
+            batch *= config.growth
+            batch_slots = slots[take]
+            decided[batch_slots] = True
+            sliced = index.sliced_bounds(query, d2[take], batch_slots)
+            if sliced is not None:
+                keep = certified(sliced, config.tol) <= best_d
+                sliced_pruned += int((~keep).sum())
+                batch_slots = batch_slots[keep]
+                if not len(batch_slots):
+                    continue
+            dist, err = ot_scores(index, query, batch_slots, config)
+            scored += len(batch_slots)
+            unconverged += int((err >= config.tol).sum())
+            keys = index.slot_keys(batch_slots)
+            i = _argbest(dist, keys)
+            if _better(float(dist[i]), int(keys[i]), best_d, best_key):
+                best_d, best_key, best_slot = float(dist[i]), int(keys[i]), int(batch_slots[i])
+            continue
+        if len(slots) >= n_clips or certified_bound(d2[-1], config.tol) > best_d:
+            break  # everything decided, or nothing beyond the list can win
+        more = min(n_clips, len(slots) * 8)
+        d2_more, slots_more = index.nearest_centroids(centroid, more)
+        d2, slots = d2_more[0], slots_more[0]
+    return SegmentHit(
+        slot=best_slot,
+        distance=best_d,
+        candidates_scored=scored,
+        certified=True,
+        unconverged=unconverged,
+        stats={"bounded": int(decided.sum()), "sliced_pruned": sliced_pruned},
     )
-    hits = []
-    for s, query in enumerate(queries):
-        d2, slots = d2_all[s], slots_all[s]
-        scored: set[int] = set()
-        best_d, best_key, best_slot = np.inf, np.iinfo(np.int64).max, -1
-        unconverged = 0
-        batch = config.first_batch
-        fetched = len(slots)
-        certified = False
-        while True:
-            pending = np.array([i for i, slot in enumerate(slots) if int(slot) not in scored], dtype=np.int64)
-            if len(pending):
-                # Stop once the smallest bound left can no longer beat the best distance.
-                if certified_bound(d2[pending[0]], config.tol) > best_d:
-                    certified = True
-                    break
-                take = pending[:batch]
-                batch_slots = slots[take]
-                dist, err = ot_scores(index, query, batch_slots, config)
-                unconverged += int((err >= config.tol).sum())
-                keys = index.slot_keys(batch_slots)
-                i = _argbest(dist, keys)
-                if _better(float(dist[i]), int(keys[i]), best_d, best_key):
-                    best_d, best_key, best_slot = float(dist[i]), int(keys[i]), int(batch_slots[i])
-                scored.update(int(x) for x in batch_slots)
-                batch *= config.growth
-                continue
-            if len(scored) >= n_clips:
-                certified = True  # everything scored
-                break
-            # Every clip beyond the fetched list has a bound at least that of the last one fetched.
-            if certified_bound(d2[-1], config.tol) > best_d:
-                certified = True
-                break
-            fetched = min(n_clips, fetched * 4)
-            d2_more, slots_more = index.nearest_centroids(centroids[s : s + 1], fetched)
-            d2, slots = d2_more[0], slots_more[0]
-        hits.append(
-            SegmentHit(
-                slot=best_slot,
-                distance=best_d,
-                candidates_scored=len(scored),
-                certified=certified,
-                unconverged=unconverged,
-            )
-        )
-    return hits
 
 
 def approximate_ot(index: ClipIndex, queries: np.ndarray, config: SearchConfig) -> list[SegmentHit]:
@@ -223,9 +213,9 @@ def scan(index: ClipIndex, queries: np.ndarray, metric: Metric, config: SearchCo
         for s in range(n_segments):
             seg = sims[:, :, s, :]
             if metric == "ot":
-                costs = np.ascontiguousarray(1.0 - seg, dtype=np.float32)
-                dist, err = _solve_ot(costs, config)
-                unconverged[s] += int((err >= config.tol).sum())
+                res = solve_sims(seg, config.reg, config.tol, config.max_iter)
+                dist = res.distances
+                unconverged[s] += int((~res.converged).sum())
             else:
                 dist = _tcc_block(np.ascontiguousarray(seg), grams_c, grams_q[s], config)
             all_dist[s, start : start + b] = dist
@@ -255,7 +245,7 @@ def scan_distances(index: ClipIndex, query: np.ndarray, metric: Metric, config: 
         b = len(block)
         seg = (block.reshape(b * frames, -1) @ query.T).reshape(b, frames, len(query))
         if metric == "ot":
-            out[start : start + b] = _solve_ot(np.ascontiguousarray(1.0 - seg, dtype=np.float32), config)[0]
+            out[start : start + b] = solve_sims(seg, config.reg, config.tol, config.max_iter).distances
         else:
             grams_c = np.matmul(block, block.transpose(0, 2, 1))
             out[start : start + b] = _tcc_block(np.ascontiguousarray(seg), grams_c, query @ query.T, config)

@@ -18,15 +18,16 @@ _ABSORB_AT = 1e100
 
 @njit(nogil=True, cache=True)
 def sinkhorn_uniform_kernel(
-    cost, reg, tol, max_iter, dist_out, err_out, iters_out
-):  # pragma: no cover - compiled
-    """Entropic OT with uniform marginals for each ``cost[p]`` (float32 ``[B, n, m]``).
+    sims, kern0, reg, tol, max_iter, dist_out, err_out, iters_out
+):  # pragma: no cover
+    """Entropic OT with uniform marginals for each pair ``p``, cost ``C = 1 - sims[p]`` (float32 ``[B, n, m]``).
 
-    Writes the transport cost ``<P, C>`` of the plan, the L1 error of the plan's row
-    marginal (the column marginal is exact after the last update) and the number of
-    iterations used.
+    ``kern0[p] = exp((C_min_row - C) / reg)`` is precomputed by the caller (vectorised
+    exp); the iterations run in float64. Writes the transport cost ``<P, C>``, the L1
+    error of the plan's column marginal (the row marginal is exact: rows are updated
+    last) and the iterations used.
     """
-    n_pairs, n, m = cost.shape
+    n_pairs, n, m = sims.shape
     a = 1.0 / n
     b = 1.0 / m
     kern = np.empty((n, m))
@@ -34,50 +35,47 @@ def sinkhorn_uniform_kernel(
     g = np.empty(m)
     u = np.empty(n)
     v = np.empty(m)
-    kv = np.empty(n)
     ktu = np.empty(m)
     for p in range(n_pairs):
-        c = cost[p]
-        # Start from f_i = min_j C_ij so that every row of the kernel holds a 1.
+        c = sims[p]
+        k0 = kern0[p]
         for i in range(n):
-            lo = c[i, 0]
+            lo = 1.0 - c[i, 0]
             for j in range(1, m):
-                if c[i, j] < lo:
-                    lo = c[i, j]
+                lo = min(lo, 1.0 - c[i, j])
             f[i] = lo
+            u[i] = 1.0
+            for j in range(m):
+                kern[i, j] = k0[i, j]
         for j in range(m):
             g[j] = 0.0
-        for i in range(n):
-            s = 0.0
-            for j in range(m):
-                k = np.exp((f[i] - c[i, j]) / reg)
-                kern[i, j] = k
-                s += k
-            kv[i] = s
-            u[i] = 1.0
         for j in range(m):
-            v[j] = 1.0
+            ktu[j] = 0.0
+        for i in range(n):
+            for j in range(m):
+                ktu[j] += kern[i, j]
         err = np.inf
         it = 0
         while it < max_iter:
             it += 1
+            # Columns, then rows, so the row marginal is exact whenever we stop; ktu = K^T u is
+            # then both the error check and the next column update.
+            for j in range(m):
+                v[j] = b / ktu[j]
             for i in range(n):
-                u[i] = a / kv[i]
+                s = 0.0
+                for j in range(m):
+                    s += kern[i, j] * v[j]
+                u[i] = a / s
             for j in range(m):
                 ktu[j] = 0.0
             for i in range(n):
                 ui = u[i]
                 for j in range(m):
                     ktu[j] += kern[i, j] * ui
-            for j in range(m):
-                v[j] = b / ktu[j]
             err = 0.0
-            for i in range(n):
-                s = 0.0
-                for j in range(m):
-                    s += kern[i, j] * v[j]
-                kv[i] = s
-                err += abs(u[i] * s - a)
+            for j in range(m):
+                err += abs(v[j] * ktu[j] - b)
             if err < tol:
                 break
             big = 0.0
@@ -92,19 +90,18 @@ def sinkhorn_uniform_kernel(
                 for j in range(m):
                     g[j] += reg * np.log(v[j])
                     v[j] = 1.0
+                for j in range(m):
+                    ktu[j] = 0.0
                 for i in range(n):
-                    s = 0.0
                     for j in range(m):
-                        k = np.exp((f[i] + g[j] - c[i, j]) / reg)
+                        k = np.exp((f[i] + g[j] - (1.0 - c[i, j])) / reg)
                         kern[i, j] = k
-                        s += k
-                    kv[i] = s
-        # u was updated before kv; the plan is u_i K_ij v_j with the latest v.
+                        ktu[j] += k
         d = 0.0
         for i in range(n):
             s = 0.0
             for j in range(m):
-                s += kern[i, j] * v[j] * c[i, j]
+                s += kern[i, j] * v[j] * (1.0 - c[i, j])
             d += u[i] * s
         dist_out[p] = d
         err_out[p] = err

@@ -1,24 +1,38 @@
-r"""Lower bounds on the OT distance from sequence centroids.
+r"""Lower bounds on the OT distance, from clip centroids and sorted projections.
 
 For unit rows, :math:`C_{ij} = 1 - \langle x_i, y_j \rangle = \lVert x_i - y_j \rVert^2 / 2`.
-For any :math:`P \ge 0` with total mass 1, row marginal :math:`a'` and column
-marginal :math:`b`, Jensen's inequality (the squared norm is convex) gives
+
+**Centroid bound** (DESIGN.md). For any coupling :math:`P` of the uniform marginals,
+Jensen's inequality (the squared norm is convex) gives
 
 .. math::
     \langle P, C \rangle = \tfrac12 \textstyle\sum_{ij} P_{ij} \lVert x_i - y_j \rVert^2
-    \ \ge\ \tfrac12 \lVert \textstyle\sum_i a'_i x_i - \sum_j b_j y_j \rVert^2 .
+    \ \ge\ \tfrac12 \lVert \bar x - \bar y \rVert^2 ,
 
-With exact uniform marginals this is :math:`\lVert \bar x - \bar y \rVert^2 / 2`, a bound on
-the exact EMD and so on any Sinkhorn plan's cost. Our Sinkhorn plans have an exact
-column marginal and a row marginal within ``tol`` in L1 of uniform, so
-:math:`\lVert \sum_i a'_i x_i - \bar x \rVert \le \lVert a' - a \rVert_1 \le` ``tol`` and
+so it bounds the exact EMD and any plan with those marginals.
+
+**Sliced refinement.** Split :math:`\mathbb{R}^D` by an orthonormal :math:`U \in \mathbb{R}^{D \times r}`
+into :math:`\mathrm{span}(U)` and its complement. The squared distance splits likewise; the
+complement part is bounded by Jensen as above and each direction :math:`u_k` by the
+exact 1-D optimal transport between the projected frames (sorted values, i.e.
+quantile functions :math:`Q`), each part minimised on its own:
 
 .. math::
-    \langle P, C \rangle \ \ge\ \tfrac12 \max(0,\ \lVert \bar x - \bar y \rVert - \mathrm{tol})^2 .
+    \mathrm{EMD}(x, y) \ \ge\ \tfrac12 \Big( \lVert \Pi_\perp (\bar x - \bar y) \rVert^2
+    + \textstyle\sum_k \int_0^1 (Q_{u_k \cdot x}(t) - Q_{u_k \cdot y}(t))^2 \, dt \Big).
 
-``certified_bound`` applies that, less ``float_slack`` for float32 rounding in the
-FAISS distance, the costs and the unit-norm identity (each of order 1e-6), so a
-candidate whose certified bound exceeds the best distance found cannot beat it.
+The clip's :math:`m` projected values are sorted once at insert; the query's quantile
+function is averaged over the clip's :math:`m` equal blocks (an orthogonal projection
+in :math:`L^2[0, 1]`, so the bound stays valid for any query length).
+
+**Sinkhorn plans.** Our plans have one exact marginal and the other within ``tol``
+in L1 of uniform. Moving that much mass changes a transport cost by at most
+:math:`\max C \cdot \lVert a' - a \rVert_1 / 2 \le` ``tol`` (costs lie in [0, 2]), and an
+entropic plan costs at least the EMD of its own marginals, so every Sinkhorn distance
+we report is at least ``EMD - tol``. ``certified`` subtracts ``tol`` and ``FLOAT_SLACK``
+(float32 rounding in FAISS distances, GEMM costs and :math:`|x|^2 = 1`, each about
+1e-6) from a bound: a candidate whose certified bound exceeds the best distance
+found cannot beat it.
 """
 
 from __future__ import annotations
@@ -43,9 +57,44 @@ def centroid_lower_bound(x: Any, y: Any) -> float:
     return float(diff @ diff) / 2.0
 
 
+def certified(bound: Any, marginal_tol: float, float_slack: float = FLOAT_SLACK) -> np.ndarray:
+    """A lower bound on the EMD turned into one on our Sinkhorn distances (see module docstring)."""
+    return np.asarray(bound, dtype=np.float64) - marginal_tol - float_slack
+
+
 def certified_bound(
     centroid_sq_dist: Any, marginal_tol: float, float_slack: float = FLOAT_SLACK
 ) -> np.ndarray:
-    """Lower bound on a Sinkhorn distance (row-marginal L1 error <= ``marginal_tol``) from ``||x̄-ȳ||^2``."""
-    d = np.sqrt(np.maximum(np.asarray(centroid_sq_dist, dtype=np.float64), 0.0))
-    return 0.5 * np.maximum(d - marginal_tol, 0.0) ** 2 - float_slack
+    """Certified lower bound from the squared centroid distance ``||x̄ - ȳ||^2``."""
+    return certified(
+        0.5 * np.maximum(np.asarray(centroid_sq_dist, dtype=np.float64), 0.0), marginal_tol, float_slack
+    )
+
+
+def block_average_matrix(n: int, m: int) -> np.ndarray:
+    """``W [m, n]``: averages a step function on ``n`` equal cells over ``m`` equal blocks of [0, 1]."""
+    edges_n = np.arange(n + 1) / n
+    edges_m = np.arange(m + 1) / m
+    lo = np.maximum(edges_m[:-1, None], edges_n[None, :-1])
+    hi = np.minimum(edges_m[1:, None], edges_n[None, 1:])
+    return np.maximum(hi - lo, 0.0) * m
+
+
+def query_quantiles(query: np.ndarray, directions: np.ndarray, m: int) -> np.ndarray:
+    """The query's sorted projections ``[n, r]`` averaged onto the clips' ``m`` blocks: ``[m, r]``."""
+    values = np.sort(np.asarray(query, dtype=np.float64) @ directions, axis=0)
+    if len(values) == m:
+        return values
+    return block_average_matrix(len(values), m) @ values
+
+
+def sliced_lower_bound(x: Any, y: Any, directions: np.ndarray) -> float:
+    """The sliced refinement for one pair (float64; for tests)."""
+    x = np.asarray(to_numpy(x), dtype=np.float64)
+    y = np.asarray(to_numpy(y), dtype=np.float64)
+    u = np.asarray(directions, dtype=np.float64)
+    diff = x.mean(0) - y.mean(0)
+    perp = float(diff @ diff - np.sum((diff @ u) ** 2))
+    qy = np.sort(y @ u, axis=0)
+    qx = query_quantiles(x, u, len(y))
+    return 0.5 * (max(perp, 0.0) + float(np.sum((qx - qy) ** 2)) / len(y))

@@ -77,31 +77,71 @@ def cost_matrices(x: np.ndarray, ys: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(1.0 - sims.reshape(n_pairs, m, x.shape[0]).transpose(0, 2, 1))
 
 
-def sinkhorn_costs(
-    costs: Any,
+def kernels_from_sims(sims: np.ndarray, reg: float) -> np.ndarray:
+    """``exp((S - max_j S_ij) / reg)`` row-wise, i.e. the Gibbs kernel with ``f_i = min_j C_ij`` absorbed.
+
+    Computed with torch's vectorised exp (several times faster than a scalar exp in
+    the compiled loop); float32 like the similarities.
+    """
+    import torch
+
+    t = torch.from_numpy(sims)
+    k = t - t.amax(dim=2, keepdim=True)
+    k.mul_(1.0 / reg).exp_()
+    return k.numpy()
+
+
+def solve_sims(
+    sims: np.ndarray,
     reg: float = DEFAULT_REG,
     tol: float = DEFAULT_TOL,
     max_iter: int = DEFAULT_MAX_ITER,
+    parallel: bool = True,
 ) -> SinkhornBatch:
-    """Solve a batch of uniform-marginal entropic OT problems given their costs ``[B, n, m]``."""
-    reg = check_reg(reg)
-    costs = np.ascontiguousarray(to_numpy(costs), dtype=np.float32)
-    if costs.ndim == 2:
-        costs = costs[None]
-    if costs.ndim != 3 or costs.shape[0] == 0 or 0 in costs.shape:
-        raise ValueError(f"costs must be a non-empty [B, n, m] array, got shape {list(costs.shape)}")
-    n_pairs = costs.shape[0]
+    """Solve pairs given similarities ``sims[b] = <x_i, y_j>`` (cost ``1 - sims``), float32 ``[B, n, m]``."""
+    sims = np.ascontiguousarray(sims, dtype=np.float32)
+    n_pairs = sims.shape[0]
+    kern = kernels_from_sims(sims, reg)
     dist = np.empty(n_pairs)
     err = np.empty(n_pairs)
     iters = np.empty(n_pairs, dtype=np.int64)
 
     def solve(start: int, stop: int) -> None:
         _kernels.sinkhorn_uniform_kernel(
-            costs[start:stop], reg, tol, int(max_iter), dist[start:stop], err[start:stop], iters[start:stop]
+            sims[start:stop],
+            kern[start:stop],
+            reg,
+            tol,
+            int(max_iter),
+            dist[start:stop],
+            err[start:stop],
+            iters[start:stop],
         )
 
-    run_chunks(solve, n_pairs, CHUNK)
+    if parallel:
+        run_chunks(solve, n_pairs, CHUNK)
+    else:
+        solve(0, n_pairs)
     return SinkhornBatch(distances=dist, marginal_error=err, iterations=iters, tol=float(tol))
+
+
+def sinkhorn_costs(
+    costs: Any,
+    reg: float = DEFAULT_REG,
+    tol: float = DEFAULT_TOL,
+    max_iter: int = DEFAULT_MAX_ITER,
+) -> SinkhornBatch:
+    """Solve a batch of uniform-marginal entropic OT problems given their costs ``[B, n, m]``.
+
+    Costs are expected in ``[0, 2]`` (cosine distances); any float32 costs work.
+    """
+    reg = check_reg(reg)
+    costs = np.asarray(to_numpy(costs), dtype=np.float32)
+    if costs.ndim == 2:
+        costs = costs[None]
+    if costs.ndim != 3 or 0 in costs.shape:
+        raise ValueError(f"costs must be a non-empty [B, n, m] array, got shape {list(costs.shape)}")
+    return solve_sims(1.0 - costs, reg, tol, max_iter)
 
 
 def sinkhorn_distances(
@@ -112,23 +152,19 @@ def sinkhorn_distances(
     max_iter: int = DEFAULT_MAX_ITER,
 ) -> np.ndarray:
     """OT distances from one sequence ``x [n, D]`` to each of ``ys [B, m, D]`` (unit rows); float64 ``[B]``."""
+    reg = check_reg(reg)
     x = np.asarray(to_numpy(x), dtype=np.float32)
     ys = np.asarray(to_numpy(ys), dtype=np.float32)
     if ys.ndim == 2:
         ys = ys[None]
-    n_pairs = ys.shape[0]
+    n_pairs, m, dim = ys.shape
     out = np.empty(n_pairs)
-    reg = check_reg(reg)
-
-    def solve(start: int, stop: int) -> None:
+    block = 4096
+    for start in range(0, n_pairs, block):
+        chunk = ys[start : start + block]
         # Candidate frames first ([B, m, n]): the GEMM output needs no transpose, and OT is symmetric.
-        block = ys[start:stop]
-        c = np.ascontiguousarray(1.0 - block @ x.T, dtype=np.float32)
-        err = np.empty(stop - start)
-        iters = np.empty(stop - start, dtype=np.int64)
-        _kernels.sinkhorn_uniform_kernel(c, reg, tol, int(max_iter), out[start:stop], err, iters)
-
-    run_chunks(solve, n_pairs, CHUNK)
+        sims = (chunk.reshape(-1, dim) @ x.T).reshape(len(chunk), m, len(x))
+        out[start : start + len(chunk)] = solve_sims(sims, reg, tol, max_iter).distances
     return out
 
 
