@@ -30,6 +30,8 @@ GRIP_OPEN = 0.04
 GRIP_CLOSED = 0.0
 # Below this height (m) a transit first rises: the kettle and the stove sit under it.
 COUNTER_CLEAR_Z = 1.95
+# Transits between objects cross the plane y = SAFE_Y, in front of every handle and knob.
+SAFE_Y = 0.42
 # Grasp point: the finger pads' centre lies this far in front of the end_effector site.
 PAD_OFFSET = 0.02
 
@@ -62,6 +64,7 @@ class Target:
     pos: np.ndarray
     rot: np.ndarray
     grip: float
+    q: np.ndarray | None = None  # explicit arm joints (joint-space moves); else solved by IK
 
 
 @dataclass
@@ -111,6 +114,7 @@ class ScriptedExpert:
         self._tau = self.model.dof_damping[:N_ARM] / self._kp  # servo time constants (s)
         self._dt = self.model.opt.timestep * FRAME_SKIP
         self._q_prev: np.ndarray | None = None
+        self.home_q = self.data.qpos[:N_ARM].copy()  # the episode's start posture
         # Fastest joint speeds the servos sustain (force limit / damping), with a margin.
         force_limit = self.model.actuator_forcerange[:N_ARM, 1]
         self._qdot_max = 0.7 * force_limit / self.model.dof_damping[:N_ARM]
@@ -132,7 +136,7 @@ class ScriptedExpert:
         ``ctrl = q_des + (damping / kp) * qdot_des + bias / kp`` follows ``q_des`` without
         the lag and gravity sag a plain ``ctrl = q_des`` would have.
         """
-        q_des = self.ik.solve(self.data.qpos, target.pos, target.rot)
+        q_des = self.ik.solve(self.data.qpos, target.pos, target.rot) if target.q is None else target.q
         qdot_des = np.zeros(N_ARM) if self._q_prev is None else (q_des - self._q_prev) / self._dt
         self._q_prev = q_des
         q_arm = q_des + self._tau * qdot_des + self.data.qfrc_bias[:N_ARM] / self._kp
@@ -170,6 +174,29 @@ class ScriptedExpert:
             yield self._cmd
         self._cmd = Target(pos.copy(), rot.copy(), grip)
         for _ in range(self.cfg.max_wait if max_wait is None else max_wait):
+            if np.linalg.norm(self.ee_pose()[0] - pos) < tol:
+                break
+            yield self._cmd
+
+    def _move_joints(self, pos: np.ndarray, rot: np.ndarray, grip: float, tol: float = 0.006,
+                     max_wait: int = 20) -> Generator[Target, None, None]:
+        """Transit to a pose linearly in joint space, as fast as the servos follow.
+
+        The goal posture is the IK solution grown from the episode's start posture, so every
+        task reaches its stand-off in the same arm configuration, whatever the task before
+        it left the redundant arm's elbow doing."""
+        q0 = self.data.qpos[:N_ARM].copy()
+        q_goal = self.data.qpos.copy()
+        q_goal[:N_ARM] = self.home_q
+        for _ in range(5):
+            q_goal[:N_ARM] = self.ik.solve(q_goal, pos, rot, iterations=10)
+        delta = q_goal[:N_ARM] - q0
+        n = max(1, int(np.ceil(np.max(np.abs(delta) / (self._qdot_max * self._dt)) / self.speed_factor)))
+        for i in range(1, n + 1):
+            self._cmd = Target(pos.copy(), rot.copy(), grip, q=q0 + (i / n) * delta)
+            yield self._cmd
+        self._cmd = Target(pos.copy(), rot.copy(), grip)
+        for _ in range(max_wait):
             if np.linalg.norm(self.ee_pose()[0] - pos) < tol:
                 break
             yield self._cmd
@@ -224,12 +251,23 @@ class ScriptedExpert:
                   standoff: float = 0.08) -> Generator[Target, None, None]:
         """Fast to a jittered stand-off point behind ``grasp``, then slowly along ``direction`` onto it."""
         stand = self._jit(grasp - standoff * direction, 0.5)
-        here = self._cmd.pos
-        if here[2] < COUNTER_CLEAR_Z and stand[2] > here[2] + 0.03:  # never sweep low across the counter
-            yield from self._move(np.array([here[0], here[1], stand[2] + 0.02]), self._cmd.rot, grip,
-                                  tol=0.04, max_wait=3)
-        yield from self._move(stand, rot, grip, tol=0.006, max_wait=20)
+        yield from self._move_joints(stand, rot, grip)
         yield from self._move(grasp, rot, grip, tol=0.006, speed=self.cfg.approach_speed)
+
+    def _transit(self, goal: np.ndarray, rot: np.ndarray, grip: float) -> Generator[Target, None, None]:
+        """Via-points that keep a transit in front of the kitchen: back out to the safe
+        plane ``y = SAFE_Y`` (rising first if low over the counter), cross it, then go in."""
+        here = self._cmd.pos.copy()
+        if np.linalg.norm(goal - here) < 0.12:
+            return
+        if here[2] < COUNTER_CLEAR_Z and goal[2] > here[2] + 0.03:
+            here[2] = min(goal[2], COUNTER_CLEAR_Z) + 0.02
+            yield from self._move(here.copy(), self._cmd.rot, grip, tol=0.04, max_wait=3)
+        if here[1] > SAFE_Y:
+            here[1] = SAFE_Y
+            yield from self._move(here.copy(), self._cmd.rot, grip, tol=0.04, max_wait=3)
+        if goal[1] > SAFE_Y:
+            yield from self._move(np.array([goal[0], SAFE_Y, goal[2]]), rot, grip, tol=0.04, max_wait=3)
 
     def _retreat(self, direction: np.ndarray, grip: float, dist: float = 0.1) -> Generator[Target, None, None]:
         assert self._cmd is not None
@@ -283,7 +321,7 @@ class ScriptedExpert:
         lift = 0.05 * up
         yield from self._move(self._cmd.pos + lift, R_KETTLE, GRIP_CLOSED, tol=0.02, max_wait=4)
         # The handle sits 0.259 above the kettle's origin; the goal is the top-left burner.
-        goal = np.array([-0.23, 0.75, 1.62 + 0.259]) - 0.004 * approach + 0.01 * up
+        goal = np.array([-0.23, 0.72, 1.62 + 0.259]) - 0.004 * approach + 0.02 * up  # drop from 2 cm
         yield from self._move(goal + 0.5 * lift, R_KETTLE, GRIP_CLOSED, speed=self.cfg.carry_speed,
                               tol=0.03, max_wait=6)
         yield from self._move(goal, R_KETTLE, GRIP_CLOSED, tol=0.02, max_wait=4)
