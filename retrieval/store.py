@@ -43,7 +43,7 @@ DB_NAME = "clips.sqlite"
 SCHEMA_VERSION = 1
 DEFAULT_FRAMES_PER_CLIP = 30
 MAX_CLIP_FRAMES = 100_000
-CLIP_ID_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._:@/-]{0,127}$")
+CLIP_ID_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._:@-]{0,127}$")
 _LOAD_BATCH = 2048
 
 _SCHEMA = """
@@ -89,7 +89,7 @@ class ClipRecord:
 def check_clip_id(clip_id: str) -> str:
     if not isinstance(clip_id, str) or not CLIP_ID_PATTERN.match(clip_id):
         raise InvalidEmbeddings(
-            f"clip id {clip_id!r} is not valid: use 1-128 characters from letters, digits and ._:@/- "
+            f"clip id {clip_id!r} is not valid: use 1-128 characters from letters, digits and ._:@- "
             "starting with a letter or digit"
         )
     return clip_id

@@ -1,0 +1,69 @@
+"""``/clips``: insert (one or a batch), read and delete play clips."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends, Query, Request
+
+from retrieval.errors import InvalidRequest
+from retrieval.store import NewClip
+from server.auth import require_write_token
+from server.models import ClipBatchIn, ClipBatchOut, ClipCreated, ClipDeleted, ClipIn, ClipOut
+from server.state import get_state
+
+router = APIRouter(tags=["clips"])
+
+
+def _new_clip(body: ClipIn) -> NewClip:
+    return NewClip(body.embeddings, body.id, body.task, body.embodiment, body.meta or {})
+
+
+@router.post(
+    "/clips", status_code=201, response_model=ClipCreated, dependencies=[Depends(require_write_token)]
+)
+def add_clip(body: ClipIn, request: Request) -> ClipCreated:
+    """Store one clip. Returns once the row is durable (fsynced). 409 if the id exists."""
+    state = get_state(request)
+    clip_id = state.store.add_many([_new_clip(body)])[0]
+    state.metrics.clips_written.inc()
+    return ClipCreated(id=clip_id)
+
+
+@router.post(
+    "/clips/batch", status_code=201, response_model=ClipBatchOut, dependencies=[Depends(require_write_token)]
+)
+def add_clips(body: ClipBatchIn, request: Request) -> ClipBatchOut:
+    """Store several clips in one transaction (all or none); ids come back in request order."""
+    state = get_state(request)
+    limit = state.settings.max_batch_clips
+    if len(body.clips) > limit:
+        raise InvalidRequest(f"a batch holds at most {limit} clips, got {len(body.clips)}")
+    ids = state.store.add_many([_new_clip(c) for c in body.clips])
+    state.metrics.clips_written.inc(len(ids))
+    return ClipBatchOut(ids=ids)
+
+
+@router.get("/clips/{clip_id}", response_model=ClipOut)
+def get_clip(
+    clip_id: str,
+    request: Request,
+    embeddings: bool = Query(True, description="Include the stored embeddings."),
+) -> ClipOut:
+    record = get_state(request).store.get(clip_id, with_embeddings=embeddings)
+    return ClipOut(
+        id=record.clip_id,
+        task=record.task,
+        embodiment=record.embodiment,
+        meta=record.meta,
+        n_frames=record.n_frames,
+        dim=record.dim,
+        created_at=record.created_at,
+        embeddings=record.embeddings.tolist() if record.embeddings is not None else None,
+    )
+
+
+@router.delete("/clips/{clip_id}", response_model=ClipDeleted, dependencies=[Depends(require_write_token)])
+def delete_clip(clip_id: str, request: Request) -> ClipDeleted:
+    state = get_state(request)
+    state.store.delete(clip_id)
+    state.metrics.clips_deleted.inc()
+    return ClipDeleted(id=clip_id)

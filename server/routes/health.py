@@ -1,0 +1,30 @@
+"""``GET /healthz`` and ``GET /metrics``."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Request
+from fastapi.responses import PlainTextResponse
+
+from server.models import Health
+from server.state import get_state
+
+router = APIRouter(tags=["service"])
+
+
+@router.get("/healthz", response_model=Health)
+def healthz(request: Request) -> Health:
+    state = get_state(request)
+    return Health(
+        status="ok",
+        clips=len(state.store),
+        dim=state.store.dim,
+        encoder=None if state.encoder is None else str(state.encoder),
+        policy=None if state.policy is None else str(state.policy),
+    )
+
+
+@router.get("/metrics", response_class=PlainTextResponse)
+def metrics(request: Request) -> PlainTextResponse:
+    """Prometheus text exposition."""
+    text = get_state(request).metrics.registry.render()
+    return PlainTextResponse(text, media_type="text/plain; version=0.0.4; charset=utf-8")

@@ -1,0 +1,42 @@
+"""``POST /imagine``: Imagine-Demo over the store (the same ``imagine_demo`` the trainer calls)."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Request
+
+from retrieval.imagine import imagine_demo
+from server.models import ImagineIn, ImagineOut
+from server.state import get_state
+
+router = APIRouter(tags=["imagine"])
+
+
+@router.post("/imagine", response_model=ImagineOut)
+def imagine(body: ImagineIn, request: Request) -> ImagineOut:
+    """Retrieve the best play clip for each chunk of the robot embedding sequence.
+
+    No token needed (reads only). ``distance`` is the OT transport cost ``<P, C>`` at
+    ``reg`` (or the TCC distance); ``certified`` says the answer equals the exhaustive one.
+    """
+    state = get_state(request)
+    overrides = {"reg": body.reg, "approx_candidates": body.candidates}
+    result = imagine_demo(
+        state.store,
+        body.embeddings,
+        segments=body.segments,
+        frames_per_segment=body.frames_per_segment,
+        metric=body.metric,
+        exact=body.exact,
+        include_embeddings=body.include_embeddings,
+        config=state.search,
+        recall_monitor=state.recall,
+        **overrides,
+    )
+    mode = "exact" if body.exact else "approx"
+    m = state.metrics
+    m.segments.inc(len(result.segments), metric=body.metric, mode=mode)
+    m.scored.inc(result.candidates_scored, metric=body.metric, mode=mode)
+    m.search_time.observe(result.timings_ms["search"] / 1e3, metric=body.metric, mode=mode)
+    if result.unconverged_pairs:
+        m.unconverged.inc(result.unconverged_pairs)
+    return ImagineOut(**result.to_dict(include_embeddings=body.include_embeddings))
