@@ -30,8 +30,6 @@ GRIP_OPEN = 0.04
 GRIP_CLOSED = 0.0
 # Below this height (m) a transit first rises: the kettle and the stove sit under it.
 COUNTER_CLEAR_Z = 1.95
-# Transits between objects cross the plane y = SAFE_Y, in front of every handle and knob.
-SAFE_Y = 0.42
 # Grasp point: the finger pads' centre lies this far in front of the end_effector site.
 PAD_OFFSET = 0.02
 
@@ -185,6 +183,10 @@ class ScriptedExpert:
         The goal posture is the IK solution grown from the episode's start posture, so every
         task reaches its stand-off in the same arm configuration, whatever the task before
         it left the redundant arm's elbow doing."""
+        here = self._cmd.pos
+        if here[2] < COUNTER_CLEAR_Z:  # rise first, clear of the kettle and an open microwave door
+            yield from self._move(np.array([here[0], here[1], COUNTER_CLEAR_Z + 0.1]), self._cmd.rot, grip,
+                                  tol=0.04, max_wait=3)
         q0 = self.data.qpos[:N_ARM].copy()
         q_goal = self.data.qpos.copy()
         q_goal[:N_ARM] = self.home_q
@@ -253,21 +255,6 @@ class ScriptedExpert:
         stand = self._jit(grasp - standoff * direction, 0.5)
         yield from self._move_joints(stand, rot, grip)
         yield from self._move(grasp, rot, grip, tol=0.006, speed=self.cfg.approach_speed)
-
-    def _transit(self, goal: np.ndarray, rot: np.ndarray, grip: float) -> Generator[Target, None, None]:
-        """Via-points that keep a transit in front of the kitchen: back out to the safe
-        plane ``y = SAFE_Y`` (rising first if low over the counter), cross it, then go in."""
-        here = self._cmd.pos.copy()
-        if np.linalg.norm(goal - here) < 0.12:
-            return
-        if here[2] < COUNTER_CLEAR_Z and goal[2] > here[2] + 0.03:
-            here[2] = min(goal[2], COUNTER_CLEAR_Z) + 0.02
-            yield from self._move(here.copy(), self._cmd.rot, grip, tol=0.04, max_wait=3)
-        if here[1] > SAFE_Y:
-            here[1] = SAFE_Y
-            yield from self._move(here.copy(), self._cmd.rot, grip, tol=0.04, max_wait=3)
-        if goal[1] > SAFE_Y:
-            yield from self._move(np.array([goal[0], SAFE_Y, goal[2]]), rot, grip, tol=0.04, max_wait=3)
 
     def _retreat(self, direction: np.ndarray, grip: float, dist: float = 0.1) -> Generator[Target, None, None]:
         assert self._cmd is not None
