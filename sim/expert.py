@@ -76,6 +76,7 @@ class ExpertConfig:
     reach_tol: float = 0.015  # m: a waypoint is reached when the site is this close
     max_wait: int = 12  # steps to wait at a waypoint for the arm to catch up
     task_timeout: int = 110  # steps before a task's script is abandoned
+    attempts: int = 2  # tries per task (a retry starts over from the current state)
 
 
 @dataclass
@@ -331,7 +332,7 @@ class ScriptedExpert:
                               rate=0.05, lead=0.1)
         if task == "hinge cabinet":
             return self._door("hinge_site2", "hingerightdoor", 21, goal=1.55, stop=1.35, yaw=0.0,
-                              rate=0.06, lead=0.12)
+                              rate=0.04, lead=0.08)
         if task == "kettle":
             return self._kettle()
         raise ValueError(f"unknown task {task!r}")
@@ -348,16 +349,20 @@ class ScriptedExpert:
         obs = self.env._obs()
         for task in tasks:
             start = step
-            for i, target in enumerate(self._script(task)):
-                if i >= self.cfg.task_timeout * 2 or (max_steps is not None and step >= max_steps):
+            # A slipped grasp is retried from the object's current state, as a person would.
+            for _attempt in range(self.cfg.attempts):
+                for i, target in enumerate(self._script(task)):
+                    if i >= self.cfg.task_timeout * 2 or (max_steps is not None and step >= max_steps):
+                        break
+                    action = self.action_for(target)
+                    ep.observations.append(obs)
+                    ep.actions.append(action)
+                    obs, _, _, _, info = self.env.step(action)
+                    step += 1
+                    if on_step is not None:
+                        on_step(self.env)
+                if is_complete(self.data.qpos, task) or (max_steps is not None and step >= max_steps):
                     break
-                action = self.action_for(target)
-                ep.observations.append(obs)
-                ep.actions.append(action)
-                obs, _, _, _, info = self.env.step(action)
-                step += 1
-                if on_step is not None:
-                    on_step(self.env)
             ep.segments.append(Segment(task, start, step, is_complete(self.data.qpos, task)))
         ep.observations.append(obs)
         return ep
