@@ -173,7 +173,7 @@ def sinkhorn_distance(x: Any, y: Any, reg: float = DEFAULT_REG, tol: float = DEF
     return float(sinkhorn_distances(x, np.asarray(to_numpy(y))[None], reg=reg, tol=tol)[0])
 
 
-def pot_sinkhorn_distance(x: Any, y: Any, reg: float = DEFAULT_REG, stop_thr: float = 1e-10) -> float:
+def pot_sinkhorn_distance(x: Any, y: Any, reg: float = DEFAULT_REG, stop_thr: float = 1e-9) -> float:
     """Reference: the same distance through POT's log-domain Sinkhorn, one pair (float64)."""
     import ot
 
