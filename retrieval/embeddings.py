@@ -44,6 +44,8 @@ def as_embedding_sequence(
         raise InvalidEmbeddings(
             f"{name} must be a rectangular list of frames, each a list of numbers of the same length"
         ) from exc
+    if array.size == 0:
+        raise InvalidEmbeddings(f"{name} is empty (shape {list(array.shape)}); send at least one frame")
     if array.ndim != 2:
         raise InvalidEmbeddings(f"{name} must be 2-D [frames, dim], got shape {list(array.shape)}")
     n_frames, width = array.shape
