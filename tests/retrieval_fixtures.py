@@ -46,7 +46,9 @@ def free_port() -> int:
 class ServerProcess:
     """``rhyme serve`` in a subprocess on a free loopback port; waits for /healthz."""
 
-    def __init__(self, store: Path, extra_args: tuple[str, ...] = (), env: dict[str, str] | None = None) -> None:
+    def __init__(
+        self, store: Path, extra_args: tuple[str, ...] = (), env: dict[str, str] | None = None
+    ) -> None:
         self.store = store
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
@@ -66,7 +68,9 @@ class ServerProcess:
             *extra_args,
         ]
         full_env = {**os.environ, "RHYME_THREADS": "2", **(env or {})}
-        self.proc = subprocess.Popen(cmd, cwd=REPO, env=full_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+        self.proc = subprocess.Popen(
+            cmd, cwd=REPO, env=full_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT
+        )
         self._wait_ready()
 
     def _wait_ready(self, timeout: float = 90.0) -> None:

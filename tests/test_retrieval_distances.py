@@ -6,6 +6,7 @@ import numpy as np
 import ot
 import pytest
 import torch
+from retrieval_fixtures import small_clips, unit_rows
 
 from retrieval.distances import (
     cost_matrices,
@@ -17,12 +18,18 @@ from retrieval.distances import (
     tcc_distance_reference,
     tcc_distances,
 )
-from retrieval_fixtures import small_clips, unit_rows
 
 
 @pytest.mark.parametrize(
     ("reg", "n", "m", "dim"),
-    [(0.05, 30, 30, 32), (0.2, 30, 30, 32), (0.05, 12, 45, 16), (0.2, 12, 45, 16), (0.02, 7, 3, 8), (0.05, 7, 3, 8)],
+    [
+        (0.05, 30, 30, 32),
+        (0.2, 30, 30, 32),
+        (0.05, 12, 45, 16),
+        (0.2, 12, 45, 16),
+        (0.02, 7, 3, 8),
+        (0.05, 7, 3, 8),
+    ],
 )
 def test_ot_equals_pot_sinkhorn2_on_random_pairs(reg, n, m, dim):
     rng = np.random.default_rng(int(reg * 1000) + n + m)
@@ -77,7 +84,9 @@ def test_small_reg_still_converges_and_matches_pot():
     y = unit_rows(rng, 15, 4)
     cost = 1.0 - x.astype(np.float64) @ y.astype(np.float64).T
     res = sinkhorn_costs(cost[None], reg=0.01, max_iter=100_000)
-    ref = ot.sinkhorn2(np.full(15, 1 / 15), np.full(15, 1 / 15), cost, 0.01, method="sinkhorn_log", stopThr=1e-9)
+    ref = ot.sinkhorn2(
+        np.full(15, 1 / 15), np.full(15, 1 / 15), cost, 0.01, method="sinkhorn_log", stopThr=1e-9
+    )
     assert res.converged[0]
     assert res.distances[0] == pytest.approx(float(ref), abs=1e-5)
 

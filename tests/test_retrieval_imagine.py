@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+from retrieval_fixtures import small_clips, small_episodes
 from typer.testing import CliRunner
 
 from retrieval.errors import EmptyStore, InvalidRequest
@@ -13,7 +14,6 @@ from retrieval.imagine import RecallMonitor, imagine_demo, prepare_query
 from retrieval.index import ClipIndex
 from retrieval.resample import resample_indices, segment_bounds
 from retrieval.store import ClipStore, NewClip
-from retrieval_fixtures import small_clips, small_episodes
 
 
 def test_segment_bounds_give_the_remainder_to_the_last():

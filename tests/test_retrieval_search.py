@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from retrieval_fixtures import small_clips, small_episodes, unit_rows
 
 from retrieval.distances import sinkhorn_distances, tcc_distance_reference
 from retrieval.imagine import imagine_demo, prepare_query
 from retrieval.index import SKETCH_FIT_AT, ClipIndex, ClipInfo
 from retrieval.search import SearchConfig, approximate_ot, certified_ot, scan, scan_distances
-from retrieval_fixtures import small_clips, small_episodes, unit_rows
 
 
 def _exhaustive_best(index: ClipIndex, query: np.ndarray) -> tuple[str, float]:
@@ -87,7 +87,9 @@ def test_scan_distances_match_pairwise_functions():
     query = small_episodes(world, n=1)[0][:20]
     cfg = SearchConfig()
     with index.lock.read():
-        np.testing.assert_allclose(scan_distances(index, query, "ot", cfg), sinkhorn_distances(query, clips), atol=2e-6)
+        np.testing.assert_allclose(
+            scan_distances(index, query, "ot", cfg), sinkhorn_distances(query, clips), atol=2e-6
+        )
         tcc = scan_distances(index, query, "tcc", cfg)
     np.testing.assert_allclose(tcc, [tcc_distance_reference(query, c) for c in clips], rtol=1e-4, atol=1e-6)
 

@@ -6,11 +6,11 @@ import threading
 
 import numpy as np
 import pytest
+from retrieval_fixtures import small_clips, small_episodes, unit_rows
 
 from retrieval.errors import DimensionMismatch, DuplicateClip, InvalidEmbeddings, ReadOnlyStore, UnknownClip
 from retrieval.imagine import imagine_demo
 from retrieval.store import ClipStore, NewClip
-from retrieval_fixtures import small_clips, small_episodes, unit_rows
 
 
 def test_clips_survive_reopen_with_metadata_and_normalised_rows(tmp_path):
@@ -22,8 +22,15 @@ def test_clips_survive_reopen_with_metadata_and_normalised_rows(tmp_path):
     with ClipStore(tmp_path) as store:
         assert len(store) == 2 and store.dim == 8
         rec = store.get(cid)
-        assert (rec.task, rec.embodiment, rec.meta, rec.n_frames) == ("kettle", "sphere-easy", {"episode": 3}, 12)
-        np.testing.assert_allclose(rec.embeddings, raw / np.linalg.norm(raw, axis=1, keepdims=True), atol=1e-6)
+        assert (rec.task, rec.embodiment, rec.meta, rec.n_frames) == (
+            "kettle",
+            "sphere-easy",
+            {"episode": 3},
+            12,
+        )
+        np.testing.assert_allclose(
+            rec.embeddings, raw / np.linalg.norm(raw, axis=1, keepdims=True), atol=1e-6
+        )
         assert store.get(other).n_frames == 30
         assert store.clip_ids() == [cid, "fixed-id"]
 
@@ -63,9 +70,13 @@ def test_batches_are_atomic_and_ids_unique(tmp_path):
     with ClipStore(tmp_path) as store:
         store.add(unit_rows(rng, 4, 8), clip_id="taken")
         with pytest.raises(DuplicateClip, match="taken"):
-            store.add_many([NewClip(unit_rows(rng, 4, 8), clip_id="new"), NewClip(unit_rows(rng, 4, 8), clip_id="taken")])
+            store.add_many(
+                [NewClip(unit_rows(rng, 4, 8), clip_id="new"), NewClip(unit_rows(rng, 4, 8), clip_id="taken")]
+            )
         with pytest.raises(DuplicateClip, match="twice"):
-            store.add_many([NewClip(unit_rows(rng, 4, 8), clip_id="x"), NewClip(unit_rows(rng, 4, 8), clip_id="x")])
+            store.add_many(
+                [NewClip(unit_rows(rng, 4, 8), clip_id="x"), NewClip(unit_rows(rng, 4, 8), clip_id="x")]
+            )
         with pytest.raises(InvalidEmbeddings, match="clip 1: "):
             store.add_many([NewClip(unit_rows(rng, 4, 8)), NewClip([[np.nan] * 8])])
         with pytest.raises(InvalidEmbeddings, match="clip id"):

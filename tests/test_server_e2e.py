@@ -1,0 +1,149 @@
+"""End to end: a real ``rhyme serve`` process (uvicorn) and a real HTTP client (httpx)."""
+
+from __future__ import annotations
+
+import threading
+
+import httpx
+import numpy as np
+import pytest
+from retrieval_fixtures import ServerProcess, small_clips, small_episodes
+
+from retrieval.imagine import imagine_demo
+from retrieval.store import ClipStore
+
+DIM = 16
+
+
+@pytest.fixture
+def data():
+    world, clips, tasks = small_clips(n=120, dim=DIM, frames=20)
+    return world, clips, tasks
+
+
+def _clip_body(clip: np.ndarray, clip_id: str, task: int | None = None) -> dict:
+    return {"embeddings": clip.tolist(), "id": clip_id, "task": None if task is None else str(task)}
+
+
+def test_service_answers_like_the_library_and_keeps_acknowledged_clips_across_kill_9(tmp_path, data):
+    world, clips, tasks = data
+    store_dir = tmp_path / "store"
+    server = ServerProcess(store_dir, ("--dim", str(DIM)))
+    try:
+        with httpx.Client(base_url=server.url, timeout=30) as http:
+            assert http.get("/healthz").json()["dim"] == DIM
+            r = http.post(
+                "/clips/batch",
+                json={
+                    "clips": [
+                        _clip_body(c, f"b{i}", t)
+                        for i, (c, t) in enumerate(zip(clips[:80], tasks[:80], strict=True))
+                    ]
+                },
+            )
+            assert r.status_code == 201 and r.json()["ids"] == [f"b{i}" for i in range(80)]
+            acknowledged = list(r.json()["ids"])
+            for i in range(80, 120):
+                r = http.post("/clips", json=_clip_body(clips[i], f"s{i}"))
+                assert r.status_code == 201
+                acknowledged.append(r.json()["id"])
+            assert http.delete("/clips/b3").status_code == 200
+            acknowledged.remove("b3")
+            episode = small_episodes(world, 1)[0]
+            over_http = http.post("/imagine", json={"embeddings": episode.tolist()}).json()
+        # The same store read by the library in this process gives the same answer.
+        with ClipStore(store_dir, read_only=True) as store:
+            local = imagine_demo(store, episode)
+        assert [s["clip_id"] for s in over_http["segments"]] == local.clip_ids
+        np.testing.assert_allclose(
+            [s["distance"] for s in over_http["segments"]], [s.distance for s in local.segments]
+        )
+        server.kill_hard()  # no shutdown, no checkpoint
+        server = ServerProcess(store_dir)
+        with httpx.Client(base_url=server.url, timeout=30) as http:
+            assert http.get("/healthz").json()["clips"] == len(acknowledged)
+            for cid in acknowledged:
+                assert http.get(f"/clips/{cid}", params={"embeddings": "false"}).status_code == 200
+            assert http.get("/clips/b3").status_code == 404
+            again = http.post("/imagine", json={"embeddings": episode.tolist()}).json()
+            assert [s["clip_id"] for s in again["segments"]] == local.clip_ids
+    finally:
+        server.stop()
+
+
+def test_concurrent_clients_insert_and_query_consistently(tmp_path, data):
+    world, clips, _ = data
+    server = ServerProcess(tmp_path / "store")
+    episodes = small_episodes(world, 3)
+    errors: list[str] = []
+    returned: set[str] = set()
+    try:
+        with httpx.Client(base_url=server.url, timeout=60) as http:
+            http.post(
+                "/clips/batch", json={"clips": [_clip_body(c, f"seed{i}") for i, c in enumerate(clips[:20])]}
+            )
+
+        def writer(k: int) -> None:
+            with httpx.Client(base_url=server.url, timeout=60) as http:
+                for i in range(20 + k, 120, 4):
+                    r = http.post("/clips", json=_clip_body(clips[i], f"c{i}"))
+                    if r.status_code != 201:
+                        errors.append(r.text)
+
+        def reader(k: int) -> None:
+            with httpx.Client(base_url=server.url, timeout=60) as http:
+                for j in range(6):
+                    r = http.post("/imagine", json={"embeddings": episodes[(j + k) % 3].tolist()})
+                    if r.status_code != 200:
+                        errors.append(r.text)
+                        continue
+                    for seg in r.json()["segments"]:
+                        returned.add(seg["clip_id"])
+                        if (
+                            http.get(f"/clips/{seg['clip_id']}", params={"embeddings": "false"}).status_code
+                            != 200
+                        ):
+                            errors.append(f"returned clip {seg['clip_id']} cannot be read")
+
+        threads = [threading.Thread(target=writer, args=(k,)) for k in range(4)]
+        threads += [threading.Thread(target=reader, args=(k,)) for k in range(4)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        assert not errors, errors[:3]
+        with httpx.Client(base_url=server.url, timeout=60) as http:
+            assert http.get("/healthz").json()["clips"] == 120
+            final = http.post("/imagine", json={"embeddings": episodes[0].tolist()}).json()
+        with ClipStore(tmp_path / "store", read_only=True) as store:
+            assert len(store) == 120
+            assert [s["clip_id"] for s in final["segments"]] == imagine_demo(store, episodes[0]).clip_ids
+    finally:
+        server.stop()
+
+
+def test_oversize_bodies_get_413_over_real_http_and_token_guards_writes(tmp_path):
+    server = ServerProcess(tmp_path / "store", ("--max-body-mb", "0.25"), env={"RHYME_API_TOKEN": "tok"})
+    row = [0.25] * DIM
+    try:
+        with httpx.Client(base_url=server.url, timeout=30) as http:
+            small = {"embeddings": [row] * 8}
+            assert http.post("/clips", json=small).status_code == 401
+            auth = {"Authorization": "Bearer tok"}
+            assert http.post("/clips", json=small, headers=auth).status_code == 201
+            big = {"embeddings": [row] * 5000}  # ~ 0.5 MB
+            r = http.post("/clips", json=big, headers=auth)
+            assert r.status_code == 413 and "limit" in r.json()["detail"]
+
+            def chunks():  # no Content-Length: the limit is counted while streaming
+                yield b'{"embeddings": ['
+                for _ in range(5000):
+                    yield (str(row) + ",").encode()
+                yield (str(row) + "]}").encode()
+
+            r = http.post("/imagine", content=chunks(), headers={"content-type": "application/json"})
+            assert r.status_code == 413
+            assert http.post("/imagine", json=small).status_code == 200
+            assert http.get("/healthz").json()["clips"] == 1
+    finally:
+        server.stop()
