@@ -86,6 +86,13 @@ class FrankaKitchenEnv(gym.Env):
         self.data.ctrl[:] = np.clip(qpos[:N_ROBOT_Q], self._ctrl_low, self._ctrl_high)
         mujoco.mj_forward(self.model, self.data)
 
+    def settle(self, steps: int = SETTLE_STEPS) -> None:
+        """Let the scene come to rest with the arm held where it is (objects drop into contact)."""
+        self.data.ctrl[:] = np.clip(self.data.qpos[:N_ROBOT_Q], self._ctrl_low, self._ctrl_high)
+        mujoco.mj_step(self.model, self.data, nstep=steps)
+        self.data.qvel[:] = 0.0
+        mujoco.mj_forward(self.model, self.data)
+
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         mujoco.mj_resetDataKeyframe(self.model, self.data, START_KEYFRAME)
@@ -100,9 +107,7 @@ class FrankaKitchenEnv(gym.Env):
         for name in AGENT_NAMES:
             self.data.mocap_pos[self.model.body(name).mocapid[0]] = HIDDEN_AGENT_POS
         self.set_state(qpos)
-        mujoco.mj_step(self.model, self.data, nstep=SETTLE_STEPS)
-        self.data.qvel[:] = 0.0
-        mujoco.mj_forward(self.model, self.data)
+        self.settle()
         self._done_tasks = set(completed_tasks(self.data.qpos, self.tasks))
         return self._obs(), self._info()
 

@@ -1,0 +1,72 @@
+"""Task compositions: which 4-task sequences robot episodes and eval prompts use.
+
+Compositions follow the kitchen's canonical order (as in D4RL's demonstrations): an
+opened hinge door or microwave blocks what lies behind it, so tasks behind a door come
+first. Held-out compositions never appear in robot training, while every adjacent pair
+of tasks in them does (the paper's generalisation test).
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Iterable, Sequence
+
+from sim.tasks import parse_tasks
+
+CANONICAL_ORDER = (
+    "microwave",
+    "kettle",
+    "bottom burner",
+    "top burner",
+    "light switch",
+    "slide cabinet",
+    "hinge cabinet",
+)
+TASKS_PER_EPISODE = 4
+DEFAULT_HOLDOUT = (
+    ("microwave", "kettle", "light switch", "slide cabinet"),
+    ("kettle", "bottom burner", "top burner", "hinge cabinet"),
+    ("microwave", "top burner", "light switch", "hinge cabinet"),
+)
+
+Composition = tuple[str, ...]
+
+
+def all_compositions(length: int = TASKS_PER_EPISODE) -> list[Composition]:
+    """Every ``length``-task subsequence of the canonical order (35 for 4 tasks)."""
+    return list(itertools.combinations(CANONICAL_ORDER, length))
+
+
+def parse_holdout(spec: str | None) -> list[Composition]:
+    """``"a,b,c,d;e,f,g,h"`` -> compositions; ``None`` -> the default held-out set."""
+    if spec is None:
+        return [tuple(c) for c in DEFAULT_HOLDOUT]
+    comps = [tuple(parse_tasks(part)) for part in spec.split(";") if part.strip()]
+    if not comps:
+        raise ValueError("--holdout names no composition")
+    for c in comps:
+        if len(c) < 2:
+            raise ValueError(f"a held-out composition needs at least 2 tasks, got {list(c)}")
+    return comps
+
+
+def adjacent_pairs(comp: Sequence[str]) -> set[tuple[str, str]]:
+    return {(comp[i], comp[i + 1]) for i in range(len(comp) - 1)}
+
+
+def training_compositions(holdout: Iterable[Composition]) -> list[Composition]:
+    """All canonical compositions except the held-out ones; checks pair coverage."""
+    held = {tuple(c) for c in holdout}
+    train = [c for c in all_compositions() if c not in held]
+    covered = set().union(*(adjacent_pairs(c) for c in train))
+    for c in held:
+        missing = adjacent_pairs(c) - covered
+        if missing:
+            raise ValueError(
+                f"held-out composition {list(c)} has adjacent pairs {sorted(missing)} that no "
+                "training composition contains; choose compositions in the canonical order "
+                f"{list(CANONICAL_ORDER)}"
+            )
+    if not train:
+        raise ValueError("the holdout leaves no composition to train on")
+    return train

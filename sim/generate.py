@@ -1,0 +1,268 @@
+"""Dataset generation: plan every episode from (preset, seed, holdout), render them in
+parallel, skip what a previous run finished.
+
+Each planned *unit* is one episode group (a robot unit also writes its sphere-easy
+pair, which replays the same states). A unit depends only on its own seed, so the
+dataset is the same whatever the number of workers or interruptions.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+import zarr
+from tqdm import tqdm
+
+from sim.compositions import (
+    CANONICAL_ORDER,
+    Composition,
+    parse_holdout,
+    training_compositions,
+)
+from sim.dataset import CARD, GENERATOR_VERSION, STORE, KitchenDataset, group_path, is_complete, write_episode
+from sim.demonstrators import SPHERE_DEMONSTRATORS, pair_steps, single_steps
+from sim.presets import DatasetPreset, get_preset
+from sim.tasks import TASKS
+
+EVAL_DEMONSTRATORS = ("robot", *SPHERE_DEMONSTRATORS)
+CAMERA = "overview"
+EXPERT_RETRIES = 6  # seeds tried before a robot unit gives up
+
+
+@dataclass(frozen=True)
+class Unit:
+    kind: str  # robot | paired | play | eval
+    index: int
+    demonstrator: str | None
+    tasks: tuple[str, ...]
+    seed: int
+    precomplete: tuple[str, ...] = ()
+
+    @property
+    def paths(self) -> list[str]:
+        if self.kind == "robot":
+            return [group_path("robot", self.index), group_path("paired", self.index, "sphere-easy")]
+        return [group_path(self.kind, self.index, self.demonstrator)]
+
+    @property
+    def steps(self) -> list[list[str]]:
+        return pair_steps(self.tasks) if self.demonstrator == "sphere-hard" else single_steps(self.tasks)
+
+
+@dataclass
+class Plan:
+    preset: DatasetPreset
+    seed: int
+    holdout: list[Composition]
+    units: list[Unit] = field(default_factory=list)
+
+
+def _seed(base: int, kind: int, index: int) -> int:
+    return int(np.random.SeedSequence([base, kind, index]).generate_state(1)[0])
+
+
+def make_plan(preset: DatasetPreset, seed: int, holdout: list[Composition]) -> Plan:
+    train = training_compositions(holdout)
+    rng = np.random.default_rng([seed, 7])
+    plan = Plan(preset, seed, holdout)
+    robot_comps = [train[i] for i in rng.integers(len(train), size=preset.robot_episodes)]
+    for i, comp in enumerate(robot_comps):
+        plan.units.append(Unit("robot", i, None, comp, _seed(seed, 0, i)))
+    for d_i, demo in enumerate(("sphere-medium", "sphere-hard")):
+        for i, comp in enumerate(robot_comps):
+            plan.units.append(Unit("paired", i, demo, comp, _seed(seed, 10 + d_i, i)))
+    pairs = [(a, b) for i, a in enumerate(CANONICAL_ORDER) for b in CANONICAL_ORDER[i + 1 :]]
+    for d_i, demo in enumerate(SPHERE_DEMONSTRATORS):
+        order = rng.permutation(len(pairs) if demo == "sphere-hard" else len(CANONICAL_ORDER))
+        for j in range(preset.play_clips):
+            k = int(order[j % len(order)])
+            tasks = pairs[k] if demo == "sphere-hard" else (CANONICAL_ORDER[k],)
+            first = CANONICAL_ORDER.index(tasks[0])
+            before = list(CANONICAL_ORDER[:first])
+            n_pre = int(rng.integers(0, min(2, len(before)) + 1))
+            pre = tuple(sorted(rng.choice(before, size=n_pre, replace=False).tolist(), key=CANONICAL_ORDER.index))
+            plan.units.append(Unit("play", j, demo, tuple(tasks), _seed(seed, 20 + d_i, j), pre))
+    for d_i, demo in enumerate(EVAL_DEMONSTRATORS):
+        for k in range(preset.eval_prompts):
+            comp = holdout[k % len(holdout)]
+            plan.units.append(Unit("eval", k, demo, tuple(comp), _seed(seed, 30 + d_i, k)))
+    return plan
+
+
+# -- per-process workers -------------------------------------------------------------------------
+_WORKER: dict = {}
+
+
+def _worker_state(image_size: int):
+    if "env" not in _WORKER:
+        import sim  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
+        from sim.env import FrankaKitchenEnv
+        from sim.render import KitchenRenderer
+
+        env = FrankaKitchenEnv(init_noise=True)
+        _WORKER["env"] = env
+        _WORKER["renderer"] = KitchenRenderer(env.model, image_size, image_size)
+        _WORKER["scratch"] = __import__("mujoco").MjData(env.model)
+    return _WORKER["env"], _WORKER["renderer"], _WORKER["scratch"]
+
+
+def apply_complete(qpos: np.ndarray, tasks) -> np.ndarray:
+    """Set the objects of ``tasks`` to their goal states (a scene in which they are done)."""
+    q = qpos.copy()
+    for t in tasks:
+        goal = np.asarray(TASKS[t].goal, dtype=float)
+        if t == "kettle":
+            goal = goal.copy()
+            goal[3:] /= np.linalg.norm(goal[3:])
+        q[list(TASKS[t].indices)] = goal
+    return q
+
+
+def render_states(states, agents, show_robot: bool, image_size: int, camera: str = CAMERA) -> np.ndarray:
+    import mujoco
+
+    env, renderer, d = _worker_state(image_size)
+    frames = np.empty((len(states), image_size, image_size, 3), dtype=np.uint8)
+    for t, q in enumerate(states):
+        d.qpos[:] = q
+        d.mocap_pos[:] = agents[t]
+        mujoco.mj_kinematics(env.model, d)
+        frames[t] = renderer.render(d, camera=camera, show_robot=show_robot, show_agents=not show_robot)
+    return frames
+
+
+def _robot_run(unit: Unit, image_size: int):
+    """Physics: the expert does ``unit.tasks`` from a (possibly pre-completed) start. Retries seeds."""
+    from sim.demonstrators import pad_center
+    from sim.expert import ScriptedExpert
+    from sim.tasks import is_complete as task_done
+
+    env, _, _ = _worker_state(image_size)
+    for attempt in range(EXPERT_RETRIES):
+        seed = unit.seed + attempt
+        env.reset(seed=seed)
+        if unit.precomplete:
+            env.set_state(apply_complete(env.data.qpos, unit.precomplete))
+            env.settle()
+        expert = ScriptedExpert(env, seed=seed)
+        pads = [pad_center(env.model, env.data).copy()]
+
+        def record_pad(e, pads=pads):
+            pads.append(pad_center(e.model, e.data).copy())
+
+        ep = expert.run(list(unit.tasks), on_step=record_pad)
+        if ep.success and all(task_done(env.data.qpos, t) for t in unit.tasks):
+            states = np.asarray(ep.observations[:-1], dtype=np.float32)
+            return ep, states, np.asarray(pads[:-1], dtype=np.float32), seed
+    raise RuntimeError(f"expert failed {unit.tasks} for {EXPERT_RETRIES} seeds from {unit.seed}")
+
+
+def run_unit(unit: Unit, out: str, image_size: int) -> int:
+    """Generate and write one unit; returns the number of frames written."""
+    from sim.assets import HIDDEN_AGENT_POS
+
+    root = zarr.open_group(str(Path(out) / STORE), mode="a")
+    if unit.kind == "robot" or unit.demonstrator in ("robot", "sphere-easy"):
+        ep, states, pads, seed = _robot_run(unit, image_size)
+        segments = [[s.task, s.start, s.end] for s in ep.segments]
+        agents = np.tile(HIDDEN_AGENT_POS, (len(states), 2, 1)).astype(np.float32)
+        sphere = agents.copy()
+        sphere[:, 0] = pads
+        attrs = {"tasks": list(unit.tasks), "segments": segments, "seed": seed,
+                 "precomplete": list(unit.precomplete)}
+        n = 0
+        if unit.kind == "robot" or unit.demonstrator == "robot":
+            frames = render_states(states, agents, True, image_size)
+            path = unit.paths[0]
+            write_episode(root, path, {"frames": frames, "states": states,
+                                       "actions": np.asarray(ep.actions, dtype=np.float32), "ee": pads}, attrs)
+            n += len(frames)
+        if unit.kind == "robot" or unit.demonstrator == "sphere-easy":
+            frames = render_states(states, sphere, False, image_size)
+            path = unit.paths[-1]
+            write_episode(root, path, {"frames": frames, "states": states, "agents": sphere}, attrs)
+            n += len(frames)
+        return n
+    # kinematic sphere demonstrators
+    from sim.demonstrators import SphereScripter
+
+    env, _, _ = _worker_state(image_size)
+    env.reset(seed=unit.seed)
+    start = apply_complete(env.data.qpos, unit.precomplete)
+    demo = SphereScripter(env.model, np.random.default_rng(unit.seed)).demonstrate(unit.steps, start)
+    states = np.asarray(demo.qpos, dtype=np.float32)
+    agents = np.asarray(demo.agents, dtype=np.float32)
+    frames = render_states(states, agents, False, image_size)
+    attrs = {"tasks": list(unit.tasks), "segments": [list(s) for s in demo.segments], "seed": unit.seed,
+             "precomplete": list(unit.precomplete)}
+    write_episode(root, unit.paths[0], {"frames": frames, "states": states, "agents": agents}, attrs)
+    return len(frames)
+
+
+def _run_unit_entry(args) -> tuple[Unit, int]:
+    unit, out, image_size = args
+    return unit, run_unit(unit, out, image_size)
+
+
+# -- driver --------------------------------------------------------------------------------------
+def generate(preset: str, out: str | Path, workers: int = 1, seed: int = 0, holdout: str | None = None,
+             progress: bool = True) -> dict:
+    """Generate (or finish generating) a dataset; returns its summary."""
+    if workers < 1:
+        raise ValueError(f"--workers must be at least 1, got {workers}")
+    cfg = get_preset(preset)
+    plan = make_plan(cfg, seed, parse_holdout(holdout))
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    card_path = out / CARD
+    card = {
+        "generator_version": GENERATOR_VERSION,
+        "preset": cfg.to_dict(),
+        "seed": seed,
+        "holdout": [list(c) for c in plan.holdout],
+        "tasks": list(CANONICAL_ORDER),
+        "demonstrators": list(SPHERE_DEMONSTRATORS),
+        "eval_demonstrators": list(EVAL_DEMONSTRATORS),
+        "image_size": cfg.image_size,
+        "camera": CAMERA,
+        "control_hz": 12.5,
+        "format": "docs/DATASETS.md",
+    }
+    if card_path.is_file():
+        old = json.loads(card_path.read_text())
+        for key in ("preset", "seed", "holdout", "generator_version"):
+            if old.get(key) != card[key]:
+                raise ValueError(f"{out} holds a dataset with another {key} ({old.get(key)!r}); "
+                                 "use a new --out or delete it")
+    card["status"] = "incomplete"
+    card_path.write_text(json.dumps(card, indent=2))
+    root = zarr.open_group(str(out / STORE), mode="a")
+    for split in ("robot", "play", "paired", "eval"):
+        root.require_group(split)
+    todo = [u for u in plan.units if not all(is_complete(root, p) for p in u.paths)]
+    t0 = time.time()
+    bar = tqdm(total=len(plan.units), initial=len(plan.units) - len(todo), disable=not progress,
+               desc=f"data {preset}", unit="ep")
+    frames = 0
+    if workers == 1:
+        for u in todo:
+            frames += run_unit(u, str(out), cfg.image_size)
+            bar.update()
+    else:
+        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+            futures = [pool.submit(_run_unit_entry, (u, str(out), cfg.image_size)) for u in todo]
+            for fut in as_completed(futures):
+                frames += fut.result()[1]
+                bar.update()
+    bar.close()
+    card["status"] = "complete"
+    card["generated_seconds"] = round(time.time() - t0, 1)
+    card["counts"] = KitchenDataset(out).summary()
+    card_path.write_text(json.dumps(card, indent=2))
+    return card["counts"]
