@@ -133,6 +133,7 @@ def render_states(states, agents, show_robot: bool, image_size: int, camera: str
         d.qpos[:] = q
         d.mocap_pos[:] = agents[t]
         mujoco.mj_kinematics(env.model, d)
+        mujoco.mj_camlight(env.model, d)  # cameras and lights follow the bodies
         frames[t] = renderer.render(d, camera=camera, show_robot=show_robot, show_agents=not show_robot)
     return frames
 

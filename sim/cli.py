@@ -1,0 +1,139 @@
+"""`rhyme sim ...` and `rhyme data ...` commands (thin: the work lives in the modules)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+
+sim_app = typer.Typer(help="The simulated kitchen and its scripted expert.", no_args_is_help=True)
+data_app = typer.Typer(help="Generate and inspect datasets.", no_args_is_help=True)
+
+
+def _fail(message: str) -> None:
+    typer.echo(f"error: {message}", err=True)
+    raise typer.Exit(2)
+
+
+def parse_seeds(spec: str) -> list[int]:
+    """``"0-49"``, ``"3"`` or ``"1,5,9"`` -> seeds."""
+    seeds: list[int] = []
+    try:
+        for part in spec.split(","):
+            part = part.strip()
+            if "-" in part:
+                lo, hi = (int(x) for x in part.split("-", 1))
+                if hi < lo:
+                    raise ValueError
+                seeds.extend(range(lo, hi + 1))
+            elif part:
+                seeds.append(int(part))
+    except ValueError:
+        raise ValueError(f"bad --seeds {spec!r}: use a range like 0-49 or a list like 1,5,9") from None
+    if not seeds or min(seeds) < 0:
+        raise ValueError(f"bad --seeds {spec!r}: need one or more non-negative seeds")
+    return seeds
+
+
+@sim_app.command("expert")
+def expert_cmd(
+    tasks: str = typer.Option(..., help='Comma-separated tasks, e.g. "microwave,kettle,light switch,slide cabinet".'),
+    seeds: str = typer.Option("0-9", help="Seeds: a range 0-49 or a list 1,5,9."),
+    workers: int = typer.Option(2, min=1, help="Parallel processes."),
+    as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
+) -> None:
+    """Run the scripted expert over seeds and report per-task and sequence success."""
+    from sim.evaluate_expert import evaluate_expert
+    from sim.tasks import parse_tasks
+
+    try:
+        task_list = parse_tasks(tasks)
+        seed_list = parse_seeds(seeds)
+    except ValueError as exc:
+        _fail(str(exc))
+    result = evaluate_expert(task_list, seed_list, workers=workers, progress=not as_json)
+    if as_json:
+        typer.echo(json.dumps({k: result[k] for k in ("per_task", "sequence_success", "episodes")}))
+    else:
+        typer.echo(json.dumps(result, indent=2))
+
+
+@data_app.command("generate")
+def generate_cmd(
+    preset: str = typer.Option("tiny", help="tiny | small | paper"),
+    out: Path = typer.Option(..., help="Dataset directory (created; a rerun resumes it)."),
+    workers: int = typer.Option(2, help="Parallel processes."),
+    seed: int = typer.Option(0, min=0, help="Base seed: the dataset is a function of it."),
+    holdout: str | None = typer.Option(None, help='Held-out compositions, "a,b,c,d;e,f,g,h".'),
+) -> None:
+    """Generate robot episodes, play clips, paired videos and eval prompts."""
+    from sim.generate import generate
+
+    try:
+        summary = generate(preset, out, workers=workers, seed=seed, holdout=holdout)
+    except ValueError as exc:
+        _fail(str(exc))
+    typer.echo(json.dumps(summary, indent=2))
+
+
+def _open(data: Path):
+    from sim.dataset import KitchenDataset
+
+    try:
+        return KitchenDataset(data)
+    except FileNotFoundError as exc:
+        _fail(str(exc))
+
+
+@data_app.command("show")
+def show_cmd(
+    data: Path = typer.Argument(..., help="Dataset directory."),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON."),
+) -> None:
+    """Counts of episodes and frames per split and demonstrator."""
+    summary = _open(data).summary()
+    typer.echo(json.dumps(summary) if as_json else json.dumps(summary, indent=2))
+
+
+@data_app.command("gallery")
+def gallery_cmd(
+    data: Path = typer.Argument(..., help="Dataset directory."),
+    out: Path = typer.Option(..., help="PNG to write."),
+    frames_per_task: int = typer.Option(3, min=1, max=8),
+) -> None:
+    """A contact sheet: a few frames of each demonstrator doing each task."""
+    from sim.gallery import make_gallery
+
+    path = make_gallery(_open(data), out, frames_per_task=frames_per_task)
+    typer.echo(str(path))
+
+
+@data_app.command("export-video")
+def export_video_cmd(
+    data: Path = typer.Argument(..., help="Dataset directory."),
+    split: str = typer.Option(..., help="robot | play | paired | eval"),
+    out: Path = typer.Option(..., help="MP4 (or GIF) to write."),
+    demonstrator: str | None = typer.Option(None, help="sphere-easy | sphere-medium | sphere-hard (| robot for eval)"),
+    index: int = typer.Option(0, min=0),
+    scale: int = typer.Option(4, min=1, max=16, help="Upscale factor for viewing."),
+) -> None:
+    """Write one episode's frames as a video."""
+    from sim.dataset import group_path
+    from sim.video import write_video
+
+    ds = _open(data)
+    try:
+        path = group_path(split, index, demonstrator)
+    except ValueError as exc:
+        _fail(str(exc))
+    if path not in ds.store or not ds.store[path].attrs.get("complete", False):
+        _fail(f"no complete episode {path} in {data}")
+    frames = ds.store[path]["frames"][:]
+    write_video(out, frames, fps=12.5, scale=scale)
+    typer.echo(str(out))
+
+
+def register(app: typer.Typer) -> None:
+    app.add_typer(sim_app, name="sim")
+    app.add_typer(data_app, name="data")
