@@ -18,7 +18,6 @@ writing; searches hold it for reading around everything that touches slots.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -27,6 +26,7 @@ import numpy as np
 from retrieval.distances.bounds import block_average_matrix
 from retrieval.errors import DimensionMismatch
 from retrieval.locks import ReadWriteLock
+from retrieval.parallel import configure_native_threads
 from retrieval.resample import resample_frames
 
 
@@ -56,9 +56,7 @@ class ClipIndex:
     ) -> None:
         import faiss
 
-        # FAISS's OpenMP threads contend badly with other work on few cores (measured 5x slower
-        # with 2 threads here); searches run one per thread from our pool instead.
-        faiss.omp_set_num_threads(int(os.environ.get("RHYME_FAISS_THREADS", "1")))
+        configure_native_threads()  # searches run one per pool thread instead (see retrieval.parallel)
         if dim < 1 or frames_per_clip < 1:
             raise ValueError(f"dim and frames_per_clip must be positive, got {dim}, {frames_per_clip}")
         self.dim = int(dim)
@@ -132,9 +130,11 @@ class ClipIndex:
         if self.sketch_directions == 0 or size < SKETCH_FIT_AT:
             return
         step = max(1, size // _FIT_SAMPLE)
-        sample = self._emb[:size:step].astype(np.float64)
-        dev = (sample - sample.mean(axis=1, keepdims=True)).reshape(-1, self.dim)
-        _, _, vt = np.linalg.svd(dev, full_matrices=False)
+        sample = self._emb[:size:step]
+        dev = (sample - sample.mean(axis=1, keepdims=True)).reshape(-1, self.dim).astype(np.float64)
+        # Eigenvectors of the D x D scatter matrix: the principal directions, without an SVD of the sample.
+        _, vecs = np.linalg.eigh(dev.T @ dev)
+        vt = vecs[:, ::-1].T
         self.directions = np.ascontiguousarray(vt[: self.sketch_directions].T, dtype=np.float32)
         r = self.directions.shape[1]
         self._sorted_proj = np.empty((len(self._emb), self.frames_per_clip, r), dtype=np.float32)

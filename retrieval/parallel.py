@@ -32,10 +32,40 @@ def worker_count() -> int:
 
 def _get_pool() -> ThreadPoolExecutor:
     global _pool
+    configure_native_threads()
     with _pool_lock:
         if _pool is None:
             _pool = ThreadPoolExecutor(max_workers=worker_count(), thread_name_prefix="rhyme-kernel")
         return _pool
+
+
+_native_configured = False
+
+
+def configure_native_threads() -> None:
+    """Make FAISS and numpy's BLAS single-threaded, once per process (``RHYME_NATIVE_THREADS`` overrides).
+
+    All our parallelism comes from the pool above; nested OpenMP/BLAS teams inside its
+    tasks only add barrier stalls, which were 5-10x slowdowns here whenever another
+    process kept the cores busy. torch's own thread pool is left alone.
+    """
+    global _native_configured
+    if _native_configured:
+        return
+    _native_configured = True
+    threads = int(os.environ.get("RHYME_NATIVE_THREADS", "1"))
+    try:
+        import faiss
+
+        faiss.omp_set_num_threads(threads)
+    except ImportError:  # pragma: no cover - faiss is a dependency
+        pass
+    try:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(limits=threads, user_api="blas")
+    except ImportError:  # pragma: no cover - threadpoolctl comes with scikit-learn
+        pass
 
 
 def chunk_ranges(total: int, chunk: int) -> list[tuple[int, int]]:

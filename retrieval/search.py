@@ -49,7 +49,7 @@ class SearchConfig:
     approx_candidates: int = 64  # candidates scored per segment in approximate mode
     temperature: float = DEFAULT_TEMPERATURE  # TCC
     cycle_error: CycleError = "embedding"  # TCC
-    scan_block: int = 2048  # clips per GEMM block in full scans
+    scan_block: int = 512  # clips per task (one GEMM for all segments) in full scans
     kernel_chunk: int = 256  # pairs per compiled-kernel call
 
     def validated(self) -> SearchConfig:
@@ -88,11 +88,14 @@ def _argbest(distances: np.ndarray, keys: np.ndarray) -> int:
 def ot_scores(
     index: ClipIndex, query: np.ndarray, slots: np.ndarray, config: SearchConfig
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Sinkhorn distances and marginal errors from one query segment ``[n, D]`` to clips at ``slots``."""
+    """Sinkhorn distances and marginal errors from one query segment ``[n, D]`` to clips at ``slots``.
+
+    Runs in the calling thread: searches parallelise over segments instead.
+    """
     cands = index.embeddings[slots]  # [B, F, D] copy
     n_pairs, frames, dim = cands.shape
     sims = (cands.reshape(n_pairs * frames, dim) @ query.T).reshape(n_pairs, frames, len(query))
-    res = solve_sims(sims, config.reg, config.tol, config.max_iter)
+    res = solve_sims(sims, config.reg, config.tol, config.max_iter, parallel=False)
     return res.distances, res.marginal_error
 
 
@@ -101,16 +104,19 @@ def _centroids(queries: np.ndarray) -> np.ndarray:
 
 
 def certified_ot(index: ClipIndex, queries: np.ndarray, config: SearchConfig) -> list[SegmentHit]:
-    """Exhaustive-equal top-1 per segment by bound pruning (see module docstring)."""
-    n_clips = len(index)
+    """Exhaustive-equal top-1 per segment by bound pruning (see module docstring).
+
+    Segments run in parallel on the pool, each single-threaded: its own FAISS search
+    (a full pass over the centroids), then scoring in bound order.
+    """
     centroids = _centroids(queries)
-    k0 = min(n_clips, max(config.prefetch, config.first_batch))
-    # One single-query FAISS search per segment, in parallel (each is a full pass over the centroids).
-    prefetched = parallel_map(lambda s: index.nearest_centroids(centroids[s : s + 1], k0), len(queries))
-    return [
-        _certified_segment(index, query, centroids[s : s + 1], prefetched[s], config)
-        for s, query in enumerate(queries)
-    ]
+    k0 = min(len(index), max(config.prefetch, config.first_batch))
+
+    def one(s: int) -> SegmentHit:
+        prefetched = index.nearest_centroids(centroids[s : s + 1], k0)
+        return _certified_segment(index, queries[s], centroids[s : s + 1], prefetched, config)
+
+    return parallel_map(one, len(queries))
 
 
 def _certified_segment(
@@ -168,57 +174,42 @@ def _certified_segment(
 
 
 def approximate_ot(index: ClipIndex, queries: np.ndarray, config: SearchConfig) -> list[SegmentHit]:
-    """Score a fixed number of nearest-centroid candidates per segment."""
+    """Score a fixed number of nearest-centroid candidates per segment (segments in parallel)."""
     n_clips = len(index)
     k = min(n_clips, config.approx_candidates)
-    centroids = queries.mean(axis=1, dtype=np.float64).astype(np.float32)
-    d2_all, slots_all = index.nearest_centroids(centroids, min(n_clips, k + 1))
-    hits = []
-    for s, query in enumerate(queries):
-        slots = slots_all[s][:k]
-        dist, err = ot_scores(index, query, slots, config)
-        keys = index.slot_keys(slots)
+    centroids = _centroids(queries)
+
+    def one(s: int) -> SegmentHit:
+        d2, slots = index.nearest_centroids(centroids[s : s + 1], min(n_clips, k + 1))
+        d2, slots = d2[0], slots[0]
+        dist, err = ot_scores(index, queries[s], slots[:k], config)
+        keys = index.slot_keys(slots[:k])
         i = _argbest(dist, keys)
         best = float(dist[i])
-        certified = k >= n_clips or bool(certified_bound(d2_all[s][k], config.tol) > best)
-        hits.append(
-            SegmentHit(
-                slot=int(slots[i]),
-                distance=best,
-                candidates_scored=k,
-                certified=certified,
-                unconverged=int((err >= config.tol).sum()),
-            )
+        return SegmentHit(
+            slot=int(slots[i]),
+            distance=best,
+            candidates_scored=k,
+            certified=k >= n_clips or bool(certified_bound(d2[k], config.tol) > best),
+            unconverged=int((err >= config.tol).sum()),
         )
-    return hits
+
+    return parallel_map(one, len(queries))
 
 
 def scan(index: ClipIndex, queries: np.ndarray, metric: Metric, config: SearchConfig) -> list[SegmentHit]:
-    """Every clip against every segment: exact OT or TCC by brute force, blockwise."""
-    n_segments, n, dim = queries.shape
+    """Every clip against every segment: exact OT or TCC by brute force, blockwise on the pool."""
+    n_segments = len(queries)
     n_clips = len(index)
-    frames = index.frames_per_clip
-    flat_queries = np.ascontiguousarray(queries.reshape(n_segments * n, dim), dtype=np.float32)
-    grams_q = np.einsum("snd,skd->snk", queries, queries).astype(np.float32)
     all_dist = np.empty((n_segments, n_clips))
-    unconverged = np.zeros(n_segments, dtype=np.int64)
-    emb = index.embeddings
-    for start in range(0, n_clips, config.scan_block):
-        block = emb[start : start + config.scan_block]
-        b = len(block)
-        # One GEMM for all segments: [b * F, S * n].
-        sims = (block.reshape(b * frames, dim) @ flat_queries.T).reshape(b, frames, n_segments, n)
-        if metric == "tcc":
-            grams_c = np.matmul(block, block.transpose(0, 2, 1))
-        for s in range(n_segments):
-            seg = sims[:, :, s, :]
-            if metric == "ot":
-                res = solve_sims(seg, config.reg, config.tol, config.max_iter)
-                dist = res.distances
-                unconverged[s] += int((~res.converged).sum())
-            else:
-                dist = _tcc_block(np.ascontiguousarray(seg), grams_c, grams_q[s], config)
-            all_dist[s, start : start + b] = dist
+    unconverged = np.zeros((n_segments, max(1, -(-n_clips // config.scan_block))), dtype=np.int64)
+
+    def block(start: int, stop: int) -> None:
+        dist, unconv = _score_block(index, queries, start, stop, metric, config)
+        all_dist[:, start:stop] = dist
+        unconverged[:, start // config.scan_block] = unconv
+
+    run_chunks(block, n_clips, config.scan_block)
     keys = index.slot_keys(np.arange(n_clips))
     hits = []
     for s in range(n_segments):
@@ -229,40 +220,55 @@ def scan(index: ClipIndex, queries: np.ndarray, metric: Metric, config: SearchCo
                 distance=float(all_dist[s, i]),
                 candidates_scored=n_clips,
                 certified=True,
-                unconverged=int(unconverged[s]),
+                unconverged=int(unconverged[s].sum()),
             )
         )
     return hits
 
 
+def _score_block(
+    index: ClipIndex, queries: np.ndarray, start: int, stop: int, metric: Metric, config: SearchConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """Distances ``[S, stop - start]`` from every segment to clips ``start:stop``, in the calling thread."""
+    n_segments, n, dim = queries.shape
+    block = index.embeddings[start:stop]
+    b, frames = len(block), index.frames_per_clip
+    flat_queries = np.ascontiguousarray(queries.reshape(n_segments * n, dim), dtype=np.float32)
+    # One GEMM for all segments: [b * F, S * n].
+    sims = (block.reshape(b * frames, dim) @ flat_queries.T).reshape(b, frames, n_segments, n)
+    grams_c = np.matmul(block, block.transpose(0, 2, 1)) if metric == "tcc" else None
+    out = np.empty((n_segments, b))
+    unconverged = np.zeros(n_segments, dtype=np.int64)
+    for s in range(n_segments):
+        seg = np.ascontiguousarray(sims[:, :, s, :])
+        if metric == "ot":
+            res = solve_sims(seg, config.reg, config.tol, config.max_iter, parallel=False)
+            out[s] = res.distances
+            unconverged[s] = int((~res.converged).sum())
+        else:
+            out[s] = _tcc_block(seg, grams_c, queries[s] @ queries[s].T, config)
+    return out, unconverged
+
+
 def scan_distances(index: ClipIndex, query: np.ndarray, metric: Metric, config: SearchConfig) -> np.ndarray:
     """Distances from one segment to every clip, slot order (for tests and benchmarks)."""
-    frames = index.frames_per_clip
-    emb = index.embeddings
-    out = np.empty(len(emb))
-    for start in range(0, len(emb), config.scan_block):
-        block = emb[start : start + config.scan_block]
-        b = len(block)
-        seg = (block.reshape(b * frames, -1) @ query.T).reshape(b, frames, len(query))
-        if metric == "ot":
-            out[start : start + b] = solve_sims(seg, config.reg, config.tol, config.max_iter).distances
-        else:
-            grams_c = np.matmul(block, block.transpose(0, 2, 1))
-            out[start : start + b] = _tcc_block(np.ascontiguousarray(seg), grams_c, query @ query.T, config)
+    out = np.empty(len(index))
+
+    def block(start: int, stop: int) -> None:
+        out[start:stop] = _score_block(index, query[None], start, stop, metric, config)[0][0]
+
+    run_chunks(block, len(index), config.scan_block)
     return out
 
 
 def _tcc_block(sims: np.ndarray, grams_c: np.ndarray, gram_q: np.ndarray, config: SearchConfig) -> np.ndarray:
-    sims = np.ascontiguousarray(sims, dtype=np.float32)
-    grams_c = np.ascontiguousarray(grams_c, dtype=np.float32)
-    gram_q = np.ascontiguousarray(gram_q, dtype=np.float32)
     out = np.empty(len(sims))
-    index_error = config.cycle_error == "index"
-
-    def solve(start: int, stop: int) -> None:
-        _kernels.tcc_kernel(
-            sims[start:stop], grams_c[start:stop], gram_q, config.temperature, index_error, out[start:stop]
-        )
-
-    run_chunks(solve, len(sims), max(1, config.kernel_chunk // 2))
+    _kernels.tcc_kernel(
+        np.ascontiguousarray(sims, dtype=np.float32),
+        np.ascontiguousarray(grams_c, dtype=np.float32),
+        np.ascontiguousarray(gram_q, dtype=np.float32),
+        config.temperature,
+        config.cycle_error == "index",
+        out,
+    )
     return out

@@ -78,17 +78,11 @@ def cost_matrices(x: np.ndarray, ys: np.ndarray) -> np.ndarray:
 
 
 def kernels_from_sims(sims: np.ndarray, reg: float) -> np.ndarray:
-    """``exp((S - max_j S_ij) / reg)`` row-wise, i.e. the Gibbs kernel with ``f_i = min_j C_ij`` absorbed.
+    """``exp((S - max_j S_ij) / reg)`` row-wise: the Gibbs kernel with ``f_i = min_j C_ij`` absorbed.
 
-    Computed with torch's vectorised exp (several times faster than a scalar exp in
-    the compiled loop); float32 like the similarities.
+    numpy's vectorised float32 exp, several times faster than a scalar exp in the loop.
     """
-    import torch
-
-    t = torch.from_numpy(sims)
-    k = t - t.amax(dim=2, keepdim=True)
-    k.mul_(1.0 / reg).exp_()
-    return k.numpy()
+    return np.exp((sims - sims.max(axis=2, keepdims=True)) * np.float32(1.0 / reg))
 
 
 def solve_sims(
@@ -98,18 +92,22 @@ def solve_sims(
     max_iter: int = DEFAULT_MAX_ITER,
     parallel: bool = True,
 ) -> SinkhornBatch:
-    """Solve pairs given similarities ``sims[b] = <x_i, y_j>`` (cost ``1 - sims``), float32 ``[B, n, m]``."""
+    """Solve pairs given similarities ``sims[b] = <x_i, y_j>`` (cost ``1 - sims``), float32 ``[B, n, m]``.
+
+    ``parallel=False`` keeps everything in the calling thread (for callers that already
+    run on the pool).
+    """
     sims = np.ascontiguousarray(sims, dtype=np.float32)
     n_pairs = sims.shape[0]
-    kern = kernels_from_sims(sims, reg)
     dist = np.empty(n_pairs)
     err = np.empty(n_pairs)
     iters = np.empty(n_pairs, dtype=np.int64)
 
     def solve(start: int, stop: int) -> None:
+        block = sims[start:stop]
         _kernels.sinkhorn_uniform_kernel(
-            sims[start:stop],
-            kern[start:stop],
+            block,
+            kernels_from_sims(block, reg),
             reg,
             tol,
             int(max_iter),
@@ -153,18 +151,20 @@ def sinkhorn_distances(
 ) -> np.ndarray:
     """OT distances from one sequence ``x [n, D]`` to each of ``ys [B, m, D]`` (unit rows); float64 ``[B]``."""
     reg = check_reg(reg)
-    x = np.asarray(to_numpy(x), dtype=np.float32)
+    x = np.ascontiguousarray(to_numpy(x), dtype=np.float32)
     ys = np.asarray(to_numpy(ys), dtype=np.float32)
     if ys.ndim == 2:
         ys = ys[None]
     n_pairs, m, dim = ys.shape
     out = np.empty(n_pairs)
-    block = 4096
-    for start in range(0, n_pairs, block):
-        chunk = ys[start : start + block]
+
+    def solve(start: int, stop: int) -> None:
+        block = ys[start:stop]
         # Candidate frames first ([B, m, n]): the GEMM output needs no transpose, and OT is symmetric.
-        sims = (chunk.reshape(-1, dim) @ x.T).reshape(len(chunk), m, len(x))
-        out[start : start + len(chunk)] = solve_sims(sims, reg, tol, max_iter).distances
+        sims = (block.reshape(-1, dim) @ x.T).reshape(stop - start, m, len(x))
+        out[start:stop] = solve_sims(sims, reg, tol, max_iter, parallel=False).distances
+
+    run_chunks(solve, n_pairs, CHUNK)
     return out
 
 
