@@ -110,6 +110,7 @@ class ScriptedExpert:
         self.speed_factor = float(self.rng.uniform(*self.cfg.speed_range))
         self.ik = ArmIK(self.model)
         self._kp = self.model.actuator_gainprm[:N_ARM, 0].copy()
+        self._ctrl_low, self._ctrl_high = self.model.actuator_ctrlrange.T.copy()
         self._tau = self.model.dof_damping[:N_ARM] / self._kp  # servo time constants (s)
         self._dt = self.model.opt.timestep * FRAME_SKIP
         self._q_prev: np.ndarray | None = None
@@ -139,7 +140,8 @@ class ScriptedExpert:
         qdot_des = np.zeros(N_ARM) if self._q_prev is None else (q_des - self._q_prev) / self._dt
         self._q_prev = q_des
         q_arm = q_des + self._tau * qdot_des + self.data.qfrc_bias[:N_ARM] / self._kp
-        return np.concatenate([q_arm, [target.grip, target.grip]])
+        # Record exactly what the env applies: targets inside the actuators' ranges.
+        return np.clip(np.concatenate([q_arm, [target.grip, target.grip]]), self._ctrl_low, self._ctrl_high)
 
     def _jit(self, p: np.ndarray, scale: float = 1.0) -> np.ndarray:
         return p + self.rng.uniform(-1, 1, size=3) * self.cfg.jitter * scale

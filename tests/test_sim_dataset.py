@@ -1,0 +1,104 @@
+"""The tiny dataset: generated, read back with plain zarr, deterministic, resumable."""
+
+import json
+
+import numpy as np
+import pytest
+import zarr
+
+from sim.compositions import adjacent_pairs, parse_holdout, training_compositions
+from sim.generate import make_plan, run_unit
+from sim.presets import get_preset
+from sim.tasks import completed_tasks
+
+
+def test_plain_zarr_read_back(tiny_dataset):
+    card = json.loads((tiny_dataset / "card.json").read_text())
+    assert card["status"] == "complete" and card["image_size"] == 64
+    root = zarr.open_group(str(tiny_dataset / "data.zarr"), mode="r")
+    eps = sorted(root["robot"].group_keys())
+    assert len(eps) == get_preset("tiny").robot_episodes
+    ep = root["robot"][eps[0]]
+    frames, states, actions = ep["frames"], ep["states"], ep["actions"]
+    assert frames.dtype == np.uint8 and frames.shape[1:] == (64, 64, 3)
+    assert states.shape == (frames.shape[0], 30) and actions.shape == (frames.shape[0], 9)
+    tasks, segments = ep.attrs["tasks"], ep.attrs["segments"]
+    assert len(tasks) == 4 and [s[0] for s in segments] == tasks and ep.attrs["complete"]
+    # the robot episode's tasks are done by its last state
+    assert set(tasks) <= set(completed_tasks(states[-1]))
+    assert frames[0].std() > 10  # rendered, not blank
+
+
+def test_every_split_and_demonstrator_present(tiny_dataset):
+    root = zarr.open_group(str(tiny_dataset / "data.zarr"), mode="r")
+    for demo in ("sphere-easy", "sphere-medium", "sphere-hard"):
+        clips = list(root[f"play/{demo}"].group_keys())
+        assert len(clips) == get_preset("tiny").play_clips
+        clip = root[f"play/{demo}/{clips[0]}"]
+        assert clip["frames"].shape[0] == clip["states"].shape[0] == clip["agents"].shape[0]
+        n_tasks = len(clip.attrs["tasks"])
+        assert n_tasks == (2 if demo == "sphere-hard" else 1)
+        assert len(list(root[f"paired/{demo}"].group_keys())) == get_preset("tiny").robot_episodes
+    for demo in ("robot", "sphere-easy", "sphere-medium", "sphere-hard"):
+        assert len(list(root[f"eval/{demo}"].group_keys())) == get_preset("tiny").eval_prompts
+
+
+def test_sphere_easy_pair_replays_the_robot_states(tiny_dataset):
+    root = zarr.open_group(str(tiny_dataset / "data.zarr"), mode="r")
+    robot, easy = root["robot/ep_000000"], root["paired/sphere-easy/ep_000000"]
+    np.testing.assert_array_equal(robot["states"][:], easy["states"][:])
+    assert not np.array_equal(robot["frames"][:], easy["frames"][:])
+
+
+def test_eval_compositions_are_held_out_but_their_pairs_are_trained(tiny_dataset):
+    card = json.loads((tiny_dataset / "card.json").read_text())
+    holdout = [tuple(c) for c in card["holdout"]]
+    root = zarr.open_group(str(tiny_dataset / "data.zarr"), mode="r")
+    for name in root["robot"].group_keys():
+        assert tuple(root["robot"][name].attrs["tasks"]) not in holdout
+    for demo in ("robot", "sphere-hard"):
+        for name in root[f"eval/{demo}"].group_keys():
+            assert tuple(root[f"eval/{demo}"][name].attrs["tasks"]) in holdout
+    pairs = set().union(*(adjacent_pairs(c) for c in training_compositions(holdout)))
+    for c in holdout:
+        assert adjacent_pairs(c) <= pairs
+
+
+def test_units_are_deterministic(tiny_dataset, tmp_path):
+    card = json.loads((tiny_dataset / "card.json").read_text())
+    plan = make_plan(get_preset("tiny"), card["seed"], [tuple(c) for c in card["holdout"]])
+    unit = next(u for u in plan.units if u.kind == "play" and u.demonstrator == "sphere-medium")
+    run_unit(unit, str(tmp_path), 64)
+    a = zarr.open_group(str(tmp_path / "data.zarr"), mode="r")[unit.paths[0]]
+    b = zarr.open_group(str(tiny_dataset / "data.zarr"), mode="r")[unit.paths[0]]
+    for name in ("frames", "states", "agents"):
+        np.testing.assert_array_equal(a[name][:], b[name][:])
+
+
+def test_rerun_resumes_and_redoes_only_unfinished(tiny_dataset):
+    from sim.generate import generate
+
+    root = zarr.open_group(str(tiny_dataset / "data.zarr"), mode="a")
+    root["play/sphere-hard/clip_000001"].attrs["complete"] = False  # as if interrupted
+    before = root["play/sphere-medium/clip_000000/frames"][:]
+    summary = generate("tiny", tiny_dataset, workers=1, seed=0, progress=False)
+    assert summary["play"]["sphere-hard"]["clips"] == get_preset("tiny").play_clips
+    root = zarr.open_group(str(tiny_dataset / "data.zarr"), mode="r")
+    assert root["play/sphere-hard/clip_000001"].attrs["complete"]
+    np.testing.assert_array_equal(before, root["play/sphere-medium/clip_000000/frames"][:])
+
+
+def test_rerun_with_other_settings_is_refused(tiny_dataset):
+    from sim.generate import generate
+
+    with pytest.raises(ValueError, match="another seed"):
+        generate("tiny", tiny_dataset, seed=5, progress=False)
+
+
+def test_holdout_parsing_and_validation():
+    assert parse_holdout(None)[0] == ("microwave", "kettle", "light switch", "slide cabinet")
+    assert parse_holdout("kettle,microwave") == [("kettle", "microwave")]
+    with pytest.raises(ValueError, match="unknown task"):
+        parse_holdout("kettle,toaster")
+    with pytest.raises(ValueError, match="adjacent pairs"):
+        training_compositions([("hinge cabinet", "microwave", "kettle", "light switch")])

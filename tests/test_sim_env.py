@@ -1,0 +1,79 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import sim  # noqa: F401  (registers the env)
+from sim.env import FRAME_SKIP, FrankaKitchenEnv
+
+
+def test_registered_env_api():
+    env = gym.make("rhyme/FrankaKitchen-v0", tasks=["microwave", "kettle"])
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (30,) and info["completed_tasks"] == []
+    assert env.action_space.shape == (9,)
+    obs, reward, terminated, truncated, info = env.step(obs[:9])
+    assert obs.shape == (30,) and reward == 0.0 and not terminated and not truncated
+    env.close()
+
+
+def test_control_step_is_40_substeps():
+    env = FrankaKitchenEnv()
+    env.reset(seed=0)
+    t0 = env.data.time
+    env.step(env.qpos[:9])
+    assert env.data.time - t0 == pytest.approx(FRAME_SKIP * env.model.opt.timestep)
+
+
+def test_velocities_optional():
+    env = FrankaKitchenEnv(include_velocities=True)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (30 + env.model.nv,)
+
+
+def test_reset_is_seeded_and_noisy():
+    env = FrankaKitchenEnv()
+    a, _ = env.reset(seed=3)
+    b, _ = env.reset(seed=3)
+    c, _ = env.reset(seed=4)
+    np.testing.assert_array_equal(a, b)
+    assert np.abs(a - c).max() > 1e-4
+    assert np.abs(a[:7] - c[:7]).max() < 0.05  # small noise
+
+
+def test_rollout_is_deterministic():
+    def run():
+        env = FrankaKitchenEnv()
+        obs, _ = env.reset(seed=11)
+        rng = np.random.default_rng(0)
+        for _ in range(15):
+            obs, *_ = env.step(obs[:9] + rng.normal(0, 0.05, 9))
+        return obs
+
+    np.testing.assert_array_equal(run(), run())
+
+
+@pytest.mark.parametrize(
+    "action, message",
+    [(np.zeros(8), "shape"), (np.full(9, np.nan), "NaN"), (np.zeros((9, 1)), "shape")],
+)
+def test_bad_actions_rejected(action, message):
+    env = FrankaKitchenEnv()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=message):
+        env.step(action)
+
+
+def test_bad_constructor_arguments():
+    with pytest.raises(ValueError, match="unknown task"):
+        FrankaKitchenEnv(tasks=["fridge"])
+    with pytest.raises(ValueError, match="camera"):
+        FrankaKitchenEnv(camera="nowhere")
+
+
+def test_render_rgb():
+    env = FrankaKitchenEnv(render_mode="rgb_array", width=48, height=40)
+    env.reset(seed=0)
+    img = env.render()
+    assert img.shape == (40, 48, 3) and img.dtype == np.uint8
+    assert img.std() > 10  # a real image, not a blank buffer
+    env.close()

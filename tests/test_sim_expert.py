@@ -1,0 +1,43 @@
+"""The scripted expert on seeds and compositions the tuning never used."""
+
+import numpy as np
+import pytest
+
+from sim.expert import run_expert
+
+
+@pytest.mark.parametrize("task, seed", [("microwave", 9001), ("kettle", 9002), ("light switch", 9003),
+                                        ("hinge cabinet", 9004), ("bottom burner", 9005)])
+def test_single_task(task, seed):
+    ep, final = run_expert([task], seed)
+    assert ep.success and task in final
+
+
+def test_four_task_sequence_from_where_the_last_ended():
+    tasks = ["microwave", "bottom burner", "slide cabinet", "hinge cabinet"]
+    ep, final = run_expert(tasks, 4242)
+    assert [s.task for s in ep.segments] == tasks
+    assert all(s.success for s in ep.segments)
+    assert set(tasks) <= set(final)
+    # segments tile the episode in order
+    assert ep.segments[0].start == 0
+    assert all(a.end == b.start for a, b in zip(ep.segments, ep.segments[1:], strict=False))
+    assert ep.segments[-1].end == len(ep.actions)
+
+
+def test_expert_is_deterministic_and_varies_by_seed():
+    a, _ = run_expert(["top burner"], 5)
+    b, _ = run_expert(["top burner"], 5)
+    c, _ = run_expert(["top burner"], 6)
+    np.testing.assert_array_equal(np.asarray(a.actions), np.asarray(b.actions))
+    assert len(a.actions) != len(c.actions) or not np.allclose(np.asarray(a.actions), np.asarray(c.actions))
+
+
+def test_recorded_actions_are_what_the_env_applies():
+    from sim.assets import build_model
+
+    low, high = build_model().actuator_ctrlrange.T
+    ep, _ = run_expert(["slide cabinet"], 3)
+    acts = np.asarray(ep.actions)
+    assert acts.shape[1] == 9 and np.isfinite(acts).all()
+    assert (acts >= low - 1e-12).all() and (acts <= high + 1e-12).all()
