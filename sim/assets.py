@@ -97,7 +97,9 @@ def build_spec() -> mujoco.MjSpec:
 
     for name, (pos, target) in CAMERAS.items():
         p = np.asarray(pos, dtype=float)
-        spec.worldbody.add_camera(name=name, pos=p, quat=_look_at_quat(p, np.asarray(target, dtype=float)), fovy=60.0)
+        spec.worldbody.add_camera(
+            name=name, pos=p, quat=_look_at_quat(p, np.asarray(target, dtype=float)), fovy=60.0
+        )
 
     for name, rgba in zip(AGENT_NAMES, AGENT_RGBA, strict=True):
         body = spec.worldbody.add_body(name=name, mocap=True, pos=HIDDEN_AGENT_POS)

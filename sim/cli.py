@@ -38,7 +38,9 @@ def parse_seeds(spec: str) -> list[int]:
 
 @sim_app.command("expert")
 def expert_cmd(
-    tasks: str = typer.Option(..., help='Comma-separated tasks, e.g. "microwave,kettle,light switch,slide cabinet".'),
+    tasks: str = typer.Option(
+        ..., help='Comma-separated tasks, e.g. "microwave,kettle,light switch,slide cabinet".'
+    ),
     seeds: str = typer.Option("0-9", help="Seeds: a range 0-49 or a list 1,5,9."),
     workers: int = typer.Option(2, min=1, help="Parallel processes."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
@@ -114,7 +116,9 @@ def export_video_cmd(
     data: Path = typer.Argument(..., help="Dataset directory."),
     split: str = typer.Option(..., help="robot | play | paired | eval"),
     out: Path = typer.Option(..., help="MP4 (or GIF) to write."),
-    demonstrator: str | None = typer.Option(None, help="sphere-easy | sphere-medium | sphere-hard (| robot for eval)"),
+    demonstrator: str | None = typer.Option(
+        None, help="sphere-easy | sphere-medium | sphere-hard (| robot for eval)"
+    ),
     index: int = typer.Option(0, min=0),
     scale: int = typer.Option(4, min=1, max=16, help="Upscale factor for viewing."),
 ) -> None:

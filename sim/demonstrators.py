@@ -125,8 +125,9 @@ class SphereScripter:
             out.append(start + a * (goal - start) + bump * (np.array([0.0, -0.04, lift]) + side))
         return out
 
-    def task_motion(self, task: str, qpos: np.ndarray, sphere: np.ndarray
-                    ) -> tuple[list[dict[int, float]], list[np.ndarray]]:
+    def task_motion(
+        self, task: str, qpos: np.ndarray, sphere: np.ndarray
+    ) -> tuple[list[dict[int, float]], list[np.ndarray]]:
         """Frames for one task from the scene state ``qpos`` with the sphere at ``sphere``."""
         values: list[dict[int, float]] = []
         spheres: list[np.ndarray] = []
@@ -159,8 +160,9 @@ class SphereScripter:
             spheres.append(last + a * np.array([0.0, -0.08, 0.03]))
         return values, spheres
 
-    def _kettle_motion(self, qpos: np.ndarray, sphere: np.ndarray
-                       ) -> tuple[list[dict[int, float]], list[np.ndarray]]:
+    def _kettle_motion(
+        self, qpos: np.ndarray, sphere: np.ndarray
+    ) -> tuple[list[dict[int, float]], list[np.ndarray]]:
         values: list[dict[int, float]] = []
         spheres: list[np.ndarray] = []
         handle_top = self._site(qpos, "kettle_site") + np.array([0.0, 0.0, 0.032 + AGENT_RADIUS])
@@ -178,7 +180,9 @@ class SphereScripter:
             pos = start + a * (goal - start) + np.array([0.0, 0.0, lift * np.sin(np.pi * a)])
             quat = (1 - a) * quat0 + a * quat1  # nlerp: the two orientations are close
             quat /= np.linalg.norm(quat)
-            values.append({23 + i: float(pos[i]) for i in range(3)} | {26 + i: float(quat[i]) for i in range(4)})
+            values.append(
+                {23 + i: float(pos[i]) for i in range(3)} | {26 + i: float(quat[i]) for i in range(4)}
+            )
             spheres.append(pos + offset)
         last = spheres[-1]
         for a in _min_jerk(6):

@@ -24,8 +24,9 @@ def _one(args: tuple[list[str], int]) -> dict:
     }
 
 
-def evaluate_expert(tasks: Sequence[str] | str, seeds: Sequence[int], workers: int = 1,
-                    progress: bool = True) -> dict:
+def evaluate_expert(
+    tasks: Sequence[str] | str, seeds: Sequence[int], workers: int = 1, progress: bool = True
+) -> dict:
     """Success of each task (complete at the end of its segment *and* of the episode),
     and of the whole sequence, over ``seeds``."""
     tasks = parse_tasks(tasks)

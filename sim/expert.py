@@ -147,8 +147,15 @@ class ScriptedExpert:
         return p + self.rng.uniform(-1, 1, size=3) * self.cfg.jitter * scale
 
     # -- primitives (generators of Targets, one per control step) ---------------
-    def _move(self, pos: np.ndarray, rot: np.ndarray, grip: float, tol: float | None = None,
-              speed: float | None = None, max_wait: int | None = None) -> Generator[Target, None, None]:
+    def _move(
+        self,
+        pos: np.ndarray,
+        rot: np.ndarray,
+        grip: float,
+        tol: float | None = None,
+        speed: float | None = None,
+        max_wait: int | None = None,
+    ) -> Generator[Target, None, None]:
         """Straight line in position, slerp-like in orientation, at bounded speed; then wait
         (at most ``max_wait`` steps) until the site is within ``tol`` of the end point."""
         assert self._cmd is not None
@@ -179,8 +186,9 @@ class ScriptedExpert:
                 break
             yield self._cmd
 
-    def _move_joints(self, pos: np.ndarray, rot: np.ndarray, grip: float, tol: float = 0.006,
-                     max_wait: int = 20) -> Generator[Target, None, None]:
+    def _move_joints(
+        self, pos: np.ndarray, rot: np.ndarray, grip: float, tol: float = 0.006, max_wait: int = 20
+    ) -> Generator[Target, None, None]:
         """Transit to a pose linearly in joint space, as fast as the servos follow.
 
         The goal posture is the IK solution grown from the episode's start posture, so every
@@ -188,8 +196,9 @@ class ScriptedExpert:
         it left the redundant arm's elbow doing."""
         here = self._cmd.pos
         if here[2] < COUNTER_CLEAR_Z:  # rise first, clear of the kettle and an open microwave door
-            yield from self._move(np.array([here[0], here[1], COUNTER_CLEAR_Z + 0.1]), self._cmd.rot, grip,
-                                  tol=0.04, max_wait=3)
+            yield from self._move(
+                np.array([here[0], here[1], COUNTER_CLEAR_Z + 0.1]), self._cmd.rot, grip, tol=0.04, max_wait=3
+            )
         q0 = self.data.qpos[:N_ARM].copy()
         q_goal = self.data.qpos.copy()
         q_goal[:N_ARM] = self.home_q
@@ -220,8 +229,17 @@ class ScriptedExpert:
         b = self.model.body(body).id
         return d.xpos[b].copy(), d.xmat[b].reshape(3, 3).copy()
 
-    def _articulate(self, body: str, qadr: int, goal: float, rate: float, lead: float, grip: float,
-                    done: callable, turn_hand: bool = False) -> Generator[Target, None, None]:
+    def _articulate(
+        self,
+        body: str,
+        qadr: int,
+        goal: float,
+        rate: float,
+        lead: float,
+        grip: float,
+        done: callable,
+        turn_hand: bool = False,
+    ) -> Generator[Target, None, None]:
         """Drive joint ``qadr`` of ``body`` towards ``goal`` by moving the hand with the object's frame.
 
         The hand's current command, expressed in the body's frame, is carried along
@@ -252,14 +270,17 @@ class ScriptedExpert:
             yield self._cmd
 
     # -- task scripts -------------------------------------------------------------
-    def _approach(self, grasp: np.ndarray, rot: np.ndarray, grip: float, direction: np.ndarray,
-                  standoff: float = 0.08) -> Generator[Target, None, None]:
+    def _approach(
+        self, grasp: np.ndarray, rot: np.ndarray, grip: float, direction: np.ndarray, standoff: float = 0.08
+    ) -> Generator[Target, None, None]:
         """Fast to a jittered stand-off point behind ``grasp``, then slowly along ``direction`` onto it."""
         stand = self._jit(grasp - standoff * direction, 0.5)
         yield from self._move_joints(stand, rot, grip)
         yield from self._move(grasp, rot, grip, tol=0.006, speed=self.cfg.approach_speed)
 
-    def _retreat(self, direction: np.ndarray, grip: float, dist: float = 0.1) -> Generator[Target, None, None]:
+    def _retreat(
+        self, direction: np.ndarray, grip: float, dist: float = 0.1
+    ) -> Generator[Target, None, None]:
         assert self._cmd is not None
         yield from self._move(self._cmd.pos - dist * direction, self._cmd.rot, grip, tol=0.04, max_wait=3)
 
@@ -270,24 +291,49 @@ class ScriptedExpert:
         yield from self._approach(grasp, R_FORWARD, GRIP_OPEN, fwd)
         yield from self._grip(GRIP_CLOSED, steps=4)
         # Stop inside the success band (-0.88 +/- 0.3): an overshot knob fails too.
-        yield from self._articulate(body, qadr, goal=-1.0, rate=0.12, lead=0.2, grip=GRIP_CLOSED,
-                                    done=lambda: self.data.qpos[qadr] < -0.85, turn_hand=True)
+        yield from self._articulate(
+            body,
+            qadr,
+            goal=-1.0,
+            rate=0.12,
+            lead=0.2,
+            grip=GRIP_CLOSED,
+            done=lambda: self.data.qpos[qadr] < -0.85,
+            turn_hand=True,
+        )
         yield from self._grip(GRIP_OPEN, steps=3)
         yield from self._retreat(fwd, GRIP_OPEN)
 
-    def _push(self, site: str, offset: np.ndarray, body: str, qadr: int, goal: float, stop: float,
-              rate: float, lead: float) -> Generator[Target, None, None]:
+    def _push(
+        self,
+        site: str,
+        offset: np.ndarray,
+        body: str,
+        qadr: int,
+        goal: float,
+        stop: float,
+        rate: float,
+        lead: float,
+    ) -> Generator[Target, None, None]:
         """Closed fingers beside a lever or handle, then push it along its joint's path."""
         fwd = R_FORWARD[:, 2]
         start = self.site(site) + offset
         yield from self._approach(start, R_FORWARD, GRIP_CLOSED, fwd)
         sign = np.sign(goal - self.data.qpos[qadr])
-        yield from self._articulate(body, qadr, goal=goal, rate=rate, lead=lead, grip=GRIP_CLOSED,
-                                    done=lambda: sign * self.data.qpos[qadr] > sign * stop)
+        yield from self._articulate(
+            body,
+            qadr,
+            goal=goal,
+            rate=rate,
+            lead=lead,
+            grip=GRIP_CLOSED,
+            done=lambda: sign * self.data.qpos[qadr] > sign * stop,
+        )
         yield from self._retreat(fwd, GRIP_CLOSED)
 
-    def _door(self, site: str, body: str, qadr: int, goal: float, stop: float, yaw: float,
-              rate: float, lead: float) -> Generator[Target, None, None]:
+    def _door(
+        self, site: str, body: str, qadr: int, goal: float, stop: float, yaw: float, rate: float, lead: float
+    ) -> Generator[Target, None, None]:
         """Grasp a door's round handle and pull it along the door's arc."""
         rot = _rot_z(yaw) @ R_FORWARD
         approach = rot[:, 2]
@@ -295,8 +341,15 @@ class ScriptedExpert:
         yield from self._approach(grasp, rot, GRIP_OPEN, approach)
         yield from self._grip(GRIP_CLOSED, steps=4)
         sign = np.sign(goal)
-        yield from self._articulate(body, qadr, goal=goal, rate=rate, lead=lead, grip=GRIP_CLOSED,
-                                    done=lambda: sign * self.data.qpos[qadr] > sign * stop)
+        yield from self._articulate(
+            body,
+            qadr,
+            goal=goal,
+            rate=rate,
+            lead=lead,
+            grip=GRIP_CLOSED,
+            done=lambda: sign * self.data.qpos[qadr] > sign * stop,
+        )
         yield from self._grip(GRIP_OPEN, steps=3)
         yield from self._retreat(self._cmd.rot[:, 2], GRIP_OPEN)
 
@@ -312,8 +365,9 @@ class ScriptedExpert:
         yield from self._move(self._cmd.pos + lift, R_KETTLE, GRIP_CLOSED, tol=0.02, max_wait=4)
         # The handle sits 0.259 above the kettle's origin; the goal is the top-left burner.
         goal = np.array([-0.23, 0.72, 1.62 + 0.259]) - 0.004 * approach + 0.02 * up  # drop from 2 cm
-        yield from self._move(goal + 0.5 * lift, R_KETTLE, GRIP_CLOSED, speed=self.cfg.carry_speed,
-                              tol=0.03, max_wait=6)
+        yield from self._move(
+            goal + 0.5 * lift, R_KETTLE, GRIP_CLOSED, speed=self.cfg.carry_speed, tol=0.03, max_wait=6
+        )
         yield from self._move(goal, R_KETTLE, GRIP_CLOSED, tol=0.02, max_wait=4)
         yield from self._grip(GRIP_OPEN, steps=4)
         yield from self._retreat(approach, GRIP_OPEN)
@@ -324,24 +378,43 @@ class ScriptedExpert:
         if task == "top burner":
             return self._knob("knob4_site", "knob 4", 15)
         if task == "light switch":  # the lever tip swings to -x about a vertical hinge
-            return self._push("light_site", np.array([0.05, -0.005, 0.0]), "lightswitchroot", 17,
-                              goal=-0.7, stop=-0.6, rate=0.08, lead=0.25)
+            return self._push(
+                "light_site",
+                np.array([0.05, -0.005, 0.0]),
+                "lightswitchroot",
+                17,
+                goal=-0.7,
+                stop=-0.6,
+                rate=0.08,
+                lead=0.25,
+            )
         if task == "slide cabinet":  # push the handle's left side to +x
-            return self._push("slide_site", np.array([-0.055, -0.01, 0.0]), "slidelink", 19,
-                              goal=0.44, stop=0.3, rate=0.03, lead=0.06)
+            return self._push(
+                "slide_site",
+                np.array([-0.055, -0.01, 0.0]),
+                "slidelink",
+                19,
+                goal=0.44,
+                stop=0.3,
+                rate=0.03,
+                lead=0.06,
+            )
         if task == "microwave":
-            return self._door("microhandle_site", "microdoorroot", 22, goal=-0.9, stop=-0.7, yaw=0.3,
-                              rate=0.05, lead=0.1)
+            return self._door(
+                "microhandle_site", "microdoorroot", 22, goal=-0.9, stop=-0.7, yaw=0.3, rate=0.05, lead=0.1
+            )
         if task == "hinge cabinet":
-            return self._door("hinge_site2", "hingerightdoor", 21, goal=1.55, stop=1.35, yaw=0.0,
-                              rate=0.04, lead=0.08)
+            return self._door(
+                "hinge_site2", "hingerightdoor", 21, goal=1.55, stop=1.35, yaw=0.0, rate=0.04, lead=0.08
+            )
         if task == "kettle":
             return self._kettle()
         raise ValueError(f"unknown task {task!r}")
 
     # -- episodes -----------------------------------------------------------------
-    def run(self, tasks: Sequence[str] | str, max_steps: int | None = None,
-            on_step: callable | None = None) -> ExpertEpisode:
+    def run(
+        self, tasks: Sequence[str] | str, max_steps: int | None = None, on_step: callable | None = None
+    ) -> ExpertEpisode:
         """Run the task sequence from the env's current state; returns the recorded episode."""
         tasks = parse_tasks(tasks)
         ep = ExpertEpisode(tasks=list(tasks))
@@ -370,8 +443,9 @@ class ScriptedExpert:
         return ep
 
 
-def run_expert(tasks: Sequence[str] | str, seed: int, config: ExpertConfig | None = None,
-               max_steps: int | None = None) -> tuple[ExpertEpisode, list[str]]:
+def run_expert(
+    tasks: Sequence[str] | str, seed: int, config: ExpertConfig | None = None, max_steps: int | None = None
+) -> tuple[ExpertEpisode, list[str]]:
     """One seeded episode from the standard start; returns it and the tasks complete at its end."""
     env = FrankaKitchenEnv()
     env.reset(seed=seed)

@@ -10,7 +10,9 @@ from sim.compositions import CANONICAL_ORDER
 from sim.dataset import KitchenDataset
 
 
-def _task_frames(ds: KitchenDataset, split: str, demonstrator: str | None, task: str, k: int) -> np.ndarray | None:
+def _task_frames(
+    ds: KitchenDataset, split: str, demonstrator: str | None, task: str, k: int
+) -> np.ndarray | None:
     """``k`` frames evenly spread over the first segment of ``task`` found in the split."""
     for ep in ds.episodes(split, demonstrator):
         for name, start, end in ep.segments:
@@ -29,8 +31,11 @@ def make_gallery(ds: KitchenDataset, out: str | Path, frames_per_task: int = 3) 
     rows = [("robot", "robot", None)] + [(d, "play", d) for d in ds.demonstrators]
     size = ds.image_size
     blank = np.full((size, size, 3), 255, np.uint8)
-    fig, axes = plt.subplots(len(rows), len(CANONICAL_ORDER),
-                             figsize=(1.15 * frames_per_task * len(CANONICAL_ORDER), 1.3 * len(rows)))
+    fig, axes = plt.subplots(
+        len(rows),
+        len(CANONICAL_ORDER),
+        figsize=(1.15 * frames_per_task * len(CANONICAL_ORDER), 1.3 * len(rows)),
+    )
     for r, (label, split, demo) in enumerate(rows):
         for c, task in enumerate(CANONICAL_ORDER):
             frames = _task_frames(ds, split, demo, task, frames_per_task)

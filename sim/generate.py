@@ -86,7 +86,9 @@ def make_plan(preset: DatasetPreset, seed: int, holdout: list[Composition]) -> P
             first = CANONICAL_ORDER.index(tasks[0])
             before = list(CANONICAL_ORDER[:first])
             n_pre = int(rng.integers(0, min(2, len(before)) + 1))
-            pre = tuple(sorted(rng.choice(before, size=n_pre, replace=False).tolist(), key=CANONICAL_ORDER.index))
+            pre = tuple(
+                sorted(rng.choice(before, size=n_pre, replace=False).tolist(), key=CANONICAL_ORDER.index)
+            )
             plan.units.append(Unit("play", j, demo, tuple(tasks), _seed(seed, 20 + d_i, j), pre))
     for d_i, demo in enumerate(EVAL_DEMONSTRATORS):
         for k in range(preset.eval_prompts):
@@ -175,14 +177,27 @@ def run_unit(unit: Unit, out: str, image_size: int) -> int:
         agents = np.tile(HIDDEN_AGENT_POS, (len(states), 2, 1)).astype(np.float32)
         sphere = agents.copy()
         sphere[:, 0] = pads
-        attrs = {"tasks": list(unit.tasks), "segments": segments, "seed": seed,
-                 "precomplete": list(unit.precomplete)}
+        attrs = {
+            "tasks": list(unit.tasks),
+            "segments": segments,
+            "seed": seed,
+            "precomplete": list(unit.precomplete),
+        }
         n = 0
         if unit.kind == "robot" or unit.demonstrator == "robot":
             frames = render_states(states, agents, True, image_size)
             path = unit.paths[0]
-            write_episode(root, path, {"frames": frames, "states": states,
-                                       "actions": np.asarray(ep.actions, dtype=np.float32), "ee": pads}, attrs)
+            write_episode(
+                root,
+                path,
+                {
+                    "frames": frames,
+                    "states": states,
+                    "actions": np.asarray(ep.actions, dtype=np.float32),
+                    "ee": pads,
+                },
+                attrs,
+            )
             n += len(frames)
         if unit.kind == "robot" or unit.demonstrator == "sphere-easy":
             frames = render_states(states, sphere, False, image_size)
@@ -200,8 +215,12 @@ def run_unit(unit: Unit, out: str, image_size: int) -> int:
     states = np.asarray(demo.qpos, dtype=np.float32)
     agents = np.asarray(demo.agents, dtype=np.float32)
     frames = render_states(states, agents, False, image_size)
-    attrs = {"tasks": list(unit.tasks), "segments": [list(s) for s in demo.segments], "seed": unit.seed,
-             "precomplete": list(unit.precomplete)}
+    attrs = {
+        "tasks": list(unit.tasks),
+        "segments": [list(s) for s in demo.segments],
+        "seed": unit.seed,
+        "precomplete": list(unit.precomplete),
+    }
     write_episode(root, unit.paths[0], {"frames": frames, "states": states, "agents": agents}, attrs)
     return len(frames)
 
@@ -212,8 +231,14 @@ def _run_unit_entry(args) -> tuple[Unit, int]:
 
 
 # -- driver --------------------------------------------------------------------------------------
-def generate(preset: str, out: str | Path, workers: int = 1, seed: int = 0, holdout: str | None = None,
-             progress: bool = True) -> dict:
+def generate(
+    preset: str,
+    out: str | Path,
+    workers: int = 1,
+    seed: int = 0,
+    holdout: str | None = None,
+    progress: bool = True,
+) -> dict:
     """Generate (or finish generating) a dataset; returns its summary."""
     if workers < 1:
         raise ValueError(f"--workers must be at least 1, got {workers}")
@@ -239,8 +264,10 @@ def generate(preset: str, out: str | Path, workers: int = 1, seed: int = 0, hold
         old = json.loads(card_path.read_text())
         for key in ("preset", "seed", "holdout", "generator_version"):
             if old.get(key) != card[key]:
-                raise ValueError(f"{out} holds a dataset with another {key} ({old.get(key)!r}); "
-                                 "use a new --out or delete it")
+                raise ValueError(
+                    f"{out} holds a dataset with another {key} ({old.get(key)!r}); "
+                    "use a new --out or delete it"
+                )
     card["status"] = "incomplete"
     card_path.write_text(json.dumps(card, indent=2))
     root = zarr.open_group(str(out / STORE), mode="a")
@@ -248,8 +275,13 @@ def generate(preset: str, out: str | Path, workers: int = 1, seed: int = 0, hold
         root.require_group(split)
     todo = [u for u in plan.units if not all(is_complete(root, p) for p in u.paths)]
     t0 = time.time()
-    bar = tqdm(total=len(plan.units), initial=len(plan.units) - len(todo), disable=not progress,
-               desc=f"data {preset}", unit="ep")
+    bar = tqdm(
+        total=len(plan.units),
+        initial=len(plan.units) - len(todo),
+        disable=not progress,
+        desc=f"data {preset}",
+        unit="ep",
+    )
     frames = 0
     if workers == 1:
         for u in todo:

@@ -43,7 +43,9 @@ class ArmIK:
     def site_pose(self, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         self.scratch.qpos[:] = qpos
         mujoco.mj_kinematics(self.model, self.scratch)
-        return self.scratch.site_xpos[self.site_id].copy(), self.scratch.site_xmat[self.site_id].reshape(3, 3).copy()
+        return self.scratch.site_xpos[self.site_id].copy(), self.scratch.site_xmat[self.site_id].reshape(
+            3, 3
+        ).copy()
 
     def solve(
         self,

@@ -28,7 +28,10 @@ def write_video(path: str | Path, frames: np.ndarray, fps: float = 12.5, scale: 
 
     import av
 
-    h, w = frames.shape[1] - frames.shape[1] % 2, frames.shape[2] - frames.shape[2] % 2  # yuv420 needs even sizes
+    h, w = (
+        frames.shape[1] - frames.shape[1] % 2,
+        frames.shape[2] - frames.shape[2] % 2,
+    )  # yuv420 needs even sizes
     with av.open(str(path), mode="w") as container:
         stream = container.add_stream("libx264", rate=Fraction(fps).limit_denominator(1000))
         stream.width, stream.height, stream.pix_fmt = w, h, "yuv420p"

@@ -11,8 +11,20 @@ runner = CliRunner()
 
 
 def test_expert_json():
-    result = runner.invoke(app, ["sim", "expert", "--tasks", "slide cabinet,light switch", "--seeds", "0-1",
-                                 "--workers", "1", "--json"])
+    result = runner.invoke(
+        app,
+        [
+            "sim",
+            "expert",
+            "--tasks",
+            "slide cabinet,light switch",
+            "--seeds",
+            "0-1",
+            "--workers",
+            "1",
+            "--json",
+        ],
+    )
     assert result.exit_code == 0, result.output
     out = json.loads(result.stdout)
     assert out["episodes"] == 2 and set(out["per_task"]) == {"slide cabinet", "light switch"}
@@ -47,13 +59,41 @@ def test_show_gallery_and_video(tiny_dataset, tmp_path):
     assert runner.invoke(app, ["data", "gallery", str(tiny_dataset), "--out", str(png)]).exit_code == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     mp4 = tmp_path / "v.mp4"
-    result = runner.invoke(app, ["data", "export-video", str(tiny_dataset), "--split", "play",
-                                 "--demonstrator", "sphere-hard", "--index", "1", "--out", str(mp4)])
+    result = runner.invoke(
+        app,
+        [
+            "data",
+            "export-video",
+            str(tiny_dataset),
+            "--split",
+            "play",
+            "--demonstrator",
+            "sphere-hard",
+            "--index",
+            "1",
+            "--out",
+            str(mp4),
+        ],
+    )
     assert result.exit_code == 0, result.output
     import av
 
     with av.open(str(mp4)) as f:
         assert sum(1 for _ in f.decode(video=0)) > 10
-    bad = runner.invoke(app, ["data", "export-video", str(tiny_dataset), "--split", "play",
-                              "--demonstrator", "sphere-hard", "--index", "999", "--out", str(mp4)])
+    bad = runner.invoke(
+        app,
+        [
+            "data",
+            "export-video",
+            str(tiny_dataset),
+            "--split",
+            "play",
+            "--demonstrator",
+            "sphere-hard",
+            "--index",
+            "999",
+            "--out",
+            str(mp4),
+        ],
+    )
     assert bad.exit_code == 2 and "no complete episode" in bad.output

@@ -42,7 +42,8 @@ def test_robot_mode_shows_robot_and_sphere_modes_hide_it(scene):
 def test_sphere_hard_shows_two_spheres_and_no_robot(scene):
     env, _, _ = scene
     demo = SphereScripter(env.model, np.random.default_rng(1)).demonstrate(
-        pair_steps(["kettle", "light switch"]), env.data.qpos.copy())
+        pair_steps(["kettle", "light switch"]), env.data.qpos.copy()
+    )
     mid = len(demo) // 2
     visible = _segment(scene, demo.qpos[mid], demo.agents[mid], show_robot=False)
     ids = {env.model.geom(f"{n}_geom").id for n in AGENT_NAMES}
@@ -50,8 +51,13 @@ def test_sphere_hard_shows_two_spheres_and_no_robot(scene):
     assert not visible & set(robot_geom_ids(env.model).tolist())
 
 
-@pytest.mark.parametrize("steps", [single_steps(["microwave", "kettle", "light switch", "slide cabinet"]),
-                                   pair_steps(["kettle", "bottom burner", "top burner", "hinge cabinet"])])
+@pytest.mark.parametrize(
+    "steps",
+    [
+        single_steps(["microwave", "kettle", "light switch", "slide cabinet"]),
+        pair_steps(["kettle", "bottom burner", "top burner", "hinge cabinet"]),
+    ],
+)
 def test_objects_move_only_with_a_sphere_and_end_complete(scene, steps):
     env, _, d = scene
     demo = SphereScripter(env.model, np.random.default_rng(7)).demonstrate(steps, env.data.qpos.copy())

@@ -6,8 +6,16 @@ import pytest
 from sim.expert import run_expert
 
 
-@pytest.mark.parametrize("task, seed", [("microwave", 9001), ("kettle", 9002), ("light switch", 9003),
-                                        ("hinge cabinet", 9004), ("bottom burner", 9005)])
+@pytest.mark.parametrize(
+    "task, seed",
+    [
+        ("microwave", 9001),
+        ("kettle", 9002),
+        ("light switch", 9003),
+        ("hinge cabinet", 9004),
+        ("bottom burner", 9005),
+    ],
+)
 def test_single_task(task, seed):
     ep, final = run_expert([task], seed)
     assert ep.success and task in final
