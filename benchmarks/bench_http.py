@@ -160,7 +160,9 @@ def main() -> None:
         for mode in [m for m in args.modes.split(",") if m]:
             exact = mode == "exact"
             bodies = [
-                json.dumps({"embeddings": np.round(ep, 6).tolist(), "exact": exact}).encode()
+                json.dumps(
+                    {"embeddings": np.round(ep.astype(np.float64), 6).tolist(), "exact": exact}
+                ).encode()
                 for ep in episodes
             ]
             results["body_bytes_mean"] = float(np.mean([len(b) for b in bodies]))

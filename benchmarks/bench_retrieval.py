@@ -58,6 +58,16 @@ def _others_cpu_percent(seconds: float = 1.0) -> float:
     return total
 
 
+def wait_until_quiet(threshold: float, max_wait: float) -> float:
+    """Wait (up to ``max_wait`` s) until other processes use under ``threshold`` % CPU; returns their last use."""
+    deadline = time.monotonic() + max_wait
+    used = _others_cpu_percent()
+    while used > threshold and time.monotonic() < deadline:
+        time.sleep(5)
+        used = _others_cpu_percent()
+    return used
+
+
 def _pct(values: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(values), q)) if values else float("nan")
 
@@ -250,12 +260,22 @@ def bench_solver(args: argparse.Namespace) -> dict:
     t = time.perf_counter()
     sinkhorn_distances(query, clips, reg=args.reg)
     t_e2e = time.perf_counter() - t
+    import torch
+
     n_pot = min(len(costs), args.solver_pot_pairs)
-    pot_batch_distances(costs[:256], args.reg, costs=True)
-    t = time.perf_counter()
-    pot = pot_batch_distances(costs[:n_pot], args.reg, costs=True)
-    t_pot = time.perf_counter() - t
+    pot_rates = {}
+    for threads in (1, args.threads):  # give the baseline its best torch thread count
+        torch.set_num_threads(threads)
+        pot_batch_distances(costs[:256], args.reg, costs=True)
+        t = time.perf_counter()
+        pot = pot_batch_distances(costs[:n_pot], args.reg, costs=True)
+        pot_rates[threads] = n_pot / (time.perf_counter() - t)
+    best_threads = max(pot_rates, key=pot_rates.get)
+    torch.set_num_threads(best_threads)
+    args.pot_torch_threads = best_threads
+    t_pot = n_pot / pot_rates[best_threads]
     return {
+        "pot_pairs_per_s_by_torch_threads": pot_rates,
         "pairs": len(costs),
         "ours_pairs_per_s": len(costs) / t_ours,
         "ours_from_embeddings_pairs_per_s": len(costs) / t_e2e,
@@ -347,11 +367,19 @@ def main() -> None:
     parser.add_argument("--solver-pot-pairs", type=int, default=20_000)
     parser.add_argument("--no-solver", action="store_true")
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument(
+        "--wait-quiet", type=float, default=0, help="wait up to this many s for other load to drop"
+    )
+    parser.add_argument(
+        "--quiet-threshold", type=float, default=25.0, help="%% CPU of other processes deemed quiet"
+    )
     parser.add_argument("--out", type=Path, default=Path("runs/bench_retrieval.json"))
     args = parser.parse_args()
     _set_threads(args.threads)
     import platform
 
+    if args.wait_quiet:
+        wait_until_quiet(args.quiet_threshold, args.wait_quiet)
     results: dict = {
         "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
@@ -361,7 +389,11 @@ def main() -> None:
     if not args.no_solver:
         results["solver"] = bench_solver(args)
     for size in [int(s) for s in args.sizes.split(",") if s]:
-        results["sizes"].append(bench_size(size, args))
+        others = wait_until_quiet(args.quiet_threshold, args.wait_quiet) if args.wait_quiet else None
+        entry = bench_size(size, args)
+        entry["other_processes_cpu_percent_before"] = others
+        entry["other_processes_cpu_percent_after"] = _others_cpu_percent()
+        results["sizes"].append(entry)
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(results, indent=1))
     results["other_processes_cpu_percent_at_end"] = _others_cpu_percent()

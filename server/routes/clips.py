@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 from fastapi import APIRouter, Depends, Query, Request
+from starlette.concurrency import run_in_threadpool
 
 from retrieval.errors import InvalidRequest
 from retrieval.store import NewClip
 from server.auth import require_write_token
 from server.models import ClipBatchIn, ClipBatchOut, ClipCreated, ClipDeleted, ClipIn, ClipOut
+from server.routes._body import body_doc, parse_body
 from server.state import get_state
 
 router = APIRouter(tags=["clips"])
@@ -29,15 +31,20 @@ def add_clip(body: ClipIn, request: Request) -> ClipCreated:
 
 
 @router.post(
-    "/clips/batch", status_code=201, response_model=ClipBatchOut, dependencies=[Depends(require_write_token)]
+    "/clips/batch",
+    status_code=201,
+    response_model=ClipBatchOut,
+    dependencies=[Depends(require_write_token)],
+    openapi_extra=body_doc(ClipBatchIn),
 )
-def add_clips(body: ClipBatchIn, request: Request) -> ClipBatchOut:
+async def add_clips(request: Request) -> ClipBatchOut:
     """Store several clips in one transaction (all or none); ids come back in request order."""
+    body = await parse_body(request, ClipBatchIn)
     state = get_state(request)
     limit = state.settings.max_batch_clips
     if len(body.clips) > limit:
         raise InvalidRequest(f"a batch holds at most {limit} clips, got {len(body.clips)}")
-    ids = state.store.add_many([_new_clip(c) for c in body.clips])
+    ids = await run_in_threadpool(state.store.add_many, [_new_clip(c) for c in body.clips])
     state.metrics.clips_written.inc(len(ids))
     return ClipBatchOut(ids=ids)
 
