@@ -93,10 +93,20 @@ def main() -> None:
         shipped = fps_shipped(qs, size)
         robot = fps_fast(qs, size, show_robot=True)
         sphere = fps_fast(qs, size, show_robot=False)
-        rows.append({"size": size, "shipped_fps": shipped, "fast_robot_fps": robot, "fast_sphere_fps": sphere,
-                     "speedup_robot": robot / shipped})
-        print(f"{size:4d}px  shipped {shipped:6.1f} fps | fast, robot {robot:6.1f} fps "
-              f"({robot / shipped:4.1f}x) | fast, spheres {sphere:6.1f} fps", flush=True)
+        rows.append(
+            {
+                "size": size,
+                "shipped_fps": shipped,
+                "fast_robot_fps": robot,
+                "fast_sphere_fps": sphere,
+                "speedup_robot": robot / shipped,
+            }
+        )
+        print(
+            f"{size:4d}px  shipped {shipped:6.1f} fps | fast, robot {robot:6.1f} fps "
+            f"({robot / shipped:4.1f}x) | fast, spheres {sphere:6.1f} fps",
+            flush=True,
+        )
     ctrl = physics_steps_per_second()
     print(f"physics: {ctrl:.0f} control steps/s ({ctrl * FRAME_SKIP:.0f} mj_step/s)")
     args.out.parent.mkdir(parents=True, exist_ok=True)
