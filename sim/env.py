@@ -69,7 +69,7 @@ class FrankaKitchenEnv(gym.Env):
         self.action_space = gym.spaces.Box(self._ctrl_low, self._ctrl_high, dtype=np.float64)
 
     # -- state -----------------------------------------------------------------
-    def _obs(self) -> np.ndarray:
+    def observation(self) -> np.ndarray:
         q = self.data.qpos.copy()
         return np.concatenate([q, self.data.qvel]) if self.include_velocities else q
 
@@ -109,7 +109,7 @@ class FrankaKitchenEnv(gym.Env):
         self.set_state(qpos)
         self.settle()
         self._done_tasks = set(completed_tasks(self.data.qpos, self.tasks))
-        return self._obs(), self._info()
+        return self.observation(), self._info()
 
     def step(self, action: np.ndarray):
         action = np.asarray(action, dtype=np.float64)
@@ -124,7 +124,7 @@ class FrankaKitchenEnv(gym.Env):
         reward = float(len(now - self._done_tasks))
         self._done_tasks |= now
         terminated = bool(self.tasks) and self._done_tasks >= set(self.tasks)
-        return self._obs(), reward, terminated, False, info
+        return self.observation(), reward, terminated, False, info
 
     # -- rendering -------------------------------------------------------------
     def render(self, camera: str | None = None, show_robot: bool = True, show_agents: bool = False):

@@ -237,7 +237,7 @@ class ScriptedExpert:
         rate: float,
         lead: float,
         grip: float,
-        done: callable,
+        stop: float,
         turn_hand: bool = False,
     ) -> Generator[Target, None, None]:
         """Drive joint ``qadr`` of ``body`` towards ``goal`` by moving the hand with the object's frame.
@@ -246,7 +246,9 @@ class ScriptedExpert:
         while the commanded joint value advances at ``rate`` per step, never more
         than ``lead`` ahead of the measured value (the hand pushes, it does not
         outrun the object). The hand turns with the object only with ``turn_hand``
-        (a knob); round handles let the fingers pivot around them.
+        (a knob); round handles let the fingers pivot around them. It ends once the
+        measured value is past ``stop`` (short of ``goal``: the push's momentum is spent
+        inside the success band).
         """
         assert self._cmd is not None
         value0 = float(self.data.qpos[qadr])
@@ -257,7 +259,7 @@ class ScriptedExpert:
         cmd_value = value0
         rate *= self.speed_factor
         for _ in range(self.cfg.task_timeout):
-            if done():
+            if sign * (self.data.qpos[qadr] - stop) > 0:
                 break
             measured = float(self.data.qpos[qadr])
             cmd_value = cmd_value + sign * rate
@@ -298,7 +300,7 @@ class ScriptedExpert:
             rate=0.12,
             lead=0.2,
             grip=GRIP_CLOSED,
-            done=lambda: self.data.qpos[qadr] < -0.85,
+            stop=-0.85,
             turn_hand=True,
         )
         yield from self._grip(GRIP_OPEN, steps=3)
@@ -319,7 +321,6 @@ class ScriptedExpert:
         fwd = R_FORWARD[:, 2]
         start = self.site(site) + offset
         yield from self._approach(start, R_FORWARD, GRIP_CLOSED, fwd)
-        sign = np.sign(goal - self.data.qpos[qadr])
         yield from self._articulate(
             body,
             qadr,
@@ -327,7 +328,7 @@ class ScriptedExpert:
             rate=rate,
             lead=lead,
             grip=GRIP_CLOSED,
-            done=lambda: sign * self.data.qpos[qadr] > sign * stop,
+            stop=stop,
         )
         yield from self._retreat(fwd, GRIP_CLOSED)
 
@@ -340,7 +341,6 @@ class ScriptedExpert:
         grasp = self.site(site) - (PAD_OFFSET - 0.005) * approach
         yield from self._approach(grasp, rot, GRIP_OPEN, approach)
         yield from self._grip(GRIP_CLOSED, steps=4)
-        sign = np.sign(goal)
         yield from self._articulate(
             body,
             qadr,
@@ -348,7 +348,7 @@ class ScriptedExpert:
             rate=rate,
             lead=lead,
             grip=GRIP_CLOSED,
-            done=lambda: sign * self.data.qpos[qadr] > sign * stop,
+            stop=stop,
         )
         yield from self._grip(GRIP_OPEN, steps=3)
         yield from self._retreat(self._cmd.rot[:, 2], GRIP_OPEN)
@@ -421,7 +421,7 @@ class ScriptedExpert:
         pos, rot = self.ee_pose()
         self._cmd = Target(pos, R_FORWARD.copy(), GRIP_OPEN)
         step = 0
-        obs = self.env._obs()
+        obs = self.env.observation()
         for task in tasks:
             start = step
             # A slipped grasp is retried from the object's current state, as a person would.
