@@ -1,9 +1,11 @@
 """Scripted robot expert: solves the 7 kitchen tasks through contact physics.
 
 The expert only acts through the env's own 9-dim joint-position actions. Each task
-is a short script of end-effector targets (``TaskScript``); a damped least-squares
-IK (``sim.ik``) turns each target into arm joint angles, plus a feed-forward
-gravity term ``qfrc_bias / kp`` so the position servos hold the pose they are given.
+is a short generator of end-effector targets (one per control step); a damped
+least-squares IK (``sim.ik``) turns each target into arm joint angles, and feed-forward
+velocity and gravity terms make the force-limited position servos track them.
+Transits between objects run in joint space to the stand-off posture the IK finds from
+the start posture, so every task is reached in the same arm configuration.
 
 Articulated objects (doors, knobs, switches, the slide) are handled by one
 primitive, :func:`ScriptedExpert._articulate`: once the hand touches or grasps the
@@ -180,8 +182,14 @@ class ScriptedExpert:
             r = _rot_axis(axis_angle / angle, a * angle) @ start_r if angle > 1e-9 else rot
             self._cmd = Target(start_p + a * (pos - start_p), r, grip)
             yield self._cmd
+        yield from self._hold(pos, rot, grip, tol, self.cfg.max_wait if max_wait is None else max_wait)
+
+    def _hold(
+        self, pos: np.ndarray, rot: np.ndarray, grip: float, tol: float, max_wait: int
+    ) -> Generator[Target, None, None]:
+        """Keep commanding the pose until the site is within ``tol`` of it (at most ``max_wait`` steps)."""
         self._cmd = Target(pos.copy(), rot.copy(), grip)
-        for _ in range(self.cfg.max_wait if max_wait is None else max_wait):
+        for _ in range(max_wait):
             if np.linalg.norm(self.ee_pose()[0] - pos) < tol:
                 break
             yield self._cmd
@@ -209,11 +217,7 @@ class ScriptedExpert:
         for i in range(1, n + 1):
             self._cmd = Target(pos.copy(), rot.copy(), grip, q=q0 + (i / n) * delta)
             yield self._cmd
-        self._cmd = Target(pos.copy(), rot.copy(), grip)
-        for _ in range(max_wait):
-            if np.linalg.norm(self.ee_pose()[0] - pos) < tol:
-                break
-            yield self._cmd
+        yield from self._hold(pos, rot, grip, tol, max_wait)
 
     def _grip(self, grip: float, steps: int = 5) -> Generator[Target, None, None]:
         assert self._cmd is not None
