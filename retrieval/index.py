@@ -253,14 +253,18 @@ class ClipIndex:
         if self.directions is None:
             return None
         u = self.directions
-        q_centroid = query.mean(axis=0, dtype=np.float64) @ u
+        q_centroid = (query.mean(axis=0, dtype=np.float64) @ u).astype(np.float32)
         q_quant = np.sort(query.astype(np.float64) @ u, axis=0)
         if len(q_quant) != self.frames_per_clip:
             q_quant = block_average_matrix(len(q_quant), self.frames_per_clip) @ q_quant
-        along = np.sum((self._centroid_proj[slots] - q_centroid) ** 2, axis=1)
+        # float32 differences, pairwise-summed squares: relative error ~1e-6, covered by the 1e-4 shrink below.
+        along = np.sum(np.square(self._centroid_proj[slots] - q_centroid), axis=1, dtype=np.float64)
         perp = np.maximum(centroid_d2 - along, 0.0)
-        sliced = np.sum((self._sorted_proj[slots] - q_quant) ** 2, axis=(1, 2)) / self.frames_per_clip
-        return 0.5 * (perp + sliced)
+        diff = self._sorted_proj[slots] - q_quant.astype(np.float32)
+        sliced = (
+            np.sum(np.square(diff).reshape(len(slots), -1), axis=1, dtype=np.float64) / self.frames_per_clip
+        )
+        return 0.5 * (perp + sliced) * (1.0 - 1e-4)
 
     def nbytes(self) -> int:
         """Memory held by the arrays and the FAISS copy of the centroids."""

@@ -45,7 +45,7 @@ class SearchConfig:
     max_iter: int = DEFAULT_MAX_ITER
     first_batch: int = 16  # candidates scored in the first round of a certified search
     growth: int = 2  # each later round scores this many times more
-    prefetch: int = 256  # centroid neighbours fetched up front per segment
+    prefetch: int = 4096  # centroid neighbours fetched up front per segment (one FAISS pass either way)
     approx_candidates: int = 64  # candidates scored per segment in approximate mode
     temperature: float = DEFAULT_TEMPERATURE  # TCC
     cycle_error: CycleError = "embedding"  # TCC
@@ -119,6 +119,26 @@ def certified_ot(index: ClipIndex, queries: np.ndarray, config: SearchConfig) ->
     return parallel_map(one, len(queries))
 
 
+def _score_into(
+    index: ClipIndex,
+    query: np.ndarray,
+    take: np.ndarray,
+    config: SearchConfig,
+    best_d: float,
+    best_key: int,
+    best_slot: int,
+) -> tuple[float, int, int, int]:
+    """Score ``take`` and fold the best of them into (best_d, best_key, best_slot); also unconverged count."""
+    if not len(take):
+        return best_d, best_key, best_slot, 0
+    dist, err = ot_scores(index, query, take, config)
+    keys = index.slot_keys(take)
+    i = _argbest(dist, keys)
+    if _better(float(dist[i]), int(keys[i]), best_d, best_key):
+        best_d, best_key, best_slot = float(dist[i]), int(keys[i]), int(take[i])
+    return best_d, best_key, best_slot, int((err >= config.tol).sum())
+
+
 def _certified_segment(
     index: ClipIndex,
     query: np.ndarray,
@@ -126,42 +146,57 @@ def _certified_segment(
     prefetched: tuple[np.ndarray, np.ndarray],
     config: SearchConfig,
 ) -> SegmentHit:
+    """Score the fetched candidates in order of their tightest bound until none left can win.
+
+    Invariant: every clip not scored has a certified bound above the best distance when
+    we stop: fetched ones by their own (sliced or centroid) bound, the others by the
+    centroid bound of the last fetched neighbour (FAISS returns neighbours in order).
+    """
     n_clips = len(index)
     d2, slots = prefetched[0][0], prefetched[1][0]
-    decided = np.zeros(n_clips, dtype=bool)  # scored, or ruled out by the sliced bound
+    decided = np.zeros(n_clips, dtype=bool)  # scored, or ruled out by a bound
     best_d, best_key, best_slot = np.inf, np.iinfo(np.int64).max, -1
-    scored = unconverged = sliced_pruned = 0
+    scored = unconverged = bounded = 0
     batch = config.first_batch
     while True:
-        pending = np.flatnonzero(~decided[slots])
-        if len(pending):
-            # Stop once the smallest centroid bound left can no longer beat the best distance:
-            # FAISS lists clips by that bound, and every clip not listed has a larger one.
-            if certified_bound(d2[pending[0]], config.tol) > best_d:
-                break
-            take = pending[:batch]
+        fresh = ~decided[slots]
+        cand, cand_d2 = slots[fresh], d2[fresh]
+        bounds = certified_bound(cand_d2, config.tol)  # ascending: FAISS order
+        if best_slot < 0:  # a first answer from the nearest centroids, to prune against
+            take = cand[: config.first_batch]
+            best_d, best_key, best_slot, n_bad = _score_into(
+                index, query, take, config, best_d, best_key, best_slot
+            )
+            scored += len(take)
+            unconverged += n_bad
+            decided[take] = True
+            cand, cand_d2, bounds = cand[len(take) :], cand_d2[len(take) :], bounds[len(take) :]
+        # Only candidates whose centroid bound does not already rule them out need the sliced bound.
+        cut = int(np.searchsorted(bounds, best_d, side="right"))
+        decided[cand[cut:]] = True
+        cand, cand_d2, bounds = cand[:cut], cand_d2[:cut], bounds[:cut]
+        sliced = index.sliced_bounds(query, cand_d2, cand) if len(cand) else None
+        if sliced is not None:
+            bounds = np.maximum(bounds, certified(sliced, config.tol))
+        bounded += len(cand)
+        order = np.argsort(bounds, kind="stable")
+        cand, bounds = cand[order], bounds[order]
+        pos = 0
+        while pos < len(cand) and bounds[pos] <= best_d:
+            take = cand[pos : pos + batch]
+            take = take[bounds[pos : pos + batch] <= best_d]
+            pos += batch
             batch *= config.growth
-            batch_slots = slots[take]
-            decided[batch_slots] = True
-            sliced = index.sliced_bounds(query, d2[take], batch_slots)
-            if sliced is not None:
-                keep = certified(sliced, config.tol) <= best_d
-                sliced_pruned += int((~keep).sum())
-                batch_slots = batch_slots[keep]
-                if not len(batch_slots):
-                    continue
-            dist, err = ot_scores(index, query, batch_slots, config)
-            scored += len(batch_slots)
-            unconverged += int((err >= config.tol).sum())
-            keys = index.slot_keys(batch_slots)
-            i = _argbest(dist, keys)
-            if _better(float(dist[i]), int(keys[i]), best_d, best_key):
-                best_d, best_key, best_slot = float(dist[i]), int(keys[i]), int(batch_slots[i])
-            continue
+            best_d, best_key, best_slot, n_bad = _score_into(
+                index, query, take, config, best_d, best_key, best_slot
+            )
+            scored += len(take)
+            unconverged += n_bad
+        decided[cand] = True  # scored, or bound above the best (which only decreases)
+        # Every clip beyond the fetched list has a centroid bound at least that of the last one fetched.
         if len(slots) >= n_clips or certified_bound(d2[-1], config.tol) > best_d:
-            break  # everything decided, or nothing beyond the list can win
-        more = min(n_clips, len(slots) * 8)
-        d2_more, slots_more = index.nearest_centroids(centroid, more)
+            break
+        d2_more, slots_more = index.nearest_centroids(centroid, min(n_clips, len(slots) * 4))
         d2, slots = d2_more[0], slots_more[0]
     return SegmentHit(
         slot=best_slot,
@@ -169,7 +204,7 @@ def _certified_segment(
         candidates_scored=scored,
         certified=True,
         unconverged=unconverged,
-        stats={"bounded": int(decided.sum()), "sliced_pruned": sliced_pruned},
+        stats={"bounded": bounded, "fetched": len(slots)},
     )
 
 

@@ -14,23 +14,55 @@ from numba import njit
 # Scalings beyond this are folded into the log-potentials (Schmitzer's absorption),
 # far below float64 overflow.
 _ABSORB_AT = 1e100
+# Reassociation lets LLVM vectorise the row sums; no-NaN/no-Inf assumptions stay off (inf is used).
+_FAST = {"reassoc", "contract", "arcp", "nsz"}
 
 
-@njit(nogil=True, cache=True)
-def sinkhorn_uniform_kernel(
-    sims, kern0, reg, tol, max_iter, dist_out, err_out, iters_out
-):  # pragma: no cover
+@njit(nogil=True, cache=True, fastmath=_FAST)
+def _exp_row(z, halvings, out):  # pragma: no cover - compiled
+    """``out = exp(z)`` for ``z <= 0`` in float64, vectorisable (no libm call).
+
+    exp(z) = exp(z / 2^h)^(2^h) with |z / 2^h| <= 0.5, a degree-12 Taylor polynomial
+    (relative error < 3e-14) and h squarings (error grows to < 3e-14 * 2^h, e.g. 4e-12
+    for reg = 0.05 where h = 7).
+    """
+    scale = 1.0 / (2.0**halvings)
+    for j in range(z.shape[0]):
+        y = z[j] * scale
+        # Horner with literal coefficients 1/k!: straight-line code, so the j loop vectorises.
+        p = 2.08767569878681e-09
+        p = p * y + 2.505210838544172e-08
+        p = p * y + 2.755731922398589e-07
+        p = p * y + 2.7557319223985893e-06
+        p = p * y + 2.48015873015873e-05
+        p = p * y + 0.0001984126984126984
+        p = p * y + 0.001388888888888889
+        p = p * y + 0.008333333333333333
+        p = p * y + 0.041666666666666664
+        p = p * y + 0.16666666666666666
+        p = p * y + 0.5
+        p = p * y + 1.0
+        p = p * y + 1.0
+        out[j] = p
+    for _ in range(halvings):
+        for j in range(z.shape[0]):
+            out[j] = out[j] * out[j]
+
+
+@njit(nogil=True, cache=True, fastmath=_FAST)
+def sinkhorn_uniform_kernel(sims, reg, tol, max_iter, dist_out, err_out, iters_out):  # pragma: no cover
     """Entropic OT with uniform marginals for each pair ``p``, cost ``C = 1 - sims[p]`` (float32 ``[B, n, m]``).
 
-    ``kern0[p] = exp((C_min_row - C) / reg)`` is precomputed by the caller (vectorised
-    exp); the iterations run in float64. Writes the transport cost ``<P, C>``, the L1
-    error of the plan's column marginal (the row marginal is exact: rows are updated
-    last) and the iterations used.
+    The kernel starts as ``exp((C_min_row - C) / reg)`` (every row holds a 1); the
+    iterations run in float64. Writes the transport cost ``<P, C>``, the L1 error of
+    the plan's column marginal (the row marginal is exact: rows are updated last) and
+    the iterations used.
     """
     n_pairs, n, m = sims.shape
     a = 1.0 / n
     b = 1.0 / m
     kern = np.empty((n, m))
+    z = np.empty(m)
     f = np.empty(n)
     g = np.empty(m)
     u = np.empty(n)
@@ -38,15 +70,22 @@ def sinkhorn_uniform_kernel(
     ktu = np.empty(m)
     for p in range(n_pairs):
         c = sims[p]
-        k0 = kern0[p]
         for i in range(n):
-            lo = 1.0 - c[i, 0]
+            hi = c[i, 0]
+            lo = c[i, 0]
             for j in range(1, m):
-                lo = min(lo, 1.0 - c[i, j])
-            f[i] = lo
+                hi = max(hi, c[i, j])
+                lo = min(lo, c[i, j])
+            f[i] = 1.0 - hi  # min_j C_ij
             u[i] = 1.0
+            halvings = 0
+            spread = (hi - lo) / reg
+            while spread > 0.5:
+                spread *= 0.5
+                halvings += 1
             for j in range(m):
-                kern[i, j] = k0[i, j]
+                z[j] = (c[i, j] - hi) / reg
+            _exp_row(z, halvings, kern[i])
         for j in range(m):
             g[j] = 0.0
         for j in range(m):
@@ -78,12 +117,15 @@ def sinkhorn_uniform_kernel(
                 err += abs(v[j] * ktu[j] - b)
             if err < tol:
                 break
-            big = 0.0
+            hi = 1.0
+            lo = 1.0
             for i in range(n):
-                big = max(big, u[i], 1.0 / u[i])
+                hi = max(hi, u[i])
+                lo = min(lo, u[i])
             for j in range(m):
-                big = max(big, v[j], 1.0 / v[j])
-            if big > _ABSORB_AT:
+                hi = max(hi, v[j])
+                lo = min(lo, v[j])
+            if hi > _ABSORB_AT or lo < 1.0 / _ABSORB_AT:
                 for i in range(n):
                     f[i] += reg * np.log(u[i])
                     u[i] = 1.0
@@ -108,7 +150,7 @@ def sinkhorn_uniform_kernel(
         iters_out[p] = it
 
 
-@njit(nogil=True, cache=True)
+@njit(nogil=True, cache=True, fastmath=_FAST)
 def _cycle_error(sim, g_src, g_dst, temperature, index_error):  # pragma: no cover - compiled
     """Mean cycle-back error src -> dst -> src for one pair.
 
@@ -168,7 +210,7 @@ def _cycle_error(sim, g_src, g_dst, temperature, index_error):  # pragma: no cov
     return total / n
 
 
-@njit(nogil=True, cache=True)
+@njit(nogil=True, cache=True, fastmath=_FAST)
 def tcc_kernel(sim, grams_a, gram_b, temperature, index_error, out):  # pragma: no cover - compiled
     """TCC distance per pair: ``sim[p] = A_p B^T`` (float32 ``[P, p, q]``), Grams ``grams_a[p]`` and ``gram_b``.
 

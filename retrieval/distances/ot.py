@@ -77,14 +77,6 @@ def cost_matrices(x: np.ndarray, ys: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(1.0 - sims.reshape(n_pairs, m, x.shape[0]).transpose(0, 2, 1))
 
 
-def kernels_from_sims(sims: np.ndarray, reg: float) -> np.ndarray:
-    """``exp((S - max_j S_ij) / reg)`` row-wise: the Gibbs kernel with ``f_i = min_j C_ij`` absorbed.
-
-    numpy's vectorised float32 exp, several times faster than a scalar exp in the loop.
-    """
-    return np.exp((sims - sims.max(axis=2, keepdims=True)) * np.float32(1.0 / reg))
-
-
 def solve_sims(
     sims: np.ndarray,
     reg: float = DEFAULT_REG,
@@ -104,10 +96,8 @@ def solve_sims(
     iters = np.empty(n_pairs, dtype=np.int64)
 
     def solve(start: int, stop: int) -> None:
-        block = sims[start:stop]
         _kernels.sinkhorn_uniform_kernel(
-            block,
-            kernels_from_sims(block, reg),
+            sims[start:stop],
             reg,
             tol,
             int(max_iter),
