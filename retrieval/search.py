@@ -45,7 +45,7 @@ class SearchConfig:
     max_iter: int = DEFAULT_MAX_ITER
     first_batch: int = 16  # candidates scored in the first round of a certified search
     growth: int = 2  # each later round scores this many times more
-    prefetch: int = 4096  # centroid neighbours fetched up front per segment (one FAISS pass either way)
+    prefetch: int = 8192  # centroid neighbours fetched up front per segment (one FAISS pass either way)
     approx_candidates: int = 64  # candidates scored per segment in approximate mode
     temperature: float = DEFAULT_TEMPERATURE  # TCC
     cycle_error: CycleError = "embedding"  # TCC
