@@ -8,6 +8,7 @@ dataset is the same whatever the number of workers or interruptions.
 
 from __future__ import annotations
 
+import functools
 import json
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -98,20 +99,16 @@ def make_plan(preset: DatasetPreset, seed: int, holdout: list[Composition]) -> P
 
 
 # -- per-process workers -------------------------------------------------------------------------
-_WORKER: dict = {}
-
-
+@functools.lru_cache(maxsize=2)
 def _worker_state(image_size: int):
-    if "env" not in _WORKER:
-        import sim  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
-        from sim.env import FrankaKitchenEnv
-        from sim.render import KitchenRenderer
+    """This process's env, renderer and scratch state (built once: GL contexts are costly)."""
+    import mujoco
 
-        env = FrankaKitchenEnv(init_noise=True)
-        _WORKER["env"] = env
-        _WORKER["renderer"] = KitchenRenderer(env.model, image_size, image_size)
-        _WORKER["scratch"] = __import__("mujoco").MjData(env.model)
-    return _WORKER["env"], _WORKER["renderer"], _WORKER["scratch"]
+    from sim.env import FrankaKitchenEnv
+    from sim.render import KitchenRenderer
+
+    env = FrankaKitchenEnv(init_noise=True)
+    return env, KitchenRenderer(env.model, image_size, image_size), mujoco.MjData(env.model)
 
 
 def apply_complete(qpos: np.ndarray, tasks) -> np.ndarray:
