@@ -1,0 +1,116 @@
+"""Encoder losses: each decreases when optimised on a tiny batch; the torch Sinkhorn matches retrieval's."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+
+from retrieval.distances.ot import sinkhorn_distances
+from training.encoder.losses import (
+    sinkhorn_assignments,
+    sinkhorn_ot,
+    swav_loss,
+    task_alignment_loss,
+    tcn_indices,
+    time_contrastive_loss,
+)
+
+
+def _optimise(params: list[torch.Tensor], loss_fn, steps: int = 60, lr: float = 0.05) -> tuple[float, float]:
+    opt = torch.optim.Adam(params, lr=lr)
+    first = float(loss_fn().detach())
+    for _ in range(steps):
+        opt.zero_grad()
+        loss = loss_fn()
+        loss.backward()
+        opt.step()
+    return first, float(loss_fn().detach())
+
+
+def test_swav_loss_decreases():
+    torch.manual_seed(0)
+    inputs = torch.randn(64, 16)
+    noise = 0.1 * torch.randn(64, 16)
+    net = torch.nn.Linear(16, 32)
+    protos = torch.nn.Parameter(F.normalize(torch.randn(8, 32), dim=1))
+
+    def loss():
+        z1 = F.normalize(net(inputs), dim=1)
+        z2 = F.normalize(net(inputs + noise), dim=1)
+        return swav_loss(z1, z2, protos, temperature=0.1, epsilon=0.03, iters=3)
+
+    first, last = _optimise([*net.parameters(), protos], loss)
+    assert last < first - 0.1
+
+
+def test_time_contrastive_loss_decreases():
+    torch.manual_seed(0)
+    raw = torch.nn.Parameter(torch.randn(3, 30, 16))
+
+    def loss():
+        return time_contrastive_loss(
+            F.normalize(raw, dim=-1), 4, 12, 16, 0.1, torch.Generator().manual_seed(1)
+        )
+
+    first, last = _optimise([raw], loss)
+    assert last < 0.5 * first
+
+
+def test_task_alignment_loss_decreases():
+    torch.manual_seed(0)
+    robot = torch.nn.Parameter(torch.randn(6, 10, 16))
+    demo = torch.nn.Parameter(torch.randn(6, 12, 16))
+
+    def loss():
+        return task_alignment_loss(F.normalize(robot, dim=-1), F.normalize(demo, dim=-1), 0.1, 0.05, 10)
+
+    first, last = _optimise([robot, demo], loss, steps=40)
+    assert last < 0.5 * first
+
+
+def test_torch_sinkhorn_matches_retrieval_ot():
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(12, 16))
+    x /= np.linalg.norm(x, axis=1, keepdims=True)
+    ys = rng.normal(size=(5, 9, 16))
+    ys /= np.linalg.norm(ys, axis=-1, keepdims=True)
+    expected = sinkhorn_distances(x.astype(np.float32), ys.astype(np.float32), reg=0.05)
+    costs = 1 - torch.einsum("nd,bmd->bnm", torch.tensor(x), torch.tensor(ys))
+    got = sinkhorn_ot(costs, reg=0.05, iters=500).numpy()
+    np.testing.assert_allclose(got, expected, rtol=1e-4, atol=1e-5)
+
+
+def test_torch_sinkhorn_is_differentiable_and_batched():
+    costs = torch.rand(2, 3, 7, 5, dtype=torch.float64, requires_grad=True)
+    out = sinkhorn_ot(costs, reg=0.1, iters=20)
+    assert out.shape == (2, 3)
+    out.sum().backward()
+    assert torch.isfinite(costs.grad).all() and costs.grad.abs().sum() > 0
+    # Each batch element is solved on its own.
+    np.testing.assert_allclose(
+        out[1, 2].item(), sinkhorn_ot(costs[1, 2], reg=0.1, iters=20).item(), rtol=1e-10
+    )
+
+
+def test_sinkhorn_assignments_equipartition():
+    torch.manual_seed(0)
+    scores = F.normalize(torch.randn(256, 16), dim=1) @ F.normalize(torch.randn(8, 16), dim=1).t()
+    q = sinkhorn_assignments(scores, epsilon=0.05, iters=50)
+    np.testing.assert_allclose(q.sum(1).numpy(), 1.0, rtol=1e-4)
+    np.testing.assert_allclose(q.sum(0).numpy(), 256 / 8, rtol=1e-2)
+
+
+@pytest.mark.parametrize("length", [20, 40])
+def test_tcn_indices_respect_windows(length):
+    anchors, pos, neg = tcn_indices(length, 4, 12, 16, torch.Generator().manual_seed(0))
+    d_pos = (anchors - pos).abs()
+    assert ((d_pos >= 1) & (d_pos <= 4)).all()
+    assert ((anchors[:, None] - neg).abs() >= 12).all()
+    assert neg.shape == (len(anchors), 16)
+
+
+def test_tcn_indices_reject_short_sequences():
+    with pytest.raises(ValueError, match="frames"):
+        tcn_indices(10, 4, 12, 16, torch.Generator().manual_seed(0))

@@ -1,0 +1,65 @@
+"""Encoder model, augmentations and config: shapes, normalisation, the window convention."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from training.encoder.augment import augment_sequences, preprocess_eval, to_float
+from training.encoder.config import PRESETS, EncoderConfig, preset
+from training.encoder.embed import embed_video
+from training.encoder.model import Encoder
+
+
+def _video(t: int = 20, seed: int = 0) -> np.ndarray:
+    return np.random.default_rng(seed).integers(0, 256, size=(t, 64, 64, 3), dtype=np.uint8)
+
+
+def test_embed_sequence_shape_and_unit_rows():
+    torch.manual_seed(0)
+    cfg = preset("tiny")
+    model = Encoder(cfg)
+    z = model.embed_sequence(torch.rand(2, 12, 3, cfg.crop, cfg.crop) * 2 - 1)
+    assert z.shape == (2, 12, cfg.dim)
+    np.testing.assert_allclose(z.norm(dim=-1).detach().numpy(), 1.0, rtol=1e-5)
+
+
+def test_output_is_256_d_by_default_in_every_preset():
+    assert {p.dim for p in PRESETS.values()} == {256}
+    assert PRESETS["paper"].resize == 124 and PRESETS["paper"].crop == 112
+    assert PRESETS["paper"].layers == 8 and PRESETS["paper"].width == 256
+
+
+def test_embed_video_uses_frame_t_and_t_plus_slide_clamped():
+    torch.manual_seed(0)
+    cfg = preset("tiny")
+    model = Encoder(cfg).eval()
+    frames = _video(20)
+    z = embed_video(model, frames, batch=7)
+    assert z.shape == (20, cfg.dim) and z.dtype == np.float32
+    np.testing.assert_allclose(np.linalg.norm(z, axis=1), 1.0, rtol=1e-5)
+    x = preprocess_eval(torch.from_numpy(frames), cfg)
+    with torch.no_grad():
+        direct = model(x[[3, 15, 19]], x[[3 + cfg.slide, 19, 19]]).numpy()
+    np.testing.assert_allclose(z[[3, 15, 19]], direct, atol=1e-5)
+    # The window really matters: pairing frame 3 with another frame changes its embedding.
+    with torch.no_grad():
+        other = model(x[[3]], x[[4]]).numpy()
+    assert np.abs(other - z[[3]]).max() > 1e-4
+
+
+def test_augment_shape_range_and_seeded():
+    cfg = preset("tiny")
+    x = to_float(torch.from_numpy(_video(6)).unsqueeze(0).repeat(3, 1, 1, 1, 1), cfg.resize)
+    a = augment_sequences(x, cfg, torch.Generator().manual_seed(5))
+    b = augment_sequences(x, cfg, torch.Generator().manual_seed(5))
+    c = augment_sequences(x, cfg, torch.Generator().manual_seed(6))
+    assert a.shape == (3, 6, 3, cfg.crop, cfg.crop)
+    assert a.min() >= -1 and a.max() <= 1
+    assert torch.equal(a, b) and not torch.equal(a, c)
+
+
+def test_config_round_trip(tmp_path):
+    cfg = preset("small", steps=17, seed=3)
+    cfg.save(tmp_path / "c.json")
+    assert EncoderConfig.load(tmp_path / "c.json") == cfg

@@ -1,0 +1,102 @@
+"""Trainer: determinism for a seed, checkpoint round trip, resume equals an uninterrupted run."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from training.encoder.config import preset
+from training.encoder.data import TrainingData, VideoSet
+from training.encoder.embed import embed_video
+from training.encoder.trainer import EncoderTrainer, checkpoint_paths, load_encoder, train
+
+
+def _videos(n: int, t: int, seed: int) -> VideoSet:
+    rng = np.random.default_rng(seed)
+    # Smooth synthetic videos: a moving bright square on noise, so time matters.
+    out = VideoSet()
+    for i in range(n):
+        base = rng.integers(0, 60, size=(t, 64, 64, 3), dtype=np.uint8)
+        for k in range(t):
+            p = (k * 2 + i * 5) % 48
+            base[k, p : p + 12, p : p + 12] = 220
+        out.names.append(f"v/{i}")
+        out.videos.append(base)
+    return out
+
+
+@pytest.fixture(scope="module")
+def data() -> TrainingData:
+    return TrainingData(_videos(3, 60, 0), _videos(4, 45, 1), "synthetic")
+
+
+def _params(model: torch.nn.Module) -> torch.Tensor:
+    return torch.cat([p.detach().flatten() for p in model.parameters()])
+
+
+def test_same_seed_same_model_other_seed_differs(data):
+    runs = {}
+    for name, seed in (("a", 0), ("b", 0), ("c", 1)):
+        trainer = EncoderTrainer(preset("tiny", seed=seed), data)
+        results = [trainer.train_step() for _ in range(2)]
+        runs[name] = (_params(trainer.model), [r.loss for r in results])
+    assert torch.equal(runs["a"][0], runs["b"][0]) and runs["a"][1] == runs["b"][1]
+    assert not torch.equal(runs["a"][0], runs["c"][0])
+
+
+def test_prototypes_stay_normalised(data):
+    trainer = EncoderTrainer(preset("tiny"), data)
+    trainer.train_step()
+    np.testing.assert_allclose(trainer.model.prototypes.detach().norm(dim=1).numpy(), 1.0, rtol=1e-5)
+
+
+def test_checkpoint_round_trip_and_resume(tmp_path, data):
+    cfg = preset("tiny", steps=4, checkpoint_every=2)
+    straight = tmp_path / "straight"
+    ckpt = train(cfg, "unused", "synthetic", straight, progress=False, data=data)
+    assert ckpt.name == "step_000004.pt"
+    assert (straight / "losses.png").stat().st_size > 0
+    assert json.loads((straight / "config.json").read_text())["demonstrator"] == "synthetic"
+    rows = [json.loads(line) for line in (straight / "metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in rows] == [1, 2, 3, 4]
+
+    # Round trip: the loaded encoder embeds exactly like the trainer's model state.
+    model, loaded_cfg, step = load_encoder(straight)
+    assert step == 4 and loaded_cfg == cfg
+    state = torch.load(ckpt, weights_only=False)
+    again = EncoderTrainer(cfg, data)
+    again.load_state(state)
+    video = data.robot.videos[0][:20]
+    np.testing.assert_array_equal(embed_video(model, video), embed_video(again.model, video))
+
+    # Resume: 2 steps, then extend the same run to 4 == 4 straight steps.
+    resumed = tmp_path / "resumed"
+    train(cfg.replace(steps=2), "unused", "synthetic", resumed, progress=False, data=data)
+    assert [p.name for p in checkpoint_paths(resumed)] == ["step_000002.pt"]
+    train(cfg, "unused", "synthetic", resumed, progress=False, data=data)
+    a, _, _ = load_encoder(straight)
+    b, _, step_b = load_encoder(resumed)
+    assert step_b == 4
+    assert torch.equal(_params(a), _params(b))
+    rows_b = [json.loads(line)["step"] for line in (resumed / "metrics.jsonl").read_text().splitlines()]
+    assert rows_b == [1, 2, 3, 4]
+
+
+def test_resume_refuses_another_demonstrator(tmp_path, data):
+    cfg = preset("tiny", steps=1)
+    train(cfg, "unused", "synthetic", tmp_path, progress=False, data=data)
+    with pytest.raises(ValueError, match="demonstrator"):
+        train(cfg, "unused", "someone-else", tmp_path, progress=False, data=data)
+
+
+def test_task_loss_enters_training(tmp_path, data):
+    from training.encoder.data import PairedSnippets
+
+    pairs = [(i % 3, 0, 30, i % 4, 5, 40) for i in range(6)]
+    paired = TrainingData(data.robot, data.demo, "synthetic", PairedSnippets(data.robot, data.demo, pairs))
+    trainer = EncoderTrainer(preset("tiny", task_weight=1.0, task_pairs=4, task_frames=8), paired)
+    result = trainer.train_step()
+    assert result.task > 0 and np.isfinite(result.loss)

@@ -1,0 +1,116 @@
+"""Image preprocessing and the training augmentations (reference list: resize, random crop,
+colour jitter, grayscale, blur).
+
+Parameters are drawn once per *sequence* and shared by all of its frames, so that the
+time-contrastive loss compares frames under one appearance; the two SwAV views of a
+sequence get independent draws. All randomness comes from an explicit ``torch.Generator``.
+
+Colour jitter (each factor ``f ~ U[1 - a, 1 + a]``, in random order is not needed here):
+
+* brightness  ``x <- f x``
+* contrast    ``x <- mean(gray(x)) + f (x - mean(gray(x)))``
+* saturation  ``x <- gray(x) + f (x - gray(x))``
+* hue         rotation of the chroma plane (YIQ) by ``2 pi h``, ``h ~ U[-a, a]``
+
+with ``gray(x) = 0.299 r + 0.587 g + 0.114 b`` and images in ``[0, 1]``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+
+from training.encoder.config import EncoderConfig
+
+_GRAY = torch.tensor([0.299, 0.587, 0.114])
+_RGB2YIQ = torch.tensor([[0.299, 0.587, 0.114], [0.596, -0.274, -0.322], [0.211, -0.523, 0.312]])
+_YIQ2RGB = torch.linalg.inv(_RGB2YIQ)
+
+
+def to_float(frames: torch.Tensor, resize: int) -> torch.Tensor:
+    """uint8 ``[..., H, W, 3]`` -> float ``[..., 3, resize, resize]`` in [0, 1]."""
+    lead = frames.shape[:-3]
+    x = frames.reshape(-1, *frames.shape[-3:]).permute(0, 3, 1, 2).float().div_(255.0)
+    if x.shape[-1] != resize or x.shape[-2] != resize:
+        x = F.interpolate(x, size=(resize, resize), mode="bilinear", align_corners=False, antialias=True)
+    return x.reshape(*lead, 3, resize, resize)
+
+
+def centre_crop(x: torch.Tensor, crop: int) -> torch.Tensor:
+    h, w = x.shape[-2:]
+    top, left = (h - crop) // 2, (w - crop) // 2
+    return x[..., top : top + crop, left : left + crop]
+
+
+def normalise_pixels(x: torch.Tensor) -> torch.Tensor:
+    """[0, 1] -> [-1, 1], the network's input range."""
+    return x * 2.0 - 1.0
+
+
+def preprocess_eval(frames: torch.Tensor, cfg: EncoderConfig) -> torch.Tensor:
+    """Deterministic input: resize, centre crop, scale to [-1, 1]."""
+    return normalise_pixels(centre_crop(to_float(frames, cfg.resize), cfg.crop))
+
+
+def _gray(x: torch.Tensor) -> torch.Tensor:
+    return (x * _GRAY.view(3, 1, 1)).sum(-3, keepdim=True)
+
+
+def _uniform(n: int, lo: float, hi: float, gen: torch.Generator) -> torch.Tensor:
+    return lo + (hi - lo) * torch.rand(n, generator=gen)
+
+
+def augment_sequences(x: torch.Tensor, cfg: EncoderConfig, gen: torch.Generator) -> torch.Tensor:
+    """Augment float sequences ``[B, L, 3, resize, resize]`` in [0, 1] -> ``[B, L, 3, crop, crop]`` in [-1, 1]."""
+    b, length, _, size, _ = x.shape
+    # Random crop: one offset per sequence.
+    span = size - cfg.crop + 1
+    tops = torch.randint(0, span, (b,), generator=gen).tolist()
+    lefts = torch.randint(0, span, (b,), generator=gen).tolist()
+    x = torch.stack(
+        [
+            x[i, :, :, t : t + cfg.crop, c : c + cfg.crop]
+            for i, (t, c) in enumerate(zip(tops, lefts, strict=True))
+        ]
+    )
+
+    def per_seq(v: torch.Tensor) -> torch.Tensor:
+        return v.view(b, 1, 1, 1, 1)
+
+    bri, con, sat, hue = cfg.jitter
+    apply = (torch.rand(b, generator=gen) < cfg.jitter_p).float()
+    f_b = 1 + apply * (_uniform(b, 1 - bri, 1 + bri, gen) - 1)
+    f_c = 1 + apply * (_uniform(b, 1 - con, 1 + con, gen) - 1)
+    f_s = 1 + apply * (_uniform(b, 1 - sat, 1 + sat, gen) - 1)
+    h = apply * _uniform(b, -hue, hue, gen)
+    x = (x * per_seq(f_b)).clamp(0, 1)
+    mean = _gray(x).mean(dim=(-1, -2, -3), keepdim=True)
+    x = (mean + per_seq(f_c) * (x - mean)).clamp(0, 1)
+    g = _gray(x)
+    x = (g + per_seq(f_s) * (x - g)).clamp(0, 1)
+    # Hue: rotate I/Q.
+    cos, sin = torch.cos(2 * math.pi * h), torch.sin(2 * math.pi * h)
+    rot = torch.zeros(b, 3, 3)
+    rot[:, 0, 0] = 1
+    rot[:, 1, 1], rot[:, 1, 2], rot[:, 2, 1], rot[:, 2, 2] = cos, -sin, sin, cos
+    m = _YIQ2RGB @ rot @ _RGB2YIQ  # [b, 3, 3]
+    x = torch.matmul(m.view(b, 1, 3, 3), x.flatten(-2)).view_as(x).clamp(0, 1)
+    # Grayscale.
+    gray = per_seq((torch.rand(b, generator=gen) < cfg.grayscale_p).float())
+    x = gray * _gray(x) + (1 - gray) * x
+    # Gaussian blur (5x5 separable, sigma ~ U[0.1, 1.5]); sequences that do not draw it get a delta kernel.
+    blur = (torch.rand(b, generator=gen) < cfg.blur_p).float()
+    sigma = _uniform(b, 0.1, 1.5, gen)
+    r = torch.arange(-2, 3, dtype=torch.float32)
+    k1 = torch.exp(-(r[None] ** 2) / (2 * sigma[:, None] ** 2))
+    k1 = k1 / k1.sum(1, keepdim=True)
+    delta = (r == 0).float()[None]
+    k1 = blur[:, None] * k1 + (1 - blur[:, None]) * delta  # [b, 5]
+    channels = length * 3
+    kernels = k1.repeat_interleave(channels, dim=0)  # [b * L * 3, 5]
+    flat = F.pad(x.reshape(1, b * channels, cfg.crop, cfg.crop), (2, 2, 2, 2), mode="reflect")
+    flat = F.conv2d(flat, kernels.view(-1, 1, 1, 5), groups=b * channels)
+    flat = F.conv2d(flat, kernels.view(-1, 1, 5, 1), groups=b * channels)
+    return normalise_pixels(flat.view_as(x))

@@ -1,0 +1,136 @@
+"""Encoder configuration: one dataclass, three presets (``tiny``, ``small``, ``paper``).
+
+The reference values (``REFERENCE.md``) are the defaults; the CPU presets shrink only the
+model width/depth, the batch and the step count, never the loss definitions.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+
+@dataclass
+class EncoderConfig:
+    """Everything that defines an encoder run (model, losses, augmentation, optimisation)."""
+
+    preset: str = "small"
+    # --- images and windows -------------------------------------------------------------
+    resize: int = 64  # frames are resized to resize x resize ...
+    crop: int = 56  # ... then randomly cropped (centre-cropped when embedding)
+    slide: int = 8  # frame t is encoded from frames t and t + slide (window of slide + 1)
+    # --- model --------------------------------------------------------------------------
+    cnn_channels: tuple[int, int, int] = (32, 64, 64)  # conv 8x8/4 -> 4x4/2 -> 3x3/1
+    width: int = 128  # transformer width
+    layers: int = 2
+    heads: int = 4
+    dim: int = 256  # output embedding size (L2-normalised)
+    # --- SwAV ---------------------------------------------------------------------------
+    prototypes: int = 128
+    swav_temperature: float = 0.1
+    swav_epsilon: float = 0.03
+    swav_iters: int = 3
+    swav_weight: float = 0.5
+    # --- time-contrastive ---------------------------------------------------------------
+    tcn_pos_window: int = 4
+    tcn_neg_window: int = 12
+    tcn_negatives: int = 16
+    tcn_temperature: float = 0.1
+    tcn_weight: float = 1.0
+    # --- optional task alignment (paired snippets; off when weight is 0) ----------------
+    task_weight: float = 0.0
+    task_pairs: int = 8  # paired snippets per step
+    task_frames: int = 16  # frames per snippet (resampled)
+    task_temperature: float = 0.1
+    task_ot_reg: float = 0.05
+    task_ot_iters: int = 20
+    # --- augmentation -------------------------------------------------------------------
+    jitter: tuple[float, float, float, float] = (0.4, 0.4, 0.4, 0.1)  # brightness, contrast, saturation, hue
+    jitter_p: float = 0.8
+    grayscale_p: float = 0.2
+    blur_p: float = 0.5
+    # --- optimisation -------------------------------------------------------------------
+    batch_episodes: int = 8  # sequences per step, half robot and half demonstrator
+    frames_per_episode: int = 32  # consecutive anchor frames per sequence
+    lr: float = 3e-4
+    weight_decay: float = 1e-6
+    steps: int = 3000
+    max_minutes: float = 28.0  # stop (and checkpoint) once training has run this long; 0 = no limit
+    checkpoint_every: int = 250
+    log_every: int = 10
+    keep_checkpoints: int = 3
+    seed: int = 0
+    threads: int = 2
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> EncoderConfig:
+        names = {f.name: f for f in dataclasses.fields(cls)}
+        unknown = set(data) - set(names)
+        if unknown:
+            raise ValueError(f"unknown encoder config keys: {sorted(unknown)}")
+        values = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
+        return cls(**values)
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+
+    @classmethod
+    def load(cls, path: str | Path) -> EncoderConfig:
+        return cls.from_dict(json.loads(Path(path).read_text()))
+
+    def replace(self, **changes: Any) -> EncoderConfig:
+        return dataclasses.replace(self, **changes)
+
+
+PRESETS: dict[str, EncoderConfig] = {
+    # Seconds on 2 cores: a test-sized model and a handful of steps.
+    "tiny": EncoderConfig(
+        preset="tiny",
+        width=32,
+        layers=1,
+        heads=2,
+        prototypes=32,
+        batch_episodes=4,
+        frames_per_episode=28,
+        steps=6,
+        max_minutes=0.0,
+        checkpoint_every=3,
+        log_every=1,
+        threads=1,
+    ),
+    # Fits 30 minutes per demonstrator on 2 CPU cores (64 px).
+    "small": EncoderConfig(preset="small"),
+    # The reference sizes (GPU welcome).
+    "paper": EncoderConfig(
+        preset="paper",
+        resize=124,
+        crop=112,
+        width=256,
+        layers=8,
+        heads=4,
+        batch_episodes=28,
+        frames_per_episode=100,
+        lr=1e-4,
+        steps=20000,
+        max_minutes=0.0,
+        checkpoint_every=1000,
+        log_every=50,
+        threads=0,
+    ),
+}
+
+
+def preset(name: str, **overrides: Any) -> EncoderConfig:
+    """A copy of preset ``name`` with ``overrides`` applied."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; presets are {sorted(PRESETS)}")
+    return PRESETS[name].replace(**{k: v for k, v in overrides.items() if v is not None})
+
+
+__all__ = ["EncoderConfig", "PRESETS", "preset"]

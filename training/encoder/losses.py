@@ -1,0 +1,146 @@
+"""Encoder losses: SwAV, time-contrastive (TCN) and the optional OT task-alignment InfoNCE.
+
+All functions are pure: tensors in, scalar loss out.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+
+
+@torch.no_grad()
+def sinkhorn_assignments(scores: torch.Tensor, epsilon: float = 0.03, iters: int = 3) -> torch.Tensor:
+    """SwAV's equipartitioned soft codes for prototype scores ``[N, K]``.
+
+    ``Q = exp(S / eps)`` (stabilised by subtracting the max), then alternately normalised so
+    that every prototype gets mass ``1/K`` (columns) and every sample mass ``1/N`` (rows);
+    ``iters`` rounds of both. Returned rows sum to 1 (each sample's code over prototypes).
+    """
+    q = torch.exp((scores - scores.max()) / epsilon).t()  # [K, N]
+    q = q / q.sum()
+    k, n = q.shape
+    for _ in range(iters):
+        q = q / q.sum(dim=1, keepdim=True) / k
+        q = q / q.sum(dim=0, keepdim=True) / n
+    return (q * n).t()
+
+
+def swav_loss(
+    z1: torch.Tensor,
+    z2: torch.Tensor,
+    prototypes: torch.Tensor,
+    temperature: float = 0.1,
+    epsilon: float = 0.03,
+    iters: int = 3,
+) -> torch.Tensor:
+    """Swapped prediction between two views ``z1, z2 [N, D]`` (unit rows) of the same frames.
+
+    With scores ``s_v = z_v C^T`` against unit prototypes ``C [K, D]``, codes
+    ``q_v = Sinkhorn(s_v)`` (no gradient) and predictions ``p_v = softmax(s_v / tau)``:
+
+        L = -1/(2N) sum_n [ <q_2, log p_1> + <q_1, log p_2> ]
+    """
+    protos = F.normalize(prototypes, dim=1)
+    s1, s2 = z1 @ protos.t(), z2 @ protos.t()
+    q1, q2 = sinkhorn_assignments(s1, epsilon, iters), sinkhorn_assignments(s2, epsilon, iters)
+    logp1, logp2 = F.log_softmax(s1 / temperature, dim=1), F.log_softmax(s2 / temperature, dim=1)
+    return -0.5 * ((q2 * logp1).sum(1).mean() + (q1 * logp2).sum(1).mean())
+
+
+def tcn_indices(
+    length: int,
+    pos_window: int,
+    neg_window: int,
+    negatives: int,
+    gen: torch.Generator,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """For each anchor ``i`` in ``0..length-1``: a positive ``j`` with ``1 <= |i - j| <= pos_window``
+    and ``negatives`` indices ``k`` with ``|i - k| >= neg_window`` (drawn with replacement).
+
+    Returns ``(anchors [A], positives [A], negatives [A, negatives])`` over the anchors that have
+    at least one valid negative (anchors without any are dropped).
+    """
+    idx = torch.arange(length)
+    dist = (idx[:, None] - idx[None, :]).abs()
+    pos_ok = (dist >= 1) & (dist <= pos_window)
+    neg_ok = dist >= neg_window
+    keep = neg_ok.any(1) & pos_ok.any(1)
+    anchors = idx[keep]
+    if len(anchors) == 0:
+        raise ValueError(
+            f"sequences of {length} frames have no frame {neg_window} or more apart; "
+            "use more frames per sequence or a smaller negative window"
+        )
+    pos = torch.multinomial(pos_ok[keep].float(), 1, generator=gen)[:, 0]
+    neg = torch.multinomial(neg_ok[keep].float(), negatives, replacement=True, generator=gen)
+    return anchors, pos, neg
+
+
+def time_contrastive_loss(
+    z: torch.Tensor,
+    pos_window: int = 4,
+    neg_window: int = 12,
+    negatives: int = 16,
+    temperature: float = 0.1,
+    gen: torch.Generator | None = None,
+) -> torch.Tensor:
+    """Time-contrastive InfoNCE on sequences ``z [B, L, D]`` (unit rows).
+
+    Each anchor ``z_i`` is pulled towards a nearby frame ``z_j`` (``|i-j| <= pos_window``) and
+    pushed from ``negatives`` frames ``z_k`` of the same sequence with ``|i-k| >= neg_window``:
+
+        L = -mean_i log( exp(<z_i, z_j>/tau) / (exp(<z_i, z_j>/tau) + sum_k exp(<z_i, z_k>/tau)) )
+    """
+    gen = gen if gen is not None else torch.Generator().manual_seed(0)
+    _, length, _ = z.shape
+    anchors, pos, neg = tcn_indices(length, pos_window, neg_window, negatives, gen)
+    za = z[:, anchors]  # [B, A, D]
+    sim_pos = (za * z[:, pos]).sum(-1, keepdim=True)  # [B, A, 1]
+    sim_neg = (za.unsqueeze(2) * z[:, neg]).sum(-1)  # [B, A, negatives]
+    logits = torch.cat([sim_pos, sim_neg], dim=-1) / temperature
+    return -F.log_softmax(logits, dim=-1)[..., 0].mean()
+
+
+def sinkhorn_ot(costs: torch.Tensor, reg: float = 0.05, iters: int = 20) -> torch.Tensor:
+    """Differentiable entropic OT costs for a batch of cost matrices ``C [..., n, m]``.
+
+    Uniform marginals ``a = 1/n``, ``b = 1/m``; log-domain Sinkhorn on the dual potentials:
+
+        f_i <- eps log a_i - eps LSE_j((g_j - C_ij) / eps)
+        g_j <- eps log b_j - eps LSE_i((f_i - C_ij) / eps)
+
+    after ``iters`` rounds ``P_ij = exp((f_i + g_j - C_ij) / eps)`` and the result is the
+    transport cost ``<P, C>`` (no entropy term), the quantity ``retrieval.distances.ot`` returns.
+    Gradients flow through the unrolled iterations.
+    """
+    n, m = costs.shape[-2:]
+    log_a, log_b = -math.log(n), -math.log(m)
+    f = torch.zeros(costs.shape[:-1], dtype=costs.dtype)
+    g = torch.zeros(costs.shape[:-2] + (m,), dtype=costs.dtype)
+    for _ in range(iters):
+        f = reg * log_a - reg * torch.logsumexp((g.unsqueeze(-2) - costs) / reg, dim=-1)
+        g = reg * log_b - reg * torch.logsumexp((f.unsqueeze(-1) - costs) / reg, dim=-2)
+    plan = torch.exp((f.unsqueeze(-1) + g.unsqueeze(-2) - costs) / reg)
+    return (plan * costs).sum(dim=(-1, -2))
+
+
+def task_alignment_loss(
+    robot: torch.Tensor,
+    demo: torch.Tensor,
+    temperature: float = 0.1,
+    reg: float = 0.05,
+    iters: int = 20,
+) -> torch.Tensor:
+    """InfoNCE over negative OT distances between paired snippets ``robot, demo [P, n, D]`` (unit rows).
+
+    ``d_ab = OT(robot_a, demo_b)`` with cost ``1 - <x, y>``; the pair ``(a, a)`` is the positive:
+
+        L = -1/(2P) sum_a [ log softmax_b(-d_ab / tau)_a + log softmax_b(-d_ba / tau)_a ]
+    """
+    costs = 1.0 - torch.einsum("and,bmd->abnm", robot, demo)
+    logits = -sinkhorn_ot(costs, reg, iters) / temperature  # [P, P]
+    target = torch.arange(len(robot))
+    return 0.5 * (F.cross_entropy(logits, target) + F.cross_entropy(logits.t(), target))

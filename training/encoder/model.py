@@ -1,0 +1,104 @@
+"""The vision encoder phi.
+
+For frame ``t`` of a video ``x_0 .. x_{T-1}`` the embedding is
+
+    z_t = normalise(W h_cls),   h = Transformer([cls, e(x_t) + p_0, e(x_{t+s}) + p_1])
+
+where ``s = slide`` (8), ``t + s`` is clamped to ``T - 1`` near the end of the video, ``e`` is a
+small per-frame CNN (conv 8x8/4 -> 4x4/2 -> 3x3/1, ReLU, then a linear map to the transformer
+width), ``p_0, p_1`` are learned position embeddings and ``W`` projects the class token to
+``dim`` (256). The window's first and last frame are the only images the transformer sees.
+
+SwAV prototypes live on the module too (``prototypes``, ``[K, dim]``), renormalised to unit
+rows after every optimiser step (``normalise_prototypes``).
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from training.encoder.config import EncoderConfig
+
+# ImageNet-style channel statistics are meaningless here; frames are scaled to [-1, 1].
+_KERNELS = ((8, 4), (4, 2), (3, 1))
+
+
+def conv_output_size(size: int) -> int:
+    for kernel, stride in _KERNELS:
+        size = (size - kernel) // stride + 1
+    return size
+
+
+class FrameCNN(nn.Module):
+    """Per-frame features ``[N, 3, H, W]`` (float in [-1, 1]) -> ``[N, width]``."""
+
+    def __init__(self, image_size: int, channels: tuple[int, int, int], width: int) -> None:
+        super().__init__()
+        layers: list[nn.Module] = []
+        c_in = 3
+        for c_out, (kernel, stride) in zip(channels, _KERNELS, strict=True):
+            layers += [nn.Conv2d(c_in, c_out, kernel, stride), nn.ReLU(inplace=True)]
+            c_in = c_out
+        self.conv = nn.Sequential(*layers)
+        side = conv_output_size(image_size)
+        if side < 1:
+            raise ValueError(f"image size {image_size} is too small for the CNN")
+        self.proj = nn.Linear(c_in * side * side, width)
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        return self.proj(self.conv(images).flatten(1))
+
+
+class Encoder(nn.Module):
+    """phi: frame features of a window's first and last frame -> unit embedding."""
+
+    def __init__(self, cfg: EncoderConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.cnn = FrameCNN(cfg.crop, tuple(cfg.cnn_channels), cfg.width)
+        self.cls = nn.Parameter(torch.zeros(1, 1, cfg.width))
+        self.pos = nn.Parameter(torch.randn(1, 3, cfg.width) * 0.02)
+        layer = nn.TransformerEncoderLayer(
+            cfg.width,
+            cfg.heads,
+            dim_feedforward=4 * cfg.width,
+            dropout=0.0,
+            batch_first=True,
+            norm_first=True,
+        )
+        self.transformer = nn.TransformerEncoder(layer, cfg.layers, enable_nested_tensor=False)
+        self.norm = nn.LayerNorm(cfg.width)
+        self.head = nn.Linear(cfg.width, cfg.dim)
+        self.prototypes = nn.Parameter(F.normalize(torch.randn(cfg.prototypes, cfg.dim), dim=1))
+
+    def frame_features(self, images: torch.Tensor) -> torch.Tensor:
+        """``[N, 3, crop, crop]`` -> ``[N, width]``."""
+        return self.cnn(images)
+
+    def from_features(self, first: torch.Tensor, last: torch.Tensor) -> torch.Tensor:
+        """Window embeddings from the first and last frames' features ``[N, width]`` -> ``[N, dim]``."""
+        tokens = torch.stack([self.cls.expand(first.shape[0], -1, -1)[:, 0], first, last], dim=1) + self.pos
+        h = self.norm(self.transformer(tokens)[:, 0])
+        return F.normalize(self.head(h), dim=-1)
+
+    def forward(self, first: torch.Tensor, last: torch.Tensor) -> torch.Tensor:
+        """Window embeddings from images of the first and last frames ``[N, 3, crop, crop]``."""
+        feats = self.frame_features(torch.cat([first, last]))
+        return self.from_features(*feats.chunk(2))
+
+    def embed_sequence(self, images: torch.Tensor) -> torch.Tensor:
+        """Embeddings of every frame of ``[B, L, 3, crop, crop]`` with frame ``t`` paired with ``t + slide``.
+
+        Frames past the end are clamped to the last frame, so the output is ``[B, L, dim]``.
+        """
+        b, length = images.shape[:2]
+        feats = self.frame_features(images.flatten(0, 1)).view(b, length, -1)
+        last_idx = torch.clamp(torch.arange(length) + self.cfg.slide, max=length - 1)
+        out = self.from_features(feats.flatten(0, 1), feats[:, last_idx].flatten(0, 1))
+        return out.view(b, length, -1)
+
+    @torch.no_grad()
+    def normalise_prototypes(self) -> None:
+        self.prototypes.copy_(F.normalize(self.prototypes, dim=1))

@@ -1,0 +1,254 @@
+"""Training loop: checkpoints with their config, metrics.jsonl, loss-curve PNG, resume.
+
+Run directory layout::
+
+    RUN/config.json                 the EncoderConfig (plus the data dir and demonstrator)
+    RUN/checkpoints/step_000250.pt  model, optimiser, RNG states, step, elapsed seconds
+    RUN/metrics.jsonl               one JSON line per logged step
+    RUN/losses.png                  the loss curves
+
+Each step draws ``batch_episodes`` sequences (half robot, half demonstrator play) of
+``frames_per_episode + slide`` consecutive frames, makes two augmented views, embeds every
+anchor frame (with its ``+slide`` partner) and minimises
+
+    L = w_swav SwAV(z1, z2) + w_tcn (TCN(z1) + TCN(z2)) / 2 + w_task Task(paired snippets).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from training.encoder.augment import augment_sequences, to_float
+from training.encoder.config import EncoderConfig
+from training.encoder.data import TrainingData, load_training_data, sample_sequences, sample_snippets
+from training.encoder.losses import swav_loss, task_alignment_loss, time_contrastive_loss
+from training.encoder.model import Encoder
+
+CONFIG = "config.json"
+METRICS = "metrics.jsonl"
+LOSS_PLOT = "losses.png"
+CHECKPOINTS = "checkpoints"
+
+
+def seed_everything(seed: int, threads: int = 0) -> None:
+    """Seed torch and numpy; deterministic kernels where torch has them on this device."""
+    torch.manual_seed(seed)
+    np.random.seed(seed)
+    torch.use_deterministic_algorithms(True, warn_only=True)
+    if threads > 0:
+        torch.set_num_threads(threads)
+
+
+def checkpoint_paths(run: str | Path) -> list[Path]:
+    folder = Path(run) / CHECKPOINTS
+    return sorted(folder.glob("step_*.pt")) if folder.is_dir() else []
+
+
+def latest_checkpoint(run: str | Path) -> Path | None:
+    paths = checkpoint_paths(run)
+    return paths[-1] if paths else None
+
+
+def save_checkpoint(run: Path, state: dict[str, Any], keep: int) -> Path:
+    folder = run / CHECKPOINTS
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"step_{state['step']:06d}.pt"
+    tmp = path.with_suffix(".pt.tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+    for old in checkpoint_paths(run)[:-keep] if keep > 0 else []:
+        old.unlink(missing_ok=True)
+    return path
+
+
+def load_encoder(run: str | Path, checkpoint: str | Path | None = None) -> tuple[Encoder, EncoderConfig, int]:
+    """The encoder of a run (latest checkpoint unless one is named), in eval mode: ``(model, cfg, step)``."""
+    path = Path(checkpoint) if checkpoint else latest_checkpoint(run)
+    if path is None:
+        raise FileNotFoundError(f"{run}: no checkpoints under {Path(run) / CHECKPOINTS}")
+    state = torch.load(path, map_location="cpu", weights_only=False)
+    cfg = EncoderConfig.from_dict(state["config"])
+    model = Encoder(cfg)
+    model.load_state_dict(state["model"])
+    model.eval()
+    return model, cfg, int(state["step"])
+
+
+@dataclass
+class StepResult:
+    loss: float
+    swav: float
+    tcn: float
+    task: float
+
+
+class EncoderTrainer:
+    """One run: model, optimiser and the sampling RNGs, steppable for tests."""
+
+    def __init__(self, cfg: EncoderConfig, data: TrainingData) -> None:
+        self.cfg = cfg
+        self.data = data
+        seed_everything(cfg.seed, cfg.threads)
+        self.model = Encoder(cfg)
+        self.optim = torch.optim.AdamW(self.model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        self.rng = np.random.default_rng(cfg.seed)
+        self.gen = torch.Generator().manual_seed(cfg.seed)
+        self.step = 0
+        self.elapsed = 0.0
+
+    # -- state ---------------------------------------------------------------------------
+    def state(self) -> dict[str, Any]:
+        return {
+            "step": self.step,
+            "elapsed": self.elapsed,
+            "config": self.cfg.to_dict(),
+            "model": self.model.state_dict(),
+            "optim": self.optim.state_dict(),
+            "rng": self.rng.bit_generator.state,
+            "gen": self.gen.get_state(),
+        }
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        self.model.load_state_dict(state["model"])
+        self.optim.load_state_dict(state["optim"])
+        self.rng.bit_generator.state = state["rng"]
+        self.gen.set_state(state["gen"])
+        self.step = int(state["step"])
+        self.elapsed = float(state.get("elapsed", 0.0))
+
+    # -- one step ------------------------------------------------------------------------
+    def losses(self) -> tuple[torch.Tensor, StepResult]:
+        cfg = self.cfg
+        n_robot = max(1, cfg.batch_episodes // 2)
+        n_demo = max(1, cfg.batch_episodes - n_robot)
+        count = cfg.frames_per_episode + cfg.slide
+        seqs = torch.cat(
+            [
+                sample_sequences(self.data.robot, n_robot, count, self.rng),
+                sample_sequences(self.data.demo, n_demo, count, self.rng),
+            ]
+        )
+        x = to_float(seqs, cfg.resize)
+        views = [augment_sequences(x, cfg, self.gen) for _ in range(2)]
+        # One CNN pass over both views.
+        z = self.model.embed_sequence(torch.cat(views))[:, : cfg.frames_per_episode]
+        z1, z2 = z.chunk(2)
+        swav = swav_loss(
+            z1.flatten(0, 1),
+            z2.flatten(0, 1),
+            self.model.prototypes,
+            cfg.swav_temperature,
+            cfg.swav_epsilon,
+            cfg.swav_iters,
+        )
+        tcn_args = (cfg.tcn_pos_window, cfg.tcn_neg_window, cfg.tcn_negatives, cfg.tcn_temperature, self.gen)
+        tcn = 0.5 * (time_contrastive_loss(z1, *tcn_args) + time_contrastive_loss(z2, *tcn_args))
+        total = cfg.swav_weight * swav + cfg.tcn_weight * tcn
+        task = torch.zeros(())
+        if cfg.task_weight > 0 and self.data.paired is not None:
+            task = self.task_loss()
+            total = total + cfg.task_weight * task
+        return total, StepResult(*(float(v.detach()) for v in (total, swav, tcn, task)))
+
+    def task_loss(self) -> torch.Tensor:
+        cfg = self.cfg
+        rf, rl, df, dl = sample_snippets(
+            self.data.paired, cfg.task_pairs, cfg.task_frames, cfg.slide, self.rng
+        )
+        p, f = rf.shape[:2]
+        imgs = torch.cat([rf, rl, df, dl]).flatten(0, 1)  # [4 p f, H, W, 3]
+        x = to_float(imgs, cfg.resize).view(4 * p, f, 3, cfg.resize, cfg.resize)
+        x = augment_sequences(x, cfg, self.gen).flatten(0, 1)
+        feats = self.model.frame_features(x).view(4, p * f, -1)
+        robot = self.model.from_features(feats[0], feats[1]).view(p, f, -1)
+        demo = self.model.from_features(feats[2], feats[3]).view(p, f, -1)
+        return task_alignment_loss(robot, demo, cfg.task_temperature, cfg.task_ot_reg, cfg.task_ot_iters)
+
+    def train_step(self) -> StepResult:
+        self.model.train()
+        start = time.perf_counter()
+        total, result = self.losses()
+        self.optim.zero_grad(set_to_none=True)
+        total.backward()
+        self.optim.step()
+        self.model.normalise_prototypes()
+        self.step += 1
+        self.elapsed += time.perf_counter() - start
+        return result
+
+
+def _read_metrics(path: Path, upto: int | None = None) -> list[dict[str, Any]]:
+    if not path.is_file():
+        return []
+    rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    return [r for r in rows if upto is None or r["step"] <= upto]
+
+
+def train(
+    cfg: EncoderConfig,
+    data_dir: str | Path,
+    demonstrator: str,
+    out: str | Path,
+    progress: bool = True,
+    data: TrainingData | None = None,
+) -> Path:
+    """Train (or resume) an encoder run in ``out``; returns the last checkpoint's path.
+
+    A run directory that already holds checkpoints is resumed from its latest one with its
+    saved config; only ``steps`` and ``max_minutes`` are taken from ``cfg`` (to extend a run).
+    """
+    from tqdm.auto import tqdm
+
+    from training.encoder.plots import plot_losses
+
+    run = Path(out)
+    run.mkdir(parents=True, exist_ok=True)
+    last = latest_checkpoint(run)
+    state = None
+    if last is not None:
+        state = torch.load(last, map_location="cpu", weights_only=False)
+        saved = EncoderConfig.from_dict(state["config"])
+        cfg = saved.replace(steps=cfg.steps, max_minutes=cfg.max_minutes)
+    meta = json.loads((run / CONFIG).read_text()) if (run / CONFIG).is_file() else {}
+    if meta and meta.get("demonstrator") not in (None, demonstrator):
+        raise ValueError(f"{run} was trained for demonstrator {meta['demonstrator']!r}, not {demonstrator!r}")
+    (run / CONFIG).write_text(
+        json.dumps({**cfg.to_dict(), "data": str(data_dir), "demonstrator": demonstrator}, indent=2) + "\n"
+    )
+    if data is None:
+        data = load_training_data(data_dir, demonstrator, paired=cfg.task_weight > 0)
+    trainer = EncoderTrainer(cfg, data)
+    if state is not None:
+        trainer.load_state(state)
+    metrics_path = run / METRICS
+    rows = _read_metrics(metrics_path, upto=trainer.step)
+    metrics_path.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    budget = cfg.max_minutes * 60.0 if cfg.max_minutes > 0 else float("inf")
+    bar = tqdm(total=cfg.steps, initial=trainer.step, disable=not progress, desc=f"encoder {demonstrator}")
+    saved_step = trainer.step if state is not None else -1
+    with metrics_path.open("a") as log:
+        while trainer.step < cfg.steps and trainer.elapsed < budget:
+            result = trainer.train_step()
+            bar.update(1)
+            if trainer.step % cfg.log_every == 0 or trainer.step == 1:
+                row = {"step": trainer.step, "elapsed_s": round(trainer.elapsed, 2), **result.__dict__}
+                log.write(json.dumps(row) + "\n")
+                log.flush()
+                bar.set_postfix(loss=f"{result.loss:.3f}", swav=f"{result.swav:.3f}", tcn=f"{result.tcn:.3f}")
+            if trainer.step % cfg.checkpoint_every == 0:
+                save_checkpoint(run, trainer.state(), cfg.keep_checkpoints)
+                saved_step = trainer.step
+                plot_losses(_read_metrics(metrics_path), run / LOSS_PLOT)
+    bar.close()
+    if saved_step != trainer.step:
+        save_checkpoint(run, trainer.state(), cfg.keep_checkpoints)
+    plot_losses(_read_metrics(metrics_path), run / LOSS_PLOT)
+    return latest_checkpoint(run)
