@@ -162,7 +162,7 @@ def tsne_points(
     play: dict[str, np.ndarray],
     demonstrator: str,
     path: str | Path,
-    per_side: int = 1200,
+    per_side: int = 800,
     seed: int = 0,
 ) -> None:
     """t-SNE of robot frames (labelled by their segment's task) and demonstrator frames (clip task set)."""

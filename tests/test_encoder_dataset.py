@@ -1,0 +1,81 @@
+"""Encoder on the generated tiny dataset: train -> embed (cached npz) -> eval, through the CLI."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from rhyme_cli import app
+from sim.dataset import KitchenDataset
+from training.encoder.embed import cache_dir, load_embeddings
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def run(tiny_dataset, tmp_path_factory):
+    out = tmp_path_factory.mktemp("encoder") / "run"
+    args = ["encoder", "train", "--data", str(tiny_dataset), "--demonstrator", "sphere-easy"]
+    result = runner.invoke(app, [*args, "--preset", "tiny", "--out", str(out), "--steps", "3", "--quiet"])
+    assert result.exit_code == 0, result.output
+    return out
+
+
+def test_train_writes_run(run):
+    assert (run / "checkpoints" / "step_000003.pt").is_file()
+    assert (run / "losses.png").is_file()
+    assert json.loads((run / "config.json").read_text())["preset"] == "tiny"
+
+
+def test_embed_every_video(run, tiny_dataset):
+    result = runner.invoke(
+        app, ["encoder", "embed", "--encoder", str(run), "--data", str(tiny_dataset), "--quiet"]
+    )
+    assert result.exit_code == 0, result.output
+    folder = cache_dir(run, tiny_dataset)
+    ds = KitchenDataset(tiny_dataset)
+    manifest = json.loads((folder / "manifest.json").read_text())
+    assert manifest["dim"] == 256 and manifest["step"] == 3
+    expected = [("robot", None)] + [(s, d) for s in ("play", "paired") for d in ds.demonstrators]
+    expected += [("eval", d) for d in ds.card["eval_demonstrators"]]
+    for split, demo in expected:
+        name = "robot.npz" if split == "robot" else f"{split}-{demo}.npz"
+        episodes = list(ds.episodes(split, demo))
+        with np.load(folder / name) as data:
+            assert sorted(data.files) == sorted(ep.path for ep in episodes)
+            for ep in episodes:
+                z = data[ep.path]
+                assert z.shape == (len(ep), 256) and z.dtype == np.float32
+                np.testing.assert_allclose(np.linalg.norm(z, axis=1), 1.0, rtol=1e-5)
+    # Cached: a second call reuses the files.
+    stamp = (folder / "robot.npz").stat().st_mtime_ns
+    robot = load_embeddings(run, tiny_dataset, "robot")
+    assert (folder / "robot.npz").stat().st_mtime_ns == stamp
+    assert set(robot) == {ep.path for ep in ds.episodes("robot")}
+
+
+def test_eval_json(run, tiny_dataset, tmp_path):
+    args = ["encoder", "eval", "--encoder", str(run), "--data", str(tiny_dataset), "--json"]
+    result = runner.invoke(app, [*args, "--demonstrator", "sphere-easy", "--demonstrator", "sphere-hard"])
+    assert result.exit_code == 0, result.output
+    report = json.loads(result.output)
+    ds = KitchenDataset(tiny_dataset)
+    segments = sum(len(ep.segments) for ep in ds.episodes("robot"))
+    assert report["sphere-easy"]["queries"] == segments
+    # sphere-hard queries are windows of two consecutive tasks.
+    assert report["sphere-hard"]["queries"] == segments - ds.count("robot")[0]
+    assert report["sphere-hard"]["tasks_per_query"] == 2
+    for demo in ("sphere-easy", "sphere-hard"):
+        for method in ("ot", "tcc", "frame_centroid", "frame_best"):
+            assert 0.0 <= report[demo][method] <= 1.0
+        assert (run / f"eval-tsne-{demo}.png").is_file() and (run / f"eval-ot-{demo}.png").is_file()
+
+
+def test_unknown_demonstrator_is_a_clean_error(tiny_dataset, tmp_path):
+    args = ["encoder", "train", "--data", str(tiny_dataset), "--demonstrator", "nobody", "--preset", "tiny"]
+    result = runner.invoke(app, [*args, "--out", str(tmp_path / "r"), "--quiet"])
+    assert result.exit_code == 2
+    assert "unknown demonstrator" in result.output
