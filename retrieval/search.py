@@ -1,22 +1,27 @@
 """Best-clip search for query segments: certified OT, approximate OT, full scans.
 
 All modes take the query segments already resampled (``[S, n, D]``, unit rows) and
-an index held for reading, and return one ``SegmentHit`` per segment.
+an index held for reading, and return one ``SegmentHit`` per segment. Segments run
+in parallel on the kernel pool, each single-threaded.
 
-* ``certified_ot``: candidates come from an exact FAISS k-NN over clip centroids, in
-  ascending order of the centroid lower bound (``distances.bounds``); they are scored
-  in growing batches until the certified bound of the next unscored candidate
-  exceeds the best distance found (or every clip was scored). The answer is the
-  exhaustive top-1: every clip not scored has a distance above the best one.
-* ``approximate_ot``: a fixed number of nearest centroids is scored. The hit says
-  whether the answer happens to be certified anyway (the next bound already
-  exceeds it); the share of exact answers is measured in the benchmarks and can
-  be audited online (``imagine.RecallMonitor``).
+* ``certified_ot``: an exact FAISS k-NN over clip centroids lists candidates in
+  ascending order of the centroid lower bound (``distances.bounds``). The nearest few
+  are scored first; candidates whose centroid bound cannot beat that answer are
+  dropped, the rest get the tighter sliced bound and are scored in order of it, in
+  growing batches, while their bound is below the best distance found. If the
+  centroid bound of the last fetched neighbour (a bound for every clip not fetched)
+  is still below the best, the k-NN is widened and the loop goes on. The answer is
+  the exhaustive top-1: every clip not scored has a certified bound above it.
+* ``approximate_ot``: a fixed number of nearest-centroid candidates is scored. The hit
+  says whether the answer happens to be certified anyway (the next bound already
+  exceeds it); the share of exact answers is measured in the benchmarks and can be
+  audited online (``imagine.RecallMonitor``).
 * ``scan``: every clip, OT or TCC, in blocks that share one GEMM for all segments.
 
-Costs are laid out ``[B, m, n]`` (candidate frames first) everywhere, so every
-path computes each pair the same way; OT and TCC are symmetric in their two
-arguments, so this changes nothing in the maths.
+Costs are laid out ``[B, m, n]`` (candidate frames first) everywhere, so every path
+computes a pair the same way; OT and TCC are symmetric in their two arguments, so
+this changes nothing in the maths. Exact ties (duplicate clips) go to the smaller
+stable key; distances equal only up to float rounding (~1e-7) may resolve either way.
 """
 
 from __future__ import annotations
