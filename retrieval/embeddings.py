@@ -65,6 +65,10 @@ def as_embedding_sequence(
     if (norms < MIN_ROW_NORM).any():
         frame = int(np.argmax(norms < MIN_ROW_NORM))
         raise InvalidEmbeddings(f"{name} frame {frame} is a zero vector; every frame needs a direction")
+    if not np.isfinite(norms).all():  # finite values whose norm overflows (|x| ~ 1e308)
+        peak = np.abs(array).max(axis=1, keepdims=True)
+        array = array / peak
+        norms = np.linalg.norm(array, axis=1)
     return (array / norms[:, None]).astype(np.float32)
 
 

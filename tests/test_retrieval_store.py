@@ -65,6 +65,12 @@ def test_bad_embeddings_are_rejected_with_a_reason(tmp_path, embeddings, message
         store.add(embeddings)
 
 
+def test_extreme_but_finite_values_still_normalise(tmp_path):
+    with ClipStore(tmp_path) as store:
+        cid = store.add([[1e308, 1e308], [3e-5, 4e-5]])
+        np.testing.assert_allclose(store.get(cid).embeddings, [[0.7071068, 0.7071068], [0.6, 0.8]], rtol=1e-6)
+
+
 def test_batches_are_atomic_and_ids_unique(tmp_path):
     rng = np.random.default_rng(2)
     with ClipStore(tmp_path) as store:
