@@ -51,6 +51,6 @@ def make_gallery(ds: KitchenDataset, out: str | Path, frames_per_task: int = 3) 
     fig.tight_layout()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
+    fig.savefig(out, dpi=80)
     plt.close(fig)
     return out
