@@ -100,3 +100,17 @@ def test_task_loss_enters_training(tmp_path, data):
     trainer = EncoderTrainer(preset("tiny", task_weight=1.0, task_pairs=4, task_frames=8), paired)
     result = trainer.train_step()
     assert result.task > 0 and np.isfinite(result.loss)
+
+
+def test_last_step_is_always_logged(tmp_path, data):
+    train(
+        preset("tiny", steps=3, log_every=2, checkpoint_every=10),
+        "unused",
+        "synthetic",
+        tmp_path,
+        False,
+        data,
+    )
+    steps = [json.loads(line)["step"] for line in (tmp_path / "metrics.jsonl").read_text().splitlines()]
+    assert steps == [1, 2, 3]
+    assert [p.name for p in checkpoint_paths(tmp_path)] == ["step_000003.pt"]

@@ -234,6 +234,8 @@ def train(
     budget = cfg.max_minutes * 60.0 if cfg.max_minutes > 0 else float("inf")
     bar = tqdm(total=cfg.steps, initial=trainer.step, disable=not progress, desc=f"encoder {demonstrator}")
     saved_step = trainer.step if state is not None else -1
+    result: StepResult | None = None
+    logged = trainer.step
     with metrics_path.open("a") as log:
         while trainer.step < cfg.steps and trainer.elapsed < budget:
             result = trainer.train_step()
@@ -242,12 +244,17 @@ def train(
                 row = {"step": trainer.step, "elapsed_s": round(trainer.elapsed, 2), **result.__dict__}
                 log.write(json.dumps(row) + "\n")
                 log.flush()
+                logged = trainer.step
                 bar.set_postfix(loss=f"{result.loss:.3f}", swav=f"{result.swav:.3f}", tcn=f"{result.tcn:.3f}")
             if trainer.step % cfg.checkpoint_every == 0:
                 save_checkpoint(run, trainer.state(), cfg.keep_checkpoints)
                 saved_step = trainer.step
                 plot_losses(_read_metrics(metrics_path), run / LOSS_PLOT)
     bar.close()
+    if result is not None and logged != trainer.step:  # the last step is always logged
+        row = {"step": trainer.step, "elapsed_s": round(trainer.elapsed, 2), **result.__dict__}
+        with metrics_path.open("a") as log:
+            log.write(json.dumps(row) + "\n")
     if saved_step != trainer.step:
         save_checkpoint(run, trainer.state(), cfg.keep_checkpoints)
     plot_losses(_read_metrics(metrics_path), run / LOSS_PLOT)
