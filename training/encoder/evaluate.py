@@ -94,6 +94,10 @@ def evaluate_demonstrator(
             *([getattr(queries, f)[i] for i in keep] for f in ("sequences", "labels", "sources"))
         )
     clips = list(ds.episodes("play", demonstrator))
+    if not clips or not queries.sequences:
+        raise ValueError(
+            f"nothing to evaluate for {demonstrator}: {len(queries.sequences)} queries, {len(clips)} clips"
+        )
     clip_labels = [frozenset(ep.tasks) for ep in clips]
     pool = np.stack([resample_frames(play[ep.path], frames) for ep in clips])
     qs = [resample_frames(q, frames) for q in queries.sequences]
