@@ -11,7 +11,8 @@ import torch
 from training.encoder.config import preset
 from training.encoder.data import TrainingData, VideoSet
 from training.encoder.embed import embed_video
-from training.encoder.trainer import EncoderTrainer, checkpoint_paths, load_encoder, train
+from training.encoder.trainer import EncoderTrainer, load_encoder, train
+from training.runs import checkpoint_paths
 
 
 def _videos(n: int, t: int, seed: int) -> VideoSet:

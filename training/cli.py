@@ -1,4 +1,4 @@
-"""`rhyme encoder ...` commands (thin: the work lives in ``training.encoder``).
+"""`rhyme encoder ...`, `rhyme policy ...` and `rhyme eval` commands (thin: the work lives in ``training.encoder``).
 
 ``register(app)`` adds one Typer sub-app per component; the policy, evaluation and
 reproduce commands join ``_SUBAPPS`` the same way as ``encoder``. Heavy imports (torch)
@@ -117,11 +117,133 @@ def encoder_eval(
         typer.echo(f"{demo}: {accs}  ({r['queries']} queries, {r['clips']} clips)")
 
 
-# Sub-apps of the training package; later components (policy, eval, reproduce) add theirs here.
-_SUBAPPS: tuple[tuple[str, typer.Typer], ...] = (("encoder", encoder_app),)
+policy_app = typer.Typer(help="The prompt-conditioned policy: train.", no_args_is_help=True)
+
+
+@policy_app.command("train")
+def policy_train(
+    mode: str = typer.Option(..., "--mode", help="xskill, rhyme-ot, rhyme-tcc or oracle."),
+    data: Path = typer.Option(..., "--data", help="Dataset directory."),
+    encoder: Path = typer.Option(..., "--encoder", help="Encoder run (its embeddings are the prompts)."),
+    demonstrator: str = typer.Option(..., "--demonstrator", help="Whose play store / paired videos to use."),
+    out: Path = typer.Option(..., "--out", help="Run directory (resumed if it holds checkpoints)."),
+    preset_name: str = typer.Option("small", "--preset", help="tiny, small or paper."),
+    store: Path | None = typer.Option(
+        None,
+        "--store",
+        help="Play-clip store for Imagine-Demo (rhyme modes; built from the data if missing).",
+    ),
+    imagine_url: str | None = typer.Option(
+        None, "--imagine-url", help="Use a running service's POST /imagine."
+    ),
+    steps: int | None = typer.Option(None, help="Override the preset's step count."),
+    max_minutes: float | None = typer.Option(None, help="Stop after this much training time."),
+    seed: int | None = typer.Option(None),
+    threads: int | None = typer.Option(None, help="torch threads (0 = torch's default)."),
+    quiet: bool = typer.Option(False, "--quiet"),
+) -> None:
+    """Train a policy on the robot episodes, prompted as the mode says."""
+    from training.policy.config import preset
+    from training.policy.prompts import build_play_store
+    from training.policy.trainer import train
+
+    try:
+        cfg = preset(preset_name, mode=mode, steps=steps, max_minutes=max_minutes, seed=seed, threads=threads)
+        if cfg.metric and imagine_url is None:
+            store = store or out / "store"
+            build_play_store(encoder, data, demonstrator, store).close()
+        ckpt = train(cfg, data, encoder, demonstrator, out, store, imagine_url, progress=not quiet)
+    except (ValueError, FileNotFoundError, RuntimeError) as exc:
+        _fail(str(exc))
+    typer.echo(f"checkpoint: {ckpt}")
+
+
+def eval_command(
+    policy: Path = typer.Option(..., "--policy", help="Policy run directory."),
+    encoder: Path = typer.Option(..., "--encoder", help="Encoder run that embeds the prompts."),
+    data: Path = typer.Option(..., "--data", help="Dataset directory (its eval prompts)."),
+    demonstrator: str = typer.Option(..., "--demonstrator", help="Whose prompts (or 'robot')."),
+    checkpoints: int = typer.Option(5, help="Evaluate the last N checkpoints."),
+    max_steps: int | None = typer.Option(None, help="Rollout horizon (default 400)."),
+    max_prompts: int | None = typer.Option(None, help="Use only the first N prompts."),
+    videos: int = typer.Option(2, help="Save this many rollouts as MP4 under the policy run."),
+    out: Path | None = typer.Option(None, "--out", help="Write the full result JSON here."),
+    as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON only."),
+) -> None:
+    """Task Recall and Task Imprecision over prompts x checkpoints."""
+    from training.evaluation.evaluate import evaluate_policy, write_result
+    from training.policy.runner import DEFAULT_MAX_STEPS
+
+    try:
+        result = evaluate_policy(
+            policy,
+            encoder,
+            data,
+            demonstrator,
+            checkpoints=checkpoints,
+            max_steps=max_steps or DEFAULT_MAX_STEPS,
+            max_prompts=max_prompts,
+            videos=videos,
+            video_dir=policy / "videos",
+            progress=not as_json,
+        )
+    except (ValueError, FileNotFoundError) as exc:
+        _fail(str(exc))
+    write_result(result, out or policy / f"eval-{demonstrator}.json")
+    summary = {k: result[k] for k in ("task_recall", "task_imprecision", "trials")}
+    if as_json:
+        typer.echo(json.dumps(summary))
+    else:
+        typer.echo(
+            f"{demonstrator}: task recall {summary['task_recall']:.1%}, "
+            f"task imprecision {summary['task_imprecision']:.1%} ({summary['trials']} trials)"
+        )
+
+
+def reproduce_command(
+    preset_name: str = typer.Option("small", "--preset", help="tiny, small or paper."),
+    out: Path = typer.Option(..., "--out", help="Run directory (resumed if it exists)."),
+    data: Path | None = typer.Option(
+        None, "--data", help="Use this complete dataset instead of generating one."
+    ),
+    workers: int | None = typer.Option(None, "--workers", help="Data-generation processes."),
+    demonstrator: list[str] = typer.Option(None, "--demonstrator", help="Only these demonstrators."),
+    mode: list[str] = typer.Option(None, "--mode", help="Only these modes."),
+    quiet: bool = typer.Option(False, "--quiet"),
+) -> None:
+    """Data -> encoders -> stores -> imagined pairs -> 4 modes x 3 demonstrators -> evaluation -> report."""
+    import dataclasses
+
+    from training.reproduce import PRESETS, reproduce
+
+    if preset_name not in PRESETS:
+        _fail(f"unknown preset {preset_name!r}; choose one of {list(PRESETS)}")
+    cfg = PRESETS[preset_name]
+    changes: dict = {}
+    if workers:
+        changes["workers"] = workers
+    if demonstrator:
+        changes["demonstrators"] = tuple(demonstrator)
+    if mode:
+        changes["modes"] = tuple(mode)
+    try:
+        document = reproduce(dataclasses.replace(cfg, **changes), out, data, progress=not quiet)
+    except (ValueError, FileNotFoundError) as exc:
+        _fail(str(exc))
+    from training.report import markdown_table
+
+    typer.echo(markdown_table(document["results"]))
+    typer.echo(f"results: {out / 'results.json'}  report: {out / 'REPORT.md'}")
+
+
+# Sub-apps and top-level commands of the training package.
+_SUBAPPS: tuple[tuple[str, typer.Typer], ...] = (("encoder", encoder_app), ("policy", policy_app))
+_COMMANDS = (("eval", eval_command), ("reproduce", reproduce_command))
 
 
 def register(app: typer.Typer) -> None:
     """Add the training package's command groups to the top-level ``rhyme`` app."""
     for name, sub in _SUBAPPS:
         app.add_typer(sub, name=name)
+    for name, command in _COMMANDS:
+        app.command(name)(command)

@@ -17,16 +17,18 @@ def _pyplot():
     return plt
 
 
-def plot_losses(rows: list[dict[str, Any]], path: str | Path) -> None:
-    """Loss curves (total and each term) against step."""
+def plot_losses(
+    rows: list[dict[str, Any]], path: str | Path, keys: tuple[str, ...] = ("loss", "swav", "tcn", "task")
+) -> None:
+    """Loss curves (total and each term in ``keys``; all-zero terms left out) against step."""
     if not rows:
         return
     plt = _pyplot()
     steps = [r["step"] for r in rows]
     fig, ax = plt.subplots(figsize=(6, 3.5), dpi=100)
-    for key in ("loss", "swav", "tcn", "task"):
+    for key in keys:
         values = [r.get(key, 0.0) for r in rows]
-        if key == "task" and not any(values):
+        if key != "loss" and not any(values):
             continue
         ax.plot(steps, values, label=key, lw=1.2)
     ax.set_xlabel("step")

@@ -17,7 +17,6 @@ anchor frame (with its ``+slide`` partner) and minimises
 from __future__ import annotations
 
 import json
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,42 +30,17 @@ from training.encoder.config import EncoderConfig
 from training.encoder.data import TrainingData, load_training_data, sample_sequences, sample_snippets
 from training.encoder.losses import swav_loss, task_alignment_loss, time_contrastive_loss
 from training.encoder.model import Encoder
+from training.runs import (
+    CHECKPOINTS,
+    CONFIG,
+    METRICS,
+    latest_checkpoint,
+    read_metrics,
+    save_checkpoint,
+    seed_everything,
+)
 
-CONFIG = "config.json"
-METRICS = "metrics.jsonl"
 LOSS_PLOT = "losses.png"
-CHECKPOINTS = "checkpoints"
-
-
-def seed_everything(seed: int, threads: int = 0) -> None:
-    """Seed torch and numpy; deterministic kernels where torch has them on this device."""
-    torch.manual_seed(seed)
-    np.random.seed(seed)
-    torch.use_deterministic_algorithms(True, warn_only=True)
-    if threads > 0:
-        torch.set_num_threads(threads)
-
-
-def checkpoint_paths(run: str | Path) -> list[Path]:
-    folder = Path(run) / CHECKPOINTS
-    return sorted(folder.glob("step_*.pt")) if folder.is_dir() else []
-
-
-def latest_checkpoint(run: str | Path) -> Path | None:
-    paths = checkpoint_paths(run)
-    return paths[-1] if paths else None
-
-
-def save_checkpoint(run: Path, state: dict[str, Any], keep: int) -> Path:
-    folder = run / CHECKPOINTS
-    folder.mkdir(parents=True, exist_ok=True)
-    path = folder / f"step_{state['step']:06d}.pt"
-    tmp = path.with_suffix(".pt.tmp")
-    torch.save(state, tmp)
-    os.replace(tmp, path)
-    for old in checkpoint_paths(run)[:-keep] if keep > 0 else []:
-        old.unlink(missing_ok=True)
-    return path
 
 
 def load_encoder(run: str | Path, checkpoint: str | Path | None = None) -> tuple[Encoder, EncoderConfig, int]:
@@ -185,13 +159,6 @@ class EncoderTrainer:
         return result
 
 
-def _read_metrics(path: Path, upto: int | None = None) -> list[dict[str, Any]]:
-    if not path.is_file():
-        return []
-    rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-    return [r for r in rows if upto is None or r["step"] <= upto]
-
-
 def train(
     cfg: EncoderConfig,
     data_dir: str | Path,
@@ -229,7 +196,7 @@ def train(
     if state is not None:
         trainer.load_state(state)
     metrics_path = run / METRICS
-    rows = _read_metrics(metrics_path, upto=trainer.step)
+    rows = read_metrics(metrics_path, upto=trainer.step)
     metrics_path.write_text("".join(json.dumps(r) + "\n" for r in rows))
     budget = cfg.max_minutes * 60.0 if cfg.max_minutes > 0 else float("inf")
     bar = tqdm(total=cfg.steps, initial=trainer.step, disable=not progress, desc=f"encoder {demonstrator}")
@@ -249,7 +216,7 @@ def train(
             if trainer.step % cfg.checkpoint_every == 0:
                 save_checkpoint(run, trainer.state(), cfg.keep_checkpoints)
                 saved_step = trainer.step
-                plot_losses(_read_metrics(metrics_path), run / LOSS_PLOT)
+                plot_losses(read_metrics(metrics_path), run / LOSS_PLOT)
     bar.close()
     if result is not None and logged != trainer.step:  # the last step is always logged
         row = {"step": trainer.step, "elapsed_s": round(trainer.elapsed, 2), **result.__dict__}
@@ -257,5 +224,5 @@ def train(
             log.write(json.dumps(row) + "\n")
     if saved_step != trainer.step:
         save_checkpoint(run, trainer.state(), cfg.keep_checkpoints)
-    plot_losses(_read_metrics(metrics_path), run / LOSS_PLOT)
+    plot_losses(read_metrics(metrics_path), run / LOSS_PLOT)
     return latest_checkpoint(run)

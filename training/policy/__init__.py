@@ -1,0 +1,6 @@
+"""The prompt-conditioned policy (skill alignment transformer + diffusion head) and its trainer.
+
+``config`` holds the hyper-parameters, ``model`` the network, ``data`` the training
+windows, ``prompts`` where each mode's prompts come from, ``trainer`` the loop and
+``runner`` inference (sessions and sim rollouts).
+"""

@@ -1,0 +1,82 @@
+"""Training windows for the policy: observation history, action chunk, skill target, prompts.
+
+A sample is a robot episode ``e`` and a step ``t`` (uniform over all steps of all
+episodes). It holds the observations at ``t - obs_horizon + 1 .. t`` and the actions at
+``t .. t + pred_horizon - 1`` (indices clamped to the episode, i.e. the first observation
+and the last action are repeated at the edges, as Diffusion Policy pads), the robot's own
+embedding ``z_t`` as the skill target, and one prompt snapshot per prompt source: a sorted
+random sample of ``snapshot`` frames of that prompt (with replacement when shorter).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from sim.dataset import KitchenDataset
+
+
+@dataclass
+class PolicyData:
+    names: list[str]
+    states: list[np.ndarray]  # [T, obs_dim] per episode
+    actions: list[np.ndarray]  # [T, action_dim]
+    skills: list[np.ndarray]  # [T, D] the robot's own embeddings
+    prompts: dict[str, list[np.ndarray]]  # source -> per episode [T', D]
+
+    @property
+    def lengths(self) -> np.ndarray:
+        return np.array([len(s) for s in self.states])
+
+
+def load_robot_episodes(data_dir, robot_embeddings: dict[str, np.ndarray]) -> tuple[list, list, list, list]:
+    """``(names, states, actions, skills)`` of every robot episode that has embeddings."""
+    names, states, actions, skills = [], [], [], []
+    for ep in KitchenDataset(data_dir).episodes("robot"):
+        if ep.path not in robot_embeddings:
+            continue
+        z = robot_embeddings[ep.path]
+        s, a = ep["states"].astype(np.float32), ep["actions"].astype(np.float32)
+        if not len(s) == len(a) == len(z):
+            raise ValueError(f"{ep.path}: {len(s)} states, {len(a)} actions, {len(z)} embeddings")
+        names.append(ep.path)
+        states.append(s)
+        actions.append(a)
+        skills.append(z.astype(np.float32))
+    if not names:
+        raise ValueError(f"{data_dir}: no robot episodes with embeddings")
+    return names, states, actions, skills
+
+
+def snapshot_indices(length: int, size: int, rng: np.random.Generator | None = None) -> np.ndarray:
+    """Sorted frame indices of a prompt snapshot: random when ``rng`` is given, else evenly spaced."""
+    if rng is None:
+        return np.linspace(0, length - 1, size).round().astype(np.int64)
+    return np.sort(rng.choice(length, size=size, replace=length < size))
+
+
+def sample_batch(
+    data: PolicyData, batch: int, obs_horizon: int, pred_horizon: int, snapshot: int, rng: np.random.Generator
+) -> dict[str, torch.Tensor | list[torch.Tensor]]:
+    lengths = data.lengths
+    flat = rng.integers(0, lengths.sum(), size=batch)
+    ep_idx = np.searchsorted(np.cumsum(lengths), flat, side="right")
+    t_idx = flat - np.concatenate([[0], np.cumsum(lengths)[:-1]])[ep_idx]
+    obs, act, skill = [], [], []
+    snaps: dict[str, list[np.ndarray]] = {k: [] for k in data.prompts}
+    for e, t in zip(ep_idx, t_idx, strict=True):
+        n = lengths[e]
+        obs.append(data.states[e][np.clip(np.arange(t - obs_horizon + 1, t + 1), 0, n - 1)])
+        act.append(data.actions[e][np.clip(np.arange(t, t + pred_horizon), 0, n - 1)])
+        skill.append(data.skills[e][t])
+        for source, prompts in data.prompts.items():
+            p = prompts[e]
+            snaps[source].append(p[snapshot_indices(len(p), snapshot, rng)])
+    return {
+        "obs": torch.from_numpy(np.stack(obs)),
+        "actions": torch.from_numpy(np.stack(act)),
+        "skill": torch.from_numpy(np.stack(skill)),
+        "snapshots": [torch.from_numpy(np.stack(v)) for v in snaps.values()],
+    }

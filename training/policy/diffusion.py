@@ -1,0 +1,79 @@
+"""DDPM noise schedule with DDPM and DDIM samplers (epsilon prediction, clipped samples).
+
+Forward process: ``x_t = sqrt(abar_t) x_0 + sqrt(1 - abar_t) eps`` with the
+``squaredcos_cap_v2`` schedule ``abar(t) = cos^2(((t/T) + s) / (1 + s) * pi / 2)``, s = 0.008,
+betas capped at 0.999. The network predicts ``eps``; both samplers rebuild
+``x_0 = (x_t - sqrt(1 - abar_t) eps) / sqrt(abar_t)``, clip it to [-1, 1] (actions are
+normalised to that box) and step: DDPM draws from the posterior ``q(x_{t-1} | x_t, x_0)``;
+DDIM (eta = 0) jumps deterministically over a sub-sequence of timesteps, so inference can
+use far fewer network calls than the 60 training steps.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import torch
+
+
+def cosine_alpha_bars(steps: int, s: float = 0.008, max_beta: float = 0.999) -> torch.Tensor:
+    """``abar_t`` for t = 0..steps-1 of the squaredcos_cap_v2 schedule (float64)."""
+
+    def abar(t: float) -> float:
+        return math.cos((t / steps + s) / (1 + s) * math.pi / 2) ** 2
+
+    betas = [min(1 - abar(i + 1) / abar(i), max_beta) for i in range(steps)]
+    return torch.cumprod(1 - torch.tensor(betas, dtype=torch.float64), dim=0)
+
+
+class NoiseSchedule:
+    def __init__(self, steps: int) -> None:
+        self.steps = steps
+        self.alpha_bars = cosine_alpha_bars(steps)
+
+    def add_noise(self, x0: torch.Tensor, noise: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        abar = self.alpha_bars.to(x0.device)[t].to(x0.dtype).view(-1, *([1] * (x0.dim() - 1)))
+        return abar.sqrt() * x0 + (1 - abar).sqrt() * noise
+
+    def timesteps(self, inference_steps: int) -> list[int]:
+        """Descending timesteps visited by a sampler with ``inference_steps`` network calls."""
+        if inference_steps >= self.steps:
+            return list(range(self.steps - 1, -1, -1))
+        stride = self.steps / inference_steps
+        return sorted({int(round(i * stride)) for i in range(inference_steps)}, reverse=True)
+
+    @torch.no_grad()
+    def sample(
+        self,
+        eps_model: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
+        shape: tuple[int, ...],
+        inference_steps: int,
+        generator: torch.Generator | None = None,
+        device: torch.device | str = "cpu",
+    ) -> torch.Tensor:
+        """Denoise pure noise of ``shape``; DDPM when ``inference_steps == steps`` else DDIM."""
+        x = torch.randn(shape, generator=generator, device=device)
+        abars = self.alpha_bars.to(device)
+        ts = self.timesteps(inference_steps)
+        ddpm = len(ts) == self.steps
+        for i, t in enumerate(ts):
+            prev = ts[i + 1] if i + 1 < len(ts) else -1
+            abar_t = abars[t]
+            abar_prev = abars[prev] if prev >= 0 else torch.ones((), dtype=abars.dtype, device=device)
+            eps = eps_model(x, torch.full((shape[0],), t, dtype=torch.long, device=device)).double()
+            x0 = ((x.double() - (1 - abar_t).sqrt() * eps) / abar_t.sqrt()).clamp(-1, 1)
+            if ddpm:
+                beta_t = 1 - abar_t / abar_prev
+                mean = (
+                    abar_prev.sqrt() * beta_t * x0 + (1 - beta_t).sqrt() * (1 - abar_prev) * x.double()
+                ) / (1 - abar_t)
+                if prev >= 0:
+                    var = beta_t * (1 - abar_prev) / (1 - abar_t)
+                    noise = torch.randn(shape, generator=generator, device=device).double()
+                    mean = mean + var.clamp(min=1e-20).sqrt() * noise
+                x = mean.float()
+            else:
+                eps = (x.double() - abar_t.sqrt() * x0) / (1 - abar_t).sqrt()  # consistent with the clip
+                x = (abar_prev.sqrt() * x0 + (1 - abar_prev).sqrt() * eps).float()
+        return x

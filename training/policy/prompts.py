@@ -1,0 +1,164 @@
+"""Where each training mode's prompts come from.
+
+Every mode trains the alignment transformer on the robot's own video (``robot``); the
+mode adds one more prompt source per robot episode:
+
+* ``xskill``: nothing more (demonstrator prompts are zero-shot at test time);
+* ``rhyme-ot`` / ``rhyme-tcc``: the *imagined* demo, the play clips Imagine-Demo retrieves
+  for the episode's segments (OT or TCC) from the demonstrator's play store, composed;
+* ``oracle``: the truly paired demonstrator video of the same episode.
+
+The imagined demos are computed once per policy run and cached in ``RUN/prompts/``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from sim.dataset import KitchenDataset
+from training.encoder.embed import load_embeddings
+
+PROMPTS = "prompts"
+
+
+def clip_id_of(group_path: str) -> str:
+    """A store id for a play clip's zarr group path (``/`` is not allowed in ids)."""
+    return group_path.replace("/", ":")
+
+
+def build_play_store(encoder_run: str | Path, data_dir: str | Path, demonstrator: str, store_dir: str | Path):
+    """The demonstrator's play clips, embedded by the encoder, in a durable ``ClipStore``.
+
+    Idempotent: clips already in the store are skipped. Task labels are stored for
+    evaluation and inspection only (training never reads them).
+    """
+    from retrieval.store import ClipStore, NewClip
+
+    embeddings = load_embeddings(encoder_run, data_dir, "play", demonstrator)
+    labels = {ep.path: ep.tasks for ep in KitchenDataset(data_dir).episodes("play", demonstrator)}
+    store = ClipStore(store_dir)
+    have = set(store.clip_ids())
+    new = [
+        NewClip(
+            z,
+            clip_id_of(path),
+            task="+".join(labels.get(path, [])),
+            embodiment=demonstrator,
+            meta={"path": path},
+        )
+        for path, z in sorted(embeddings.items())
+        if clip_id_of(path) not in have
+    ]
+    if new:
+        store.add_many(new)
+    return store
+
+
+def imagined_prompts(
+    robot: dict[str, np.ndarray],
+    metric: str,
+    store_dir: str | Path | None = None,
+    imagine_url: str | None = None,
+    segments: int = 4,
+    frames_per_segment: int = 30,
+    progress: bool = True,
+) -> tuple[dict[str, np.ndarray], dict[str, dict]]:
+    """Imagine-Demo for every robot episode: ``({episode: [T', D]}, {episode: answer})``.
+
+    In-process over the store at ``store_dir``, or through a running service at
+    ``imagine_url`` (the same ``imagine_demo`` answers both).
+    """
+    prompts: dict[str, np.ndarray] = {}
+    answers: dict[str, dict] = {}
+    if imagine_url:
+        import httpx
+        from tqdm.auto import tqdm
+
+        with httpx.Client(base_url=imagine_url, timeout=300.0) as http:
+            for name in tqdm(sorted(robot), desc=f"imagine ({metric})", disable=not progress):
+                body = {
+                    "embeddings": robot[name].tolist(),
+                    "segments": segments,
+                    "frames_per_segment": frames_per_segment,
+                    "metric": metric,
+                    "include_embeddings": True,
+                }
+                reply = http.post("/imagine", json=body)
+                if reply.status_code != 200:
+                    raise RuntimeError(f"{imagine_url}/imagine answered {reply.status_code}: {reply.text}")
+                answer = reply.json()
+                prompts[name] = np.asarray(answer.pop("embeddings"), dtype=np.float32)
+                answers[name] = answer
+        return prompts, answers
+    from retrieval.imagine import imagine_episodes
+    from retrieval.store import ClipStore
+
+    if store_dir is None:
+        raise ValueError("imagined prompts need a play store (store_dir) or a service (imagine_url)")
+    with ClipStore(store_dir, read_only=True) as store:
+        for name, result in imagine_episodes(
+            store,
+            robot,
+            progress=progress,
+            segments=segments,
+            frames_per_segment=frames_per_segment,
+            metric=metric,
+            include_embeddings=True,
+        ):
+            prompts[name] = result.embeddings
+            answers[name] = result.to_dict()
+    return prompts, answers
+
+
+def paired_prompts(encoder_run: str | Path, data_dir: str | Path, demonstrator: str) -> dict[str, np.ndarray]:
+    """The paired demonstrator video of every robot episode, keyed by the robot episode's path."""
+    paired = load_embeddings(encoder_run, data_dir, "paired", demonstrator)
+    prefix = f"paired/{demonstrator}/"
+    return {"robot/" + k[len(prefix) :]: v for k, v in paired.items()}
+
+
+def mode_prompts(
+    mode: str,
+    run: Path,
+    encoder_run: str | Path,
+    data_dir: str | Path,
+    demonstrator: str,
+    robot: dict[str, np.ndarray],
+    store_dir: str | Path | None = None,
+    imagine_url: str | None = None,
+    segments: int = 4,
+    frames_per_segment: int = 30,
+    progress: bool = True,
+) -> dict[str, dict[str, np.ndarray]]:
+    """``{source: {robot episode: [T', D]}}`` for a mode; imagined demos cached under ``run``."""
+    sources: dict[str, dict[str, np.ndarray]] = {"robot": robot}
+    if mode == "oracle":
+        sources["paired"] = paired_prompts(encoder_run, data_dir, demonstrator)
+    elif mode.startswith("rhyme-"):
+        metric = mode.split("-", 1)[1]
+        folder = run / PROMPTS
+        cached = folder / f"imagined-{metric}.npz"
+        if cached.is_file():
+            with np.load(cached) as data:
+                sources["imagined"] = {k: data[k] for k in data.files}
+        else:
+            if store_dir is None and imagine_url is None:
+                raise ValueError(f"mode {mode} needs --store or --imagine-url for Imagine-Demo")
+            prompts, answers = imagined_prompts(
+                robot, metric, store_dir, imagine_url, segments, frames_per_segment, progress
+            )
+            folder.mkdir(parents=True, exist_ok=True)
+            (folder / f"imagined-{metric}.json").write_text(json.dumps(answers, indent=1) + "\n")
+            tmp = folder / f".imagined-{metric}.tmp.npz"
+            np.savez(tmp, **prompts)
+            tmp.replace(cached)
+            sources["imagined"] = prompts
+    elif mode != "xskill":
+        raise ValueError(f"unknown mode {mode!r}")
+    missing = [k for k in robot if any(k not in s for s in sources.values())]
+    if missing:
+        raise ValueError(f"{len(missing)} robot episodes have no {mode} prompt, e.g. {missing[0]}")
+    return sources

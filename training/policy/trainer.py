@@ -1,0 +1,209 @@
+"""Policy training, top to bottom: embeddings -> prompts -> windows -> diffusion + skill loss.
+
+Run directory layout::
+
+    RUN/config.json                 PolicyConfig plus data, encoder, demonstrator, store
+    RUN/prompts/imagined-<m>.npz    Imagine-Demo prompts (rhyme modes), with the answers in .json
+    RUN/checkpoints/step_NNNNNN.pt  model, EMA model, optimiser, schedule, RNG, step, elapsed
+    RUN/metrics.jsonl, RUN/losses.png
+
+A run that holds checkpoints resumes from the latest; only ``steps`` and ``max_minutes``
+may change (to extend it).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from training.encoder.embed import load_embeddings
+from training.encoder.plots import plot_losses
+from training.policy.config import PolicyConfig
+from training.policy.data import PolicyData, load_robot_episodes, sample_batch
+from training.policy.model import PromptPolicy
+from training.policy.prompts import mode_prompts
+from training.runs import CONFIG, METRICS, latest_checkpoint, read_metrics, save_checkpoint, seed_everything
+
+LOSS_PLOT = "losses.png"
+LOSS_KEYS = ("loss", "diffusion", "skill")
+
+
+def warmup_cosine(step: int, warmup: int, total: int) -> float:
+    """Learning-rate factor: linear warm-up to 1, then cosine decay to 0 at ``total``."""
+    if step < warmup:
+        return (step + 1) / warmup
+    progress = (step - warmup) / max(1, total - warmup)
+    return 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
+
+
+class PolicyTrainer:
+    def __init__(self, cfg: PolicyConfig, data: PolicyData) -> None:
+        seed_everything(cfg.seed, cfg.threads)
+        self.cfg = cfg
+        self.data = data
+        self.model = PromptPolicy(cfg)
+        self.model.obs_norm.fit(np.concatenate(data.states))
+        self.model.action_norm.fit(np.concatenate(data.actions))
+        self.ema = copy.deepcopy(self.model).requires_grad_(False)
+        self.optim = torch.optim.AdamW(self.model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        self.sched = torch.optim.lr_scheduler.LambdaLR(
+            self.optim, lambda s: warmup_cosine(s, cfg.warmup_steps, cfg.steps)
+        )
+        self.rng = np.random.default_rng(cfg.seed)
+        self.step = 0
+        self.elapsed = 0.0
+
+    def ema_decay(self) -> float:
+        return min(self.cfg.ema_max, 1 - (1 + self.step / 10) ** -self.cfg.ema_power)
+
+    def train_step(self) -> dict[str, float]:
+        started = time.perf_counter()
+        cfg = self.cfg
+        self.model.train()
+        batch = sample_batch(
+            self.data, cfg.batch_size, cfg.obs_horizon, cfg.pred_horizon, cfg.snapshot, self.rng
+        )
+        losses = self.model.losses(batch["obs"], batch["actions"], batch["skill"], batch["snapshots"])
+        self.optim.zero_grad(set_to_none=True)
+        losses["loss"].backward()
+        torch.nn.utils.clip_grad_norm_(self.model.parameters(), 1.0)
+        self.optim.step()
+        self.sched.step()
+        with torch.no_grad():
+            decay = self.ema_decay()
+            for e, p in zip(self.ema.parameters(), self.model.parameters(), strict=True):
+                e.lerp_(p, 1 - decay)
+            for e, b in zip(self.ema.buffers(), self.model.buffers(), strict=True):
+                e.copy_(b)
+        self.step += 1
+        self.elapsed += time.perf_counter() - started
+        return {k: float(v) for k, v in losses.items()} | {"lr": self.sched.get_last_lr()[0]}
+
+    def state(self, meta: dict[str, Any]) -> dict[str, Any]:
+        return {
+            "step": self.step,
+            "elapsed": self.elapsed,
+            "config": self.cfg.to_dict(),
+            "meta": meta,
+            "model": self.model.state_dict(),
+            "ema": self.ema.state_dict(),
+            "optim": self.optim.state_dict(),
+            "sched": self.sched.state_dict(),
+            "rng": self.rng.bit_generator.state,
+            "torch_rng": torch.get_rng_state(),
+        }
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        self.model.load_state_dict(state["model"])
+        self.ema.load_state_dict(state["ema"])
+        self.optim.load_state_dict(state["optim"])
+        self.sched.load_state_dict(state["sched"])
+        self.rng.bit_generator.state = state["rng"]
+        torch.set_rng_state(state["torch_rng"])
+        self.step = int(state["step"])
+        self.elapsed = float(state["elapsed"])
+
+
+def prepare_data(
+    cfg: PolicyConfig,
+    run: Path,
+    data_dir: str | Path,
+    encoder_run: str | Path,
+    demonstrator: str,
+    store_dir: str | Path | None,
+    imagine_url: str | None,
+    progress: bool,
+) -> PolicyData:
+    """Robot windows plus the mode's prompt sources, everything embedded by ``encoder_run``."""
+    robot = load_embeddings(encoder_run, data_dir, "robot", progress=progress)
+    names, states, actions, skills = load_robot_episodes(data_dir, robot)
+    robot = {n: robot[n] for n in names}
+    sources = mode_prompts(
+        cfg.mode,
+        run,
+        encoder_run,
+        data_dir,
+        demonstrator,
+        robot,
+        store_dir,
+        imagine_url,
+        cfg.imagine_segments,
+        cfg.imagine_frames,
+        progress,
+    )
+    return PolicyData(names, states, actions, skills, {k: [v[n] for n in names] for k, v in sources.items()})
+
+
+def train(
+    cfg: PolicyConfig,
+    data_dir: str | Path,
+    encoder_run: str | Path,
+    demonstrator: str,
+    out: str | Path,
+    store_dir: str | Path | None = None,
+    imagine_url: str | None = None,
+    progress: bool = True,
+) -> Path:
+    """Train (or resume) a policy run in ``out``; returns the last checkpoint's path."""
+    from tqdm.auto import tqdm
+
+    from training.encoder.trainer import load_encoder
+
+    run = Path(out)
+    run.mkdir(parents=True, exist_ok=True)
+    last = latest_checkpoint(run)
+    state = torch.load(last, map_location="cpu", weights_only=False) if last else None
+    if state is not None:
+        saved = PolicyConfig.from_dict(state["config"])
+        if saved.mode != cfg.mode:
+            raise ValueError(f"{run} holds a {saved.mode} policy, not {cfg.mode}")
+        cfg = saved.replace(steps=cfg.steps, max_minutes=cfg.max_minutes)
+    _, enc_cfg, enc_step = load_encoder(encoder_run)
+    cfg = cfg.replace(emb_dim=enc_cfg.dim)
+    meta = {
+        "data": str(data_dir),
+        "encoder": str(encoder_run),
+        "encoder_step": enc_step,
+        "demonstrator": demonstrator,
+        "store": str(store_dir) if store_dir else None,
+        "imagine_url": imagine_url,
+    }
+    if state is not None and state["meta"]["demonstrator"] != demonstrator:
+        raise ValueError(f"{run} was trained for {state['meta']['demonstrator']!r}, not {demonstrator!r}")
+    (run / CONFIG).write_text(json.dumps({**cfg.to_dict(), **meta}, indent=2) + "\n")
+    data = prepare_data(cfg, run, data_dir, encoder_run, demonstrator, store_dir, imagine_url, progress)
+    trainer = PolicyTrainer(cfg, data)
+    if state is not None:
+        trainer.load_state(state)
+    metrics_path = run / METRICS
+    metrics_path.write_text(
+        "".join(json.dumps(r) + "\n" for r in read_metrics(metrics_path, upto=trainer.step))
+    )
+    budget = cfg.max_minutes * 60 if cfg.max_minutes > 0 else float("inf")
+    saved_step = trainer.step if state is not None else -1
+    bar = tqdm(total=cfg.steps, initial=trainer.step, disable=not progress, desc=f"policy {cfg.mode}")
+    with metrics_path.open("a") as log:
+        while trainer.step < cfg.steps and trainer.elapsed < budget:
+            row = trainer.train_step()
+            bar.update(1)
+            if trainer.step % cfg.log_every == 0 or trainer.step in (1, cfg.steps):
+                log.write(
+                    json.dumps({"step": trainer.step, "elapsed_s": round(trainer.elapsed, 2), **row}) + "\n"
+                )
+                log.flush()
+                bar.set_postfix(diff=f"{row['diffusion']:.3f}", skill=f"{row['skill']:.3f}")
+            if trainer.step % cfg.checkpoint_every == 0:
+                save_checkpoint(run, trainer.state(meta), cfg.keep_checkpoints)
+                saved_step = trainer.step
+    bar.close()
+    if saved_step != trainer.step:
+        save_checkpoint(run, trainer.state(meta), cfg.keep_checkpoints)
+    plot_losses(read_metrics(metrics_path), run / LOSS_PLOT, LOSS_KEYS)
+    return latest_checkpoint(run)

@@ -1,0 +1,210 @@
+"""``rhyme reproduce``: the paper's simulation experiment, one stage after another.
+
+    data -> encoder per demonstrator -> play store -> imagined pairs
+         -> 4 modes x 3 demonstrators of policies -> evaluation -> results, manifest, report
+
+Every stage writes under ``RUN/`` and is skipped when its output is already there, so an
+interrupted run resumes where it stopped (trainers resume from their last checkpoint)::
+
+    RUN/data/                         the dataset (or --data DIR, used as is)
+    RUN/encoders/<demo>/              encoder runs (with their embedding caches)
+    RUN/stores/<demo>/                play-clip stores for Imagine-Demo
+    RUN/policies/<demo>/<mode>/       policy runs (imagined prompts under prompts/)
+    RUN/eval/<demo>/<mode>.json       evaluation with demonstrator prompts
+    RUN/eval/<demo>/<mode>-robot.json  ... with held-out robot prompts (sanity check)
+    RUN/results.json, RUN/manifest.json, RUN/REPORT.md, RUN/results.png
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from training.policy.config import MODES
+
+DEMONSTRATORS = ("sphere-easy", "sphere-medium", "sphere-hard")
+
+
+@dataclass(frozen=True)
+class ReproduceConfig:
+    preset: str
+    data_preset: str
+    encoder_preset: str
+    policy_preset: str
+    encoder_steps: int | None = None  # None: the encoder preset's
+    policy_steps: int | None = None
+    eval_checkpoints: int = 5
+    eval_max_steps: int = 400
+    eval_prompts: int | None = None  # None: every eval prompt of the dataset
+    videos: int = 2  # rollouts saved as MP4 per policy
+    robot_eval_modes: tuple[str, ...] = ("xskill",)
+    workers: int = 2
+    demonstrators: tuple[str, ...] = DEMONSTRATORS
+    modes: tuple[str, ...] = MODES
+
+
+PRESETS = {
+    # The test pipeline: every stage really runs, on toy sizes (minutes on 2 cores).
+    "tiny": ReproduceConfig(
+        "tiny", "tiny", "tiny", "tiny", policy_steps=40, eval_checkpoints=1, eval_max_steps=96, videos=0
+    ),
+    # The CPU reproduction (hours on 2 cores, resumable).
+    "small": ReproduceConfig("small", "small", "small", "small", policy_steps=4000),
+    "paper": ReproduceConfig("paper", "paper", "paper", "paper"),
+}
+
+
+def _log(message: str) -> None:
+    from tqdm.auto import tqdm
+
+    tqdm.write(f"[reproduce {time.strftime('%H:%M:%S')}] {message}")
+
+
+def _finished(run: Path, steps: int) -> bool:
+    import torch
+
+    from training.runs import latest_checkpoint
+
+    last = latest_checkpoint(run)
+    return last is not None and int(torch.load(last, map_location="cpu", weights_only=False)["step"]) >= steps
+
+
+def stage_data(cfg: ReproduceConfig, run: Path, data: Path | None, progress: bool) -> Path:
+    from sim.dataset import CARD
+    from sim.generate import generate
+
+    if data is not None:
+        card = json.loads((data / CARD).read_text())
+        if card.get("status") != "complete":
+            raise ValueError(f"{data} is not a complete dataset (status {card.get('status')!r})")
+        return data
+    out = run / "data"
+    _log(f"data: {cfg.data_preset} preset -> {out}")
+    generate(cfg.data_preset, out, workers=cfg.workers, progress=progress)
+    return out
+
+
+def stage_encoder(cfg: ReproduceConfig, run: Path, data: Path, demo: str, progress: bool) -> Path:
+    from training.encoder.config import preset
+    from training.encoder.embed import embed_dataset
+    from training.encoder.trainer import train
+
+    enc_cfg = preset(cfg.encoder_preset, **({"steps": cfg.encoder_steps} if cfg.encoder_steps else {}))
+    out = run / "encoders" / demo
+    if not _finished(out, enc_cfg.steps):
+        _log(f"encoder {demo}: {enc_cfg.steps} steps -> {out}")
+        train(enc_cfg, data, demo, out, progress=progress)
+    # Robot, this demonstrator's play/paired/eval and the robot eval prompts; cached.
+    which = [("robot", None), ("play", demo), ("paired", demo), ("eval", demo), ("eval", "robot")]
+    embed_dataset(out, data, which, progress=progress)
+    return out
+
+
+def stage_store(run: Path, data: Path, encoder: Path, demo: str) -> Path:
+    from training.policy.prompts import build_play_store
+
+    out = run / "stores" / demo
+    build_play_store(encoder, data, demo, out).close()
+    return out
+
+
+def stage_policy(
+    cfg: ReproduceConfig,
+    run: Path,
+    data: Path,
+    encoder: Path,
+    store: Path,
+    demo: str,
+    mode: str,
+    progress: bool,
+) -> Path:
+    from training.policy.config import preset
+    from training.policy.trainer import train
+
+    pol_cfg = preset(cfg.policy_preset, mode=mode, steps=cfg.policy_steps)
+    out = run / "policies" / demo / mode
+    if not _finished(out, pol_cfg.steps):
+        _log(f"policy {demo}/{mode}: {pol_cfg.steps} steps -> {out}")
+        train(pol_cfg, data, encoder, demo, out, store_dir=store, progress=progress)
+    return out
+
+
+def stage_eval(
+    cfg: ReproduceConfig,
+    run: Path,
+    data: Path,
+    encoder: Path,
+    policy: Path,
+    demo: str,
+    mode: str,
+    prompts_of: str,
+    progress: bool,
+) -> dict:
+    from training.evaluation.evaluate import evaluate_policy, write_result
+
+    suffix = "" if prompts_of == demo else f"-{prompts_of}"
+    path = run / "eval" / demo / f"{mode}{suffix}.json"
+    if path.is_file():
+        return json.loads(path.read_text())
+    _log(f"eval {demo}/{mode} with {prompts_of} prompts")
+    result = evaluate_policy(
+        policy,
+        encoder,
+        data,
+        prompts_of,
+        checkpoints=cfg.eval_checkpoints,
+        max_steps=cfg.eval_max_steps,
+        max_prompts=cfg.eval_prompts,
+        videos=cfg.videos,
+        video_dir=policy / "videos",
+        progress=progress,
+    )
+    write_result(result, path)
+    return result
+
+
+def reproduce(
+    cfg: ReproduceConfig, out: str | Path, data: str | Path | None = None, progress: bool = True
+) -> dict:
+    """Run (or resume) the whole experiment in ``out``; returns the results document."""
+    from training.report import write_report
+
+    run = Path(out)
+    run.mkdir(parents=True, exist_ok=True)
+    (run / "reproduce.json").write_text(json.dumps(dataclasses.asdict(cfg), indent=2) + "\n")
+    started = time.perf_counter()
+    data_dir = stage_data(cfg, run, Path(data) if data else None, progress)
+    manifest: dict = {"data": str(data_dir), "encoders": {}, "stores": {}, "policies": {}}
+    results: dict = {}
+    robot_results: dict = {}
+    for demo in cfg.demonstrators:
+        encoder = stage_encoder(cfg, run, data_dir, demo, progress)
+        store = stage_store(run, data_dir, encoder, demo)
+        manifest["encoders"][demo] = str(encoder)
+        manifest["stores"][demo] = str(store)
+        manifest["policies"][demo] = {}
+        results[demo], robot_results[demo] = {}, {}
+        for mode in cfg.modes:
+            policy = stage_policy(cfg, run, data_dir, encoder, store, demo, mode, progress)
+            manifest["policies"][demo][mode] = str(policy)
+            (run / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
+            res = stage_eval(cfg, run, data_dir, encoder, policy, demo, mode, demo, progress)
+            results[demo][mode] = {k: res[k] for k in ("task_recall", "task_imprecision", "trials")}
+            if mode in cfg.robot_eval_modes:
+                res = stage_eval(cfg, run, data_dir, encoder, policy, demo, mode, "robot", progress)
+                robot_results[demo][mode] = {k: res[k] for k in ("task_recall", "task_imprecision", "trials")}
+    document = {
+        "preset": cfg.preset,
+        "results": results,
+        "robot_prompts": robot_results,
+        "config": dataclasses.asdict(cfg),
+        "wall_time_s_this_invocation": round(time.perf_counter() - started, 1),
+    }
+    (run / "results.json").write_text(json.dumps(document, indent=2) + "\n")
+    (run / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
+    write_report(document, run / "REPORT.md", run / "results.png")
+    _log(f"done: {run / 'results.json'}")
+    return document
