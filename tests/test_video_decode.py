@@ -1,0 +1,169 @@
+"""server.video: real PyAV/imageio files in, uint8 frames at the encoder's size out; bad uploads named."""
+
+from __future__ import annotations
+
+import io
+import zipfile
+from pathlib import Path
+
+import imageio.v3 as iio
+import numpy as np
+import pytest
+
+from server.video import VideoError, VideoLimits, decode_video, fit_frame, sniff
+from sim.video import write_video
+
+
+def _frames(t: int = 40, h: int = 64, w: int = 64, seed: int = 0) -> np.ndarray:
+    """A smooth moving square on a gradient (compresses well, so lossy codecs stay close)."""
+    rng = np.random.default_rng(seed)
+    base = np.zeros((t, h, w, 3), dtype=np.uint8)
+    base[..., 0] = np.linspace(40, 200, w, dtype=np.uint8)[None, None, :]
+    base[..., 2] = int(rng.integers(60, 120))
+    for k in range(t):
+        p = (k * 2) % (min(h, w) - 16)
+        base[k, p : p + 16, p : p + 16] = 230
+    return base
+
+
+def _npz(**arrays: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    return buf.getvalue()
+
+
+@pytest.fixture(scope="module")
+def clip() -> np.ndarray:
+    return _frames()
+
+
+@pytest.mark.parametrize("suffix", [".mp4", ".gif", ".webm"])
+def test_containers_decode_to_the_frames_they_hold(tmp_path: Path, clip: np.ndarray, suffix: str) -> None:
+    path = tmp_path / f"clip{suffix}"
+    if suffix == ".webm":
+        iio.imwrite(path, clip, plugin="pyav", codec="libvpx-vp9", fps=12.5)
+    else:
+        write_video(path, clip, fps=12.5)
+    data = path.read_bytes()
+    out = decode_video(data, 64)
+    assert out.dtype == np.uint8 and out.shape == clip.shape
+    # Lossy codecs: close on average, not bit-exact.
+    assert np.abs(out.astype(int) - clip.astype(int)).mean() < 6
+
+
+def test_kind_comes_from_the_bytes_not_the_name(tmp_path: Path, clip: np.ndarray) -> None:
+    path = write_video(tmp_path / "clip.mp4", clip)
+    data = path.read_bytes()
+    assert sniff(data) == "mp4"
+    # The same bytes under a misleading name still decode as MP4.
+    assert decode_video(data, 64, filename="notes.txt").shape == clip.shape
+    assert sniff(_npz(frames=clip)) == "npz" and sniff(b"GIF89a....") == "gif"
+
+
+def test_npz_is_bit_exact_and_npy_works(clip: np.ndarray) -> None:
+    np.testing.assert_array_equal(decode_video(_npz(frames=clip), 64), clip)
+    buf = io.BytesIO()
+    np.save(buf, clip)
+    np.testing.assert_array_equal(decode_video(buf.getvalue(), 64), clip)
+    buf = io.BytesIO()
+    np.savez_compressed(buf, frames=clip, other=np.zeros(3))
+    np.testing.assert_array_equal(decode_video(buf.getvalue(), 64), clip)
+    # Fortran order comes back in the right layout.
+    buf = io.BytesIO()
+    np.save(buf, np.asfortranarray(clip))
+    np.testing.assert_array_equal(decode_video(buf.getvalue(), 64), clip)
+
+
+def test_frames_are_centre_cropped_then_resized() -> None:
+    # 80 x 120 frame: a red 20-px band left and right, the centre square green.
+    frame = np.zeros((80, 120, 3), dtype=np.uint8)
+    frame[:, :20, 0] = 255
+    frame[:, 100:, 0] = 255
+    frame[:, 20:100, 1] = 255
+    out = fit_frame(frame, 40)
+    assert out.shape == (40, 40, 3)
+    assert out[..., 0].max() == 0 and out[..., 1].min() == 255  # the bands were cropped away
+    video = np.repeat(frame[None], 5, axis=0)
+    assert decode_video(_npz(frames=video), 32).shape == (5, 32, 32, 3)
+
+
+def test_high_frame_rate_is_resampled_to_the_control_rate(tmp_path: Path) -> None:
+    frames = _frames(t=90, h=96, w=128)  # 3 s at 30 fps, not square
+    path = tmp_path / "fast.mp4"
+    iio.imwrite(path, frames, plugin="pyav", codec="libx264", fps=30)
+    out = decode_video(path.read_bytes(), 64)
+    assert out.shape[1:] == (64, 64, 3)
+    assert abs(len(out) - 3 * 12.5) <= 2
+    keep_all = decode_video(path.read_bytes(), 64, VideoLimits(fps=0))
+    assert len(keep_all) == 90
+
+
+def test_gif_with_merged_frames_keeps_its_timing(tmp_path: Path) -> None:
+    frames = _frames(t=20)
+    frames[5:10] = frames[5]  # identical frames: the GIF writer merges them into one long frame
+    path = write_video(tmp_path / "still.gif", frames)
+    assert len(iio.imread(path)) < 20
+    assert len(decode_video(path.read_bytes(), 64)) == 20
+
+
+def _error(data: bytes, size: int = 64, limits: VideoLimits | None = None) -> VideoError:
+    with pytest.raises(VideoError) as info:
+        decode_video(data, size, limits)
+    return info.value
+
+
+def test_not_a_video_is_415_and_says_what_it_looks_like() -> None:
+    e = _error(b"hello, this is text and not a video")
+    assert e.status == 415 and "not a video" in str(e)
+    png = io.BytesIO()
+    iio.imwrite(png, _frames(t=1)[0], extension=".png")
+    e = _error(png.getvalue())
+    assert e.status == 415 and "single image" in str(e)
+    e = _error(b'{"embeddings": [[1, 0]]}')
+    assert e.status == 415 and "JSON" in str(e)
+    e = _error(b"")
+    assert e.status == 422 and "empty" in str(e)
+
+
+def test_array_uploads_with_the_wrong_contents_are_named(clip: np.ndarray) -> None:
+    e = _error(_npz(frames=clip[:0]))
+    assert e.status == 422 and "zero frames" in str(e)
+    e = _error(_npz(frames=clip.astype(np.float32)))
+    assert e.status == 422 and "uint8" in str(e) and "float32" in str(e)
+    e = _error(_npz(frames=clip[..., 0]))
+    assert e.status == 422 and "[T, H, W, 3]" in str(e)
+    e = _error(_npz(video=clip))
+    assert e.status == 422 and "no array 'frames'" in str(e) and "video" in str(e)
+    e = _error(b"PK\x03\x04 this zip is broken")
+    assert e.status == 422 and "corrupt" in str(e)
+
+
+def test_truncated_or_garbled_container_is_422(tmp_path: Path, clip: np.ndarray) -> None:
+    data = write_video(tmp_path / "clip.mp4", clip).read_bytes()
+    e = _error(data[:600])
+    assert e.status == 422 and "could not decode" in str(e)
+
+
+def test_limits_on_size_frames_and_decoded_bytes(tmp_path: Path, clip: np.ndarray) -> None:
+    data = write_video(tmp_path / "clip.mp4", clip).read_bytes()
+    e = _error(data, limits=VideoLimits(max_bytes=len(data) - 1))
+    assert e.status == 413 and "limit" in str(e)
+    e = _error(data, limits=VideoLimits(max_frames=10))
+    assert e.status == 413 and "10 frames" in str(e)
+    e = _error(_npz(frames=clip), limits=VideoLimits(max_frames=10))
+    assert e.status == 413 and "40 frames" in str(e)
+    e = _error(_npz(frames=clip), limits=VideoLimits(max_side=32))
+    assert e.status == 413 and "pixels a side" in str(e)
+
+
+def test_huge_array_headers_are_refused_before_allocation() -> None:
+    # A tiny .npz whose header claims 100000 full-HD frames (~600 GB): refused from the header.
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(
+        header, {"descr": "|u1", "fortran_order": False, "shape": (100000, 1080, 1920, 3)}
+    )
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        zf.writestr("frames.npy", b"\x93NUMPY\x01\x00" + header.getvalue()[8:] + b"\x00" * 64)
+    e = _error(buf.getvalue(), limits=VideoLimits(max_frames=200_000, max_side=4096))
+    assert e.status == 413 and "expand to" in str(e)
