@@ -1,27 +1,32 @@
 """The FastAPI application factory.
 
-``create_app(settings)`` opens the store when the app starts (lifespan), installs
-the error handlers, the body-size limit and the metrics middleware, and includes
-one router per resource. Later work adds routers (``/act``, video uploads) with
-``app.include_router`` and attaches loaded models to ``app.state.rhyme``.
+``create_app(settings)`` loads the models the settings name (an encoder for video
+uploads, a policy for ``/act``; see ``server.loading``) and opens the store when the app
+starts (lifespan), installs the error handlers, the body-size limit and the metrics
+middleware, and includes one router per resource.
 """
 
 from __future__ import annotations
 
+import threading
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
 import numpy as np
 from fastapi import FastAPI
 
+from retrieval.errors import DimensionMismatch
 from retrieval.imagine import RecallMonitor
 from retrieval.search import SearchConfig
 from retrieval.store import ClipStore
 from server import errors
 from server.limits import BodyLimitMiddleware
+from server.loading import load_models, resolve_models
 from server.metrics import ServiceMetrics
 from server.middleware import MetricsMiddleware
-from server.routes import clips, health, imagine
+from server.rollout_videos import RolloutVideos
+from server.routes import act, clips, health, imagine
+from server.sessions import SessionManager
 from server.settings import Settings
 from server.state import ServiceState
 
@@ -46,13 +51,33 @@ def create_app(settings: Settings | None = None, store: ClipStore | None = None)
     def recall() -> float | None:
         return holder["state"].recall.recall if "state" in holder else None
 
-    metrics = ServiceMetrics(clip_count, recall)
+    def act_inflight() -> float | None:
+        return float(holder["state"].act_inflight) if "state" in holder else None
+
+    def sessions() -> float | None:
+        state = holder.get("state")
+        return float(len(state.sessions)) if state is not None and state.sessions is not None else None
+
+    metrics = ServiceMetrics(clip_count, recall, act_inflight, sessions)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        opened = store or ClipStore(
-            settings.store_dir, dim=settings.dim, frames_per_clip=settings.frames_per_clip
-        )
+        # Models first: a bad path fails startup before anything is created on disk.
+        paths = resolve_models(settings)
+        if paths.encoder_run is not None and settings.torch_threads > 0:
+            import torch
+
+            torch.set_num_threads(settings.torch_threads)
+        encoder, policy = load_models(paths)
+        dim = settings.dim if settings.dim is not None else (encoder.dim if encoder else None)
+        opened = store or ClipStore(settings.store_dir, dim=dim, frames_per_clip=settings.frames_per_clip)
+        if encoder is not None and opened.dim is not None and opened.dim != encoder.dim:
+            if store is None:
+                opened.close()
+            raise DimensionMismatch(
+                f"the store at {settings.store_dir} holds {opened.dim}-dim clips but the encoder "
+                f"{paths.encoder_run} makes {encoder.dim}-dim embeddings"
+            )
         search = SearchConfig(
             reg=settings.reg, tol=settings.tol, approx_candidates=settings.approx_candidates
         )
@@ -62,6 +87,12 @@ def create_app(settings: Settings | None = None, store: ClipStore | None = None)
             metrics=metrics,
             recall=RecallMonitor(settings.audit_rate),
             search=search.validated(),
+            encoder=encoder,
+            policy=policy,
+            models=paths,
+            sessions=SessionManager(settings.session_ttl_s, settings.max_sessions),
+            videos=RolloutVideos(None, settings.act_video_ttl_s, settings.max_act_videos),
+            rollouts=threading.Semaphore(max(1, settings.max_rollouts)),
         )
         holder["state"] = state
         app.state.rhyme = state
@@ -69,19 +100,22 @@ def create_app(settings: Settings | None = None, store: ClipStore | None = None)
         try:
             yield
         finally:
+            state.videos.close()
             if store is None:
                 opened.close()
 
     app = FastAPI(
-        title="RHyME retrieval service",
+        title="RHyME service",
         version="0.1.0",
-        description="Play-clip store and Imagine-Demo (certified OT retrieval) for RHyME. "
+        description="Play-clip store and Imagine-Demo (certified OT retrieval) for RHyME; with models "
+        "loaded, video uploads and /act (robot actions for a demonstrator video). "
         "Writes need 'Authorization: Bearer <token>' when RHYME_API_TOKEN is set; reads and /imagine do not.",
         lifespan=lifespan,
     )
     errors.install(app)
     app.include_router(clips.router)
     app.include_router(imagine.router)
+    app.include_router(act.router)
     app.include_router(health.router)
     app.add_middleware(BodyLimitMiddleware, max_body_bytes=settings.max_body_bytes)
     app.add_middleware(MetricsMiddleware, metrics=metrics)

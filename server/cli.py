@@ -1,7 +1,9 @@
-"""``rhyme serve``: run the retrieval service with uvicorn."""
+"""``rhyme serve``: run the service with uvicorn (models loaded by path or from a manifest)."""
 
 from __future__ import annotations
 
+import os
+from dataclasses import replace
 from pathlib import Path
 
 import typer
@@ -10,9 +12,26 @@ import typer
 def register(app: typer.Typer) -> None:
     @app.command("serve")
     def serve(
-        store: Path = typer.Option(..., "--store", help="Store directory (created if missing)."),
+        store: Path | None = typer.Option(
+            None,
+            "--store",
+            help="Store directory (created if missing); default: the manifest's store for the demonstrator.",
+        ),
         host: str = typer.Option("127.0.0.1", "--host"),
         port: int = typer.Option(8000, "--port"),
+        encoder: Path | None = typer.Option(None, "--encoder", help="Encoder run: enables video uploads."),
+        policy: Path | None = typer.Option(
+            None, "--policy", help="Policy run: enables /act (needs an encoder)."
+        ),
+        manifest: Path | None = typer.Option(
+            None, "--manifest", help="manifest.json from `rhyme reproduce` (with --demonstrator)."
+        ),
+        demonstrator: str | None = typer.Option(
+            None, "--demonstrator", help="Which manifest entries to load."
+        ),
+        mode: str | None = typer.Option(
+            None, "--mode", help="Manifest policy: xskill, rhyme-ot (default), rhyme-tcc, oracle."
+        ),
         dim: int | None = typer.Option(None, "--dim", help="Embedding dimension of a new store."),
         max_body_mb: float | None = typer.Option(
             None, "--max-body-mb", help="Request body limit (default 64)."
@@ -23,20 +42,38 @@ def register(app: typer.Typer) -> None:
         ),
         log_level: str = typer.Option("info", "--log-level"),
     ) -> None:
-        """Serve /clips, /imagine, /healthz, /metrics (one process: the index lives in memory).
+        """Serve /clips, /imagine, /act, /healthz, /metrics (one process: the index lives in memory).
 
         RHYME_API_TOKEN, when set, protects the write endpoints.
         """
         import uvicorn
 
         from server.app import create_app
+        from server.loading import ModelConfigError, resolve_models
         from server.settings import MB, Settings
 
         settings = Settings.from_env(
-            store_dir=store,
             dim=dim,
             max_body_bytes=int(max_body_mb * MB) if max_body_mb is not None else None,
             reg=reg,
             audit_rate=audit_rate,
+            encoder_run=encoder,
+            policy_run=policy,
+            manifest=manifest,
+            demonstrator=demonstrator,
+            mode=mode,
         )
+        # Check the model paths here, so a typo is one clear line rather than a startup traceback.
+        try:
+            paths = resolve_models(settings)
+        except ModelConfigError as exc:
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(2) from None
+        chosen = (
+            store or paths.store_dir or (settings.store_dir if os.environ.get("RHYME_STORE_DIR") else None)
+        )
+        if chosen is None:
+            typer.echo("error: --store DIR is needed (no manifest store for the demonstrator)", err=True)
+            raise typer.Exit(2)
+        settings = replace(settings, store_dir=Path(chosen))
         uvicorn.run(create_app(settings), host=host, port=port, log_level=log_level, workers=1)

@@ -15,6 +15,7 @@ from retrieval.errors import (
     RetrievalError,
     UnknownClip,
 )
+from server.video import VideoError
 
 _STATUS: list[tuple[type[RetrievalError], int]] = [
     (UnknownClip, 404),
@@ -38,6 +39,10 @@ def install(app: FastAPI) -> None:
     @app.exception_handler(RetrievalError)
     async def _retrieval_error(_: Request, exc: RetrievalError) -> JSONResponse:
         return JSONResponse(status_code=status_for(exc), content={"detail": str(exc)})
+
+    @app.exception_handler(VideoError)
+    async def _video_error(_: Request, exc: VideoError) -> JSONResponse:
+        return JSONResponse(status_code=exc.status, content={"detail": str(exc)})
 
     @app.exception_handler(RequestValidationError)
     async def _validation_error(_: Request, exc: RequestValidationError) -> JSONResponse:

@@ -105,7 +105,13 @@ class Registry:
 class ServiceMetrics:
     """The service's metrics; gauges read live state through callbacks."""
 
-    def __init__(self, clip_count: Callable[[], float | None], recall: Callable[[], float | None]) -> None:
+    def __init__(
+        self,
+        clip_count: Callable[[], float | None],
+        recall: Callable[[], float | None],
+        act_inflight: Callable[[], float | None] = lambda: None,
+        sessions: Callable[[], float | None] = lambda: None,
+    ) -> None:
         self.registry = Registry()
         r = self.registry
         self.requests = r.add(
@@ -130,5 +136,11 @@ class ServiceMetrics:
         )
         self.clips_written = r.add(Counter("rhyme_clips_written_total", "Clips inserted (acknowledged)."))
         self.clips_deleted = r.add(Counter("rhyme_clips_deleted_total", "Clips deleted."))
+        self.videos_decoded = r.add(Counter("rhyme_videos_decoded_total", "Uploaded videos decoded."))
+        self.act_steps = r.add(Counter("rhyme_act_steps_total", "Policy action chunks, by route."))
+        self.rollout_time = r.add(Histogram("rhyme_act_rollout_seconds", "Sim rollout time per /act."))
+        self.step_time = r.add(Histogram("rhyme_act_session_step_seconds", "Policy time per session step."))
         r.add(Gauge("rhyme_clips", "Clips in the store.", clip_count))
         r.add(Gauge("rhyme_approx_recall", "Audited top-1 recall of approximate mode.", recall))
+        r.add(Gauge("rhyme_act_inflight", "/act requests admitted (running or queued).", act_inflight))
+        r.add(Gauge("rhyme_act_sessions", "Open closed-loop sessions.", sessions))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, Json
 
 from retrieval.distances.ot import MIN_REG
 from retrieval.imagine import MAX_FRAMES_PER_SEGMENT, MAX_SEGMENTS
@@ -63,8 +63,9 @@ class ClipDeleted(BaseModel):
     deleted: bool = True
 
 
-class ImagineIn(_Strict):
-    embeddings: Embeddings
+class ImagineOptions(_Strict):
+    """Everything of an /imagine request but the query (the form fields of a video upload)."""
+
     segments: int = Field(
         4, ge=1, le=MAX_SEGMENTS, description="Contiguous chunks; the remainder goes to the last."
     )
@@ -80,6 +81,19 @@ class ImagineIn(_Strict):
     candidates: int | None = Field(
         None, ge=1, le=1_000_000, description="Candidates per segment when exact=false."
     )
+
+
+class ImagineIn(ImagineOptions):
+    embeddings: Embeddings
+
+
+class ClipVideoFields(_Strict):
+    """Form fields of a ``POST /clips`` video upload beside the ``video`` file."""
+
+    id: str | None = None
+    task: str | None = Field(None, max_length=256)
+    embodiment: str | None = Field(None, max_length=256)
+    meta: Json[dict[str, Any]] | None = Field(None, description="A JSON object, as text.")
 
 
 class SegmentOut(BaseModel):
@@ -106,9 +120,91 @@ class ImagineOut(BaseModel):
     embeddings: list[list[float]] | None = None
 
 
+class ClipFromVideo(BaseModel):
+    id: str
+    n_frames: int = Field(description="Frames of the upload after resampling to the control rate.")
+    dim: int
+    timings_ms: dict[str, float]
+
+
+class EncoderInfo(BaseModel):
+    path: str
+    step: int
+    dim: int
+    image_size: int
+    demonstrator: str | None
+
+
+class PolicyInfo(BaseModel):
+    path: str
+    step: int | None
+    mode: str | None
+    demonstrator: str | None
+    manifest: str | None
+    obs_dim: int
+    action_dim: int
+    obs_horizon: int
+    action_horizon: int
+    emb_dim: int
+
+
 class Health(BaseModel):
     status: str
     clips: int
     dim: int | None
-    encoder: str | None = None
-    policy: str | None = None
+    encoder: EncoderInfo | None = None
+    policy: PolicyInfo | None = None
+
+
+# -- /act ----------------------------------------------------------------------------------
+
+
+class ActOptions(_Strict):
+    """Form fields of ``POST /act`` beside the ``video`` file."""
+
+    seed: int = Field(0, ge=0, le=2**31 - 1, description="Seed of the sim's start state.")
+    max_steps: int | None = Field(
+        None, ge=1, description="Control steps (12.5 Hz) before the rollout stops; default 280."
+    )
+    return_video: bool = Field(False, description="Render the rollout and return an MP4 URL.")
+    video_size: int | None = Field(None, ge=32, le=512, description="Rollout video size in pixels.")
+
+
+class ActOut(BaseModel):
+    actions: list[list[float]] = Field(description="The executed actions [steps][9] (joint targets).")
+    completed_tasks: list[str]
+    steps: int
+    seed: int
+    prompt_frames: int
+    timings_ms: dict[str, float] = Field(
+        description="decode, encode, first_chunk (request start to the first action chunk), rollout, total."
+    )
+    video_url: str | None = None
+
+
+class SessionCreated(BaseModel):
+    session_id: str
+    expires_at: float = Field(description="Unix time the session expires if left idle (each step renews it).")
+    ttl_s: float
+    prompt_frames: int
+    obs_dim: int
+    action_dim: int
+    action_horizon: int
+    timings_ms: dict[str, float]
+
+
+class StepIn(_Strict):
+    observation: list[FiniteFloat] = Field(description="The robot's state now: 30 floats, D4RL qpos layout.")
+
+
+class StepOut(BaseModel):
+    actions: list[list[float]] = Field(description="The next action chunk [action_horizon][9].")
+    step: int = Field(description="Steps taken in this session, this one included.")
+    expires_at: float
+    timings_ms: dict[str, float]
+
+
+class SessionDeleted(BaseModel):
+    session_id: str
+    deleted: bool = True
+    steps: int

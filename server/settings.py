@@ -1,7 +1,8 @@
 """Service settings: one dataclass, filled from arguments and ``RHYME_*`` environment variables.
 
-Later additions (an encoder or policy checkpoint to load) become fields here, so
-``create_app(settings)`` stays the single entry point.
+``create_app(settings)`` is the single entry point: the models to load (an encoder run,
+a policy run, or a ``manifest.json`` from ``rhyme reproduce`` plus a demonstrator and a
+mode) and every limit live here.
 """
 
 from __future__ import annotations
@@ -11,11 +12,17 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 MB = 1024 * 1024
+MODES = ("xskill", "rhyme-ot", "rhyme-tcc", "oracle")
+DEFAULT_MODE = "rhyme-ot"
 
 
 def _env(name: str) -> str | None:
     value = os.environ.get(name)
     return value if value not in (None, "") else None
+
+
+def _parse_bool(raw: str) -> bool:
+    return raw.strip().lower() in ("1", "true", "yes", "on")
 
 
 @dataclass(frozen=True)
@@ -30,8 +37,31 @@ class Settings:
     tol: float = 1e-6  # Sinkhorn marginal tolerance
     approx_candidates: int = 64  # candidates per segment when exact=false
     audit_rate: float = 0.0  # share of approximate queries re-run exactly to measure recall
-    encoder_checkpoint: Path | None = None  # reserved: video upload variants
-    policy_checkpoint: Path | None = None  # reserved: /act
+    # --- models (explicit runs win over the manifest's entries) --------------------------
+    encoder_run: Path | None = None  # phi run directory: enables video uploads
+    policy_run: Path | None = None  # policy run directory: enables /act
+    manifest: Path | None = None  # manifest.json written by `rhyme reproduce`
+    demonstrator: str | None = None  # which manifest entries to load
+    mode: str = DEFAULT_MODE  # which of the demonstrator's policies to load
+    # torch intra-op threads for phi and the policy. One: requests run side by side instead,
+    # and on a busy 2-core box two spinning OpenMP threads made a 16 ms policy step take 2 s.
+    torch_threads: int = 1  # 0 keeps torch's default
+    # --- video uploads ---------------------------------------------------------------------
+    max_video_bytes: int = 32 * MB  # uploaded video file size
+    max_video_frames: int = 1500  # frames after resampling (2 min at 12.5 Hz)
+    max_video_side: int = 4096  # width or height of a decoded frame
+    max_decoded_bytes: int = 512 * MB  # raw frames an .npz/.npy may expand to
+    video_fps: float = 12.5  # uploads are resampled to the control rate; 0 keeps every frame
+    # --- /act ------------------------------------------------------------------------------
+    max_act_steps: int = 1000  # upper bound on max_steps of one rollout
+    default_act_steps: int = 280  # the evaluation horizon
+    act_render_size: int = 128  # rollout video size (pixels) when return_video is asked for
+    act_video_ttl_s: float = 600.0  # rollout videos are deleted this long after they are made
+    max_act_videos: int = 32  # oldest rollout videos are deleted beyond this count
+    max_rollouts: int = 1  # concurrent /act rollouts (each one is CPU-bound)
+    max_queued_rollouts: int = 4  # /act requests waiting beyond those get 503 + Retry-After
+    session_ttl_s: float = 300.0  # an idle closed-loop session expires after this
+    max_sessions: int = 32  # open sessions at once; more get 429
 
     @classmethod
     def from_env(cls, **overrides: object) -> Settings:
@@ -42,7 +72,9 @@ class Settings:
             if raw is None:
                 continue
             kind = str(f.type)
-            if "int" in kind:
+            if "bool" in kind:
+                values[f.name] = _parse_bool(raw)
+            elif "int" in kind:
                 values[f.name] = int(raw)
             elif "float" in kind:
                 values[f.name] = float(raw)
@@ -51,6 +83,7 @@ class Settings:
             else:
                 values[f.name] = raw
         values.update({k: v for k, v in overrides.items() if v is not None})
-        if "store_dir" in values:
-            values["store_dir"] = Path(str(values["store_dir"]))
+        for name in ("store_dir", "encoder_run", "policy_run", "manifest"):
+            if values.get(name) is not None:
+                values[name] = Path(str(values[name]))
         return replace(cls(), **values)

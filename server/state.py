@@ -1,9 +1,10 @@
-"""What the running service holds: settings, the store, metrics; later the encoder and policy."""
+"""What the running service holds: settings, the store, metrics, the loaded models and /act state."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+import threading
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from fastapi import Request
 
@@ -13,6 +14,11 @@ from retrieval.store import ClipStore
 from server.metrics import ServiceMetrics
 from server.settings import Settings
 
+if TYPE_CHECKING:
+    from server.loading import LoadedEncoder, LoadedPolicy, ModelPaths
+    from server.rollout_videos import RolloutVideos
+    from server.sessions import SessionManager
+
 
 @dataclass
 class ServiceState:
@@ -21,8 +27,14 @@ class ServiceState:
     metrics: ServiceMetrics
     recall: RecallMonitor
     search: SearchConfig
-    encoder: Any = None  # attached by the video-upload work
-    policy: Any = None  # attached by the /act work
+    encoder: LoadedEncoder | None = None  # phi: enables video uploads
+    policy: LoadedPolicy | None = None  # pi: enables /act
+    models: ModelPaths | None = None  # where they came from (manifest, demonstrator, mode)
+    sessions: SessionManager | None = None
+    videos: RolloutVideos | None = None
+    # Rollouts are CPU-bound; more at once than cores only makes each one slower.
+    rollouts: threading.Semaphore = field(default_factory=lambda: threading.Semaphore(1))
+    act_inflight: int = 0  # /act requests admitted (running or waiting); only touched on the event loop
 
 
 def get_state(request: Request) -> ServiceState:

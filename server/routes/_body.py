@@ -41,6 +41,31 @@ def body_doc(model: type[BaseModel]) -> dict[str, Any]:
     return {"requestBody": {"required": True, "content": {"application/json": {"schema": schema}}}}
 
 
+def body_and_video_doc(model: type[BaseModel], form: type[BaseModel]) -> dict[str, Any]:
+    """``openapi_extra``: a JSON ``model`` body, or multipart with a ``video`` file plus ``form`` fields."""
+    doc = body_doc(model)
+    fields = _inline_refs(form.model_json_schema())
+    schema = {
+        "type": "object",
+        "required": ["video"],
+        "properties": {
+            "video": {"type": "string", "format": "binary", "description": "MP4, WebM, GIF or .npz"},
+            **fields.get("properties", {}),
+        },
+    }
+    doc["requestBody"]["content"]["multipart/form-data"] = {"schema": schema}
+    return doc
+
+
+def validate_fields(model: type[M], fields: dict[str, Any]) -> M:
+    """Form fields -> ``model`` (lax: "4" is 4, "true" is True); 422 naming the bad fields."""
+    try:
+        return model.model_validate(fields)
+    except ValidationError as exc:
+        errors = [{**e, "loc": ("body", *e.get("loc", ()))} for e in exc.errors(include_url=False)]
+        raise RequestValidationError(errors) from None
+
+
 async def parse_body(request: Request, model: type[M]) -> M:
     raw = await request.body()
     try:

@@ -2,15 +2,27 @@
 
 from __future__ import annotations
 
+import time
+
 from fastapi import APIRouter, Depends, Query, Request
 from starlette.concurrency import run_in_threadpool
 
 from retrieval.errors import InvalidRequest
 from retrieval.store import NewClip
 from server.auth import require_write_token
-from server.models import ClipBatchIn, ClipBatchOut, ClipCreated, ClipDeleted, ClipIn, ClipOut
-from server.routes._body import body_doc, parse_body
+from server.models import (
+    ClipBatchIn,
+    ClipBatchOut,
+    ClipCreated,
+    ClipDeleted,
+    ClipFromVideo,
+    ClipIn,
+    ClipOut,
+    ClipVideoFields,
+)
+from server.routes._body import body_and_video_doc, body_doc, parse_body, validate_fields
 from server.state import get_state
+from server.uploads import encode_upload, is_multipart, read_video_form, require_encoder
 
 router = APIRouter(tags=["clips"])
 
@@ -20,14 +32,43 @@ def _new_clip(body: ClipIn) -> NewClip:
 
 
 @router.post(
-    "/clips", status_code=201, response_model=ClipCreated, dependencies=[Depends(require_write_token)]
+    "/clips",
+    status_code=201,
+    response_model=ClipFromVideo | ClipCreated,
+    dependencies=[Depends(require_write_token)],
+    openapi_extra=body_and_video_doc(ClipIn, ClipVideoFields),
 )
-def add_clip(body: ClipIn, request: Request) -> ClipCreated:
-    """Store one clip. Returns once the row is durable (fsynced). 409 if the id exists."""
+async def add_clip(request: Request) -> ClipFromVideo | ClipCreated:
+    """Store one clip. Returns once the row is durable (fsynced). 409 if the id exists.
+
+    JSON: the clip's embeddings. Multipart (needs a loaded encoder): a ``video`` file
+    (MP4, WebM, GIF or .npz of frames) embedded with phi, plus the optional text fields
+    ``id``, ``task``, ``embodiment`` and ``meta`` (a JSON object).
+    """
     state = get_state(request)
-    clip_id = state.store.add_many([_new_clip(body)])[0]
+    if not is_multipart(request):
+        body = await parse_body(request, ClipIn)
+        clip_id = (await run_in_threadpool(state.store.add_many, [_new_clip(body)]))[0]
+        state.metrics.clips_written.inc()
+        return ClipCreated(id=clip_id)
+    require_encoder(state)
+    upload = await read_video_form(request, "POST /clips")
+    fields = validate_fields(ClipVideoFields, upload.fields)
+    encoded = await run_in_threadpool(encode_upload, state, upload)
+    clip = NewClip(encoded.embeddings, fields.id, fields.task, fields.embodiment, fields.meta or {})
+    t0 = time.perf_counter()
+    clip_id = (await run_in_threadpool(state.store.add_many, [clip]))[0]
     state.metrics.clips_written.inc()
-    return ClipCreated(id=clip_id)
+    return ClipFromVideo(
+        id=clip_id,
+        n_frames=encoded.frames,
+        dim=int(encoded.embeddings.shape[1]),
+        timings_ms={
+            "decode": encoded.decode_ms,
+            "encode": encoded.encode_ms,
+            "store": (time.perf_counter() - t0) * 1e3,
+        },
+    )
 
 
 @router.post(

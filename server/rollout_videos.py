@@ -1,0 +1,66 @@
+"""MP4s of ``/act`` rollouts, kept on disk for a while and served at ``/act/videos/{id}``."""
+
+from __future__ import annotations
+
+import re
+import secrets
+import shutil
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+from fastapi import HTTPException
+
+ID_PATTERN = re.compile(r"^[0-9a-f]{32}$")
+CONTROL_HZ = 12.5
+
+
+class RolloutVideos:
+    """A folder of ``<id>.mp4``; the oldest go beyond ``max_count`` or after ``ttl_s``."""
+
+    def __init__(self, folder: Path | None, ttl_s: float, max_count: int) -> None:
+        self._owned = folder is None  # a temporary folder is removed on close
+        self.folder = Path(tempfile.mkdtemp(prefix="rhyme-act-videos-")) if folder is None else Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.ttl_s = float(ttl_s)
+        self.max_count = int(max_count)
+        self._made: dict[str, float] = {}
+        self._lock = threading.Lock()
+
+    def _sweep(self) -> None:
+        now = time.monotonic()
+        for vid, made in sorted(self._made.items(), key=lambda kv: kv[1]):
+            if now - made > self.ttl_s or len(self._made) > self.max_count:
+                self._made.pop(vid)
+                (self.folder / f"{vid}.mp4").unlink(missing_ok=True)
+
+    def add(self, frames: np.ndarray) -> str:
+        from sim.video import write_video
+
+        vid = secrets.token_hex(16)
+        path = self.folder / f"{vid}.mp4"
+        tmp = self.folder / f".{vid}.tmp.mp4"
+        write_video(tmp, frames, fps=CONTROL_HZ)
+        tmp.replace(path)
+        with self._lock:
+            self._made[vid] = time.monotonic()
+            self._sweep()
+        return vid
+
+    def path(self, video_id: str) -> Path:
+        with self._lock:
+            self._sweep()
+            known = ID_PATTERN.match(video_id) is not None and video_id in self._made
+        path = self.folder / f"{video_id}.mp4"
+        if not known or not path.is_file():
+            raise HTTPException(
+                status_code=404,
+                detail=f"no rollout video {video_id!r}: unknown, or expired ({self.ttl_s:g} s after it was made)",
+            )
+        return path
+
+    def close(self) -> None:
+        if self._owned:
+            shutil.rmtree(self.folder, ignore_errors=True)

@@ -1,0 +1,212 @@
+"""``/act``: a demonstrator video in, robot actions out.
+
+* ``POST /act`` rolls the loaded policy out in the MuJoCo kitchen (open loop in the sim);
+* ``POST /act/sessions`` + ``.../step`` serve a caller's own robot, one action chunk per
+  observation, with the prompt encoded once;
+* ``GET /act/videos/{id}`` serves the MP4 of a rollout made with ``return_video``.
+
+Decoding, phi and the rollout are CPU-bound and run in worker threads, never on the event loop.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+from fastapi import APIRouter, HTTPException, Request
+from fastapi.responses import FileResponse
+from pydantic import BaseModel
+from starlette.concurrency import run_in_threadpool
+
+from retrieval.errors import InvalidRequest
+from server.models import ActOptions, ActOut, SessionCreated, SessionDeleted, StepIn, StepOut
+from server.routes._body import body_doc, parse_body, validate_fields
+from server.sessions import SessionManager
+from server.state import ServiceState, get_state
+from server.uploads import (
+    EncodedVideo,
+    VideoUpload,
+    encode_upload,
+    read_video_form,
+    require_encoder,
+    require_policy,
+)
+
+router = APIRouter(tags=["act"])
+
+
+def _video_form_doc(options: type[BaseModel] | None = None) -> dict[str, Any]:
+    """``openapi_extra`` for a multipart body: a ``video`` file plus ``options``' fields."""
+    properties: dict[str, Any] = {
+        "video": {"type": "string", "format": "binary", "description": "MP4, WebM, GIF or .npz of frames"}
+    }
+    if options is not None:
+        properties.update(options.model_json_schema()["properties"])
+    schema = {"type": "object", "required": ["video"], "properties": properties}
+    return {"requestBody": {"required": True, "content": {"multipart/form-data": {"schema": schema}}}}
+
+
+def _sessions(state: ServiceState) -> SessionManager:
+    assert state.sessions is not None  # created with the app
+    return state.sessions
+
+
+@router.post("/act", response_model=ActOut, openapi_extra=_video_form_doc(ActOptions))
+async def act(request: Request) -> ActOut:
+    """Encode the prompt video with phi and roll the policy out in the sim from the standard start.
+
+    Form fields: ``video`` (file), ``seed``, ``max_steps``, ``return_video``, ``video_size``.
+    ``timings_ms.first_chunk`` counts from the moment the upload was received.
+    """
+    state = get_state(request)
+    policy = require_policy(state)
+    require_encoder(state)
+    settings = state.settings
+    # Admission before reading the upload: a full queue costs the caller one small request.
+    if state.act_inflight >= settings.max_rollouts + settings.max_queued_rollouts:
+        raise HTTPException(
+            status_code=503,
+            detail=f"busy: {state.act_inflight} rollouts running or queued; retry shortly",
+            headers={"Retry-After": "2"},
+        )
+    state.act_inflight += 1
+    try:
+        upload = await read_video_form(request, "POST /act")
+        options = validate_fields(ActOptions, upload.fields)
+        max_steps = options.max_steps or settings.default_act_steps
+        if max_steps > settings.max_act_steps:
+            raise InvalidRequest(
+                f"max_steps is {max_steps}; this server allows at most {settings.max_act_steps}"
+            )
+        result, timings = await run_in_threadpool(_rollout, state, upload, options, max_steps)
+    finally:
+        state.act_inflight -= 1
+    url = None
+    if result.frames is not None:
+        assert state.videos is not None
+        t0 = time.perf_counter()
+        vid = await run_in_threadpool(state.videos.add, result.frames)
+        timings["video"] = (time.perf_counter() - t0) * 1e3
+        url = str(request.url_for("act_video", video_id=vid))
+    state.metrics.act_steps.inc(int(result.steps), route="/act")
+    actions = np.asarray(result.actions, dtype=np.float32).reshape(-1, policy.action_dim)
+    return ActOut(
+        actions=actions.tolist(),
+        completed_tasks=list(result.completed_tasks),
+        steps=int(result.steps),
+        seed=options.seed,
+        prompt_frames=int(timings.pop("prompt_frames")),
+        timings_ms=timings,
+        video_url=url,
+    )
+
+
+def _rollout(
+    state: ServiceState, upload: VideoUpload, options: ActOptions, max_steps: int
+) -> tuple[Any, dict[str, float]]:
+    policy = require_policy(state)
+    started = time.perf_counter()
+    encoded: EncodedVideo = encode_upload(state, upload)
+    first: list[float] = []
+
+    def on_chunk(index: int, actions: np.ndarray) -> None:
+        if not first:
+            first.append(time.perf_counter())
+
+    render = (options.video_size or state.settings.act_render_size) if options.return_video else None
+    with state.rollouts:
+        t0 = time.perf_counter()
+        result = policy.runner.rollout(
+            encoded.embeddings, seed=options.seed, max_steps=max_steps, render_size=render, on_chunk=on_chunk
+        )
+        t1 = time.perf_counter()
+    state.metrics.rollout_time.observe(t1 - t0)
+    timings = {
+        "decode": encoded.decode_ms,
+        "encode": encoded.encode_ms,
+        "first_chunk": ((first[0] if first else t1) - started) * 1e3,
+        "rollout": (t1 - t0) * 1e3,
+        "total": (t1 - started) * 1e3,
+        "prompt_frames": float(encoded.frames),
+    }
+    return result, timings
+
+
+@router.get("/act/videos/{video_id}", name="act_video", response_class=FileResponse)
+def act_video(video_id: str, request: Request) -> FileResponse:
+    """The MP4 of a rollout made with ``return_video=true`` (kept for a while, then deleted)."""
+    videos = get_state(request).videos
+    assert videos is not None
+    return FileResponse(videos.path(video_id), media_type="video/mp4", filename=f"rollout-{video_id[:8]}.mp4")
+
+
+@router.post("/act/sessions", status_code=201, response_model=SessionCreated, openapi_extra=_video_form_doc())
+async def create_session(request: Request) -> SessionCreated:
+    """Open a closed-loop session: the ``video`` prompt is encoded once; then step it with observations."""
+    state = get_state(request)
+    policy = require_policy(state)
+    require_encoder(state)
+    upload = await read_video_form(request, "POST /act/sessions")
+    if upload.fields:
+        raise InvalidRequest(
+            f"POST /act/sessions takes only the 'video' file; unexpected fields {sorted(upload.fields)}"
+        )
+    encoded = await run_in_threadpool(encode_upload, state, upload)
+    try:
+        policy_session = policy.runner.new_session(encoded.embeddings)
+    except ValueError as exc:
+        raise InvalidRequest(f"the policy cannot take this prompt: {exc}") from None
+    sessions = _sessions(state)
+    s = sessions.create(policy_session, encoded.frames)
+    return SessionCreated(
+        session_id=s.session_id,
+        expires_at=sessions.expires_at(s),
+        ttl_s=sessions.ttl_s,
+        prompt_frames=encoded.frames,
+        obs_dim=policy.obs_dim,
+        action_dim=policy.action_dim,
+        action_horizon=int(policy.runner.cfg.action_horizon),
+        timings_ms={"decode": encoded.decode_ms, "encode": encoded.encode_ms},
+    )
+
+
+@router.post("/act/sessions/{session_id}/step", response_model=StepOut, openapi_extra=body_doc(StepIn))
+async def step_session(session_id: str, request: Request) -> StepOut:
+    """The next action chunk for the robot's current ``observation`` (30 floats, D4RL qpos layout)."""
+    state = get_state(request)
+    policy = require_policy(state)
+    body = await parse_body(request, StepIn)
+    obs = np.asarray(body.observation, dtype=np.float32)
+    if obs.shape != (policy.obs_dim,):
+        raise InvalidRequest(
+            f"observation must have {policy.obs_dim} values (the D4RL qpos layout: 9 robot joints, "
+            f"then 21 object positions), got {obs.size}"
+        )
+    return await run_in_threadpool(_step, state, session_id, obs)
+
+
+def _step(state: ServiceState, session_id: str, obs: np.ndarray) -> StepOut:
+    sessions = _sessions(state)
+    with sessions.use(session_id) as s:
+        t0 = time.perf_counter()
+        chunk = np.asarray(s.policy_session.step(obs), dtype=np.float32)
+        elapsed = time.perf_counter() - t0
+        s.steps += 1
+        steps = s.steps
+    if not np.all(np.isfinite(chunk)):  # a policy fault, not the caller's
+        raise HTTPException(status_code=500, detail="the policy produced non-finite actions")
+    state.metrics.step_time.observe(elapsed)
+    state.metrics.act_steps.inc(route="/act/sessions/{session_id}/step")
+    return StepOut(
+        actions=chunk.reshape(-1, chunk.shape[-1]).tolist(),
+        step=steps,
+        expires_at=sessions.expires_at(s),
+        timings_ms={"policy": elapsed * 1e3},
+    )
+
+
+@router.delete("/act/sessions/{session_id}", response_model=SessionDeleted)
+def delete_session(session_id: str, request: Request) -> SessionDeleted:
+    s = _sessions(get_state(request)).delete(session_id)
+    return SessionDeleted(session_id=session_id, steps=s.steps)
