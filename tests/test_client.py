@@ -1,0 +1,187 @@
+"""The SDK and ``rhyme-client`` against a real ``rhyme serve`` (uvicorn) with a tiny encoder loaded."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import threading
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import httpx
+import numpy as np
+import pytest
+from retrieval_fixtures import free_port
+from typer.testing import CliRunner
+
+from client import AsyncRhymeClient, Retry, RhymeAPIError, RhymeClient, RhymeConnectionError
+from client.cli import app as client_app
+
+if TYPE_CHECKING:
+    from act_fixtures import ActServer, PromptVideo
+
+pytest_plugins = ["act_fixtures"]
+
+FAST_RETRY = Retry(attempts=2, base=0.05, cap=0.1)
+
+
+@pytest.fixture(scope="module")
+def server(serve, tiny_encoder_run: Path, tmp_path_factory: pytest.TempPathFactory) -> ActServer:
+    store = tmp_path_factory.mktemp("client-store") / "store"
+    return serve(["--store", str(store), "--encoder", str(tiny_encoder_run)])
+
+
+@pytest.fixture(scope="module")
+def phi(tiny_encoder_run: Path):
+    from training.encoder.trainer import load_encoder
+
+    return load_encoder(tiny_encoder_run)[0]
+
+
+def test_health_reports_the_encoder_and_no_policy(server: ActServer, tiny_encoder_run: Path) -> None:
+    with RhymeClient(server.url) as c:
+        h = c.health()
+    assert h.status == "ok" and h.dim == 256 and h.policy is None
+    assert h.encoder is not None and Path(h.encoder["path"]) == tiny_encoder_run
+    assert h.encoder["step"] == 3 and h.encoder["image_size"] == 64
+
+
+def test_clip_round_trip_and_errors_carry_the_servers_detail(server: ActServer) -> None:
+    rng = np.random.default_rng(0)
+    emb = rng.standard_normal((12, 256))
+    with RhymeClient(server.url) as c:
+        cid = c.add_clip(emb, task="kettle", meta={"source": "sdk"})
+        clip = c.get_clip(cid)
+        assert clip.task == "kettle" and clip.meta == {"source": "sdk"} and clip.embeddings is not None
+        np.testing.assert_allclose(
+            clip.embeddings, emb / np.linalg.norm(emb, axis=1, keepdims=True), atol=1e-5
+        )
+        ids = c.add_clips(
+            [rng.standard_normal((8, 256)), {"embeddings": rng.standard_normal((9, 256)), "id": "b1"}]
+        )
+        assert len(ids) == 2 and ids[1] == "b1"
+        assert c.delete_clip("b1") is True
+        with pytest.raises(RhymeAPIError) as info:
+            c.get_clip("b1")
+        assert info.value.status == 404 and "b1" in str(info.value.detail)
+        with pytest.raises(RhymeAPIError) as info:
+            c.add_clip(rng.standard_normal((4, 17)))  # the store is 256-dim
+        assert info.value.status == 422 and "256" in str(info.value)
+
+
+def test_video_clip_is_embedded_like_the_library(server: ActServer, prompt_video: PromptVideo, phi) -> None:
+    from training.encoder.embed import embed_video
+
+    local = embed_video(phi, prompt_video.frames)
+    with RhymeClient(server.url) as c:
+        cid = c.add_clip(video=prompt_video.frames, task="prompt", id="video-npz")  # uint8 frames -> .npz
+        clip = c.get_clip(cid)
+        assert clip.n_frames == len(prompt_video.frames)
+        np.testing.assert_allclose(clip.embeddings, local, atol=1e-4)
+        mp4_id = c.add_clip(video=prompt_video.mp4, embodiment="sphere-easy")
+        assert c.get_clip(mp4_id, embeddings=False).n_frames == len(prompt_video.frames)
+        by_video = c.imagine(video=prompt_video.npz, segments=2, frames_per_segment=10)
+        by_embeddings = c.imagine(local, segments=2, frames_per_segment=10)
+    assert by_video.clip_ids == by_embeddings.clip_ids
+    np.testing.assert_allclose(
+        [s.distance for s in by_video.segments], [s.distance for s in by_embeddings.segments], atol=1e-4
+    )
+    assert {"decode", "encode", "search"} <= set(by_video.timings_ms)
+
+
+def test_bad_uploads_get_4xx_with_a_clear_detail(server: ActServer, tmp_path: Path) -> None:
+    text = tmp_path / "notes.mp4"
+    text.write_text("this is not a video")
+    empty = tmp_path / "empty.npz"
+    np.savez(empty, frames=np.zeros((0, 64, 64, 3), np.uint8))
+    with RhymeClient(server.url) as c:
+        with pytest.raises(RhymeAPIError) as info:
+            c.add_clip(video=text)
+        assert info.value.status == 415 and "not a video" in info.value.detail
+        with pytest.raises(RhymeAPIError) as info:
+            c.imagine(video=empty)
+        assert info.value.status == 422 and "zero frames" in info.value.detail
+        # No policy on this server: /act says what to start it with.
+        with pytest.raises(RhymeAPIError) as info:
+            c.act(text)
+        assert info.value.status == 409 and "--policy" in info.value.detail
+        with pytest.raises(RhymeAPIError) as info:
+            c.create_session(text)
+        assert info.value.status == 409
+    with httpx.Client(base_url=server.url) as http:
+        r = http.post("/clips", files={"upload": ("x.mp4", b"data")})
+        assert r.status_code == 422 and "'video'" in r.json()["detail"]
+        r = http.post("/imagine", files={"video": ("p.npz", empty.read_bytes())}, data={"segments": "many"})
+        assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "segments"]
+
+
+def test_async_client_matches_the_sync_one(server: ActServer, prompt_video: PromptVideo) -> None:
+    async def main() -> tuple:
+        async with AsyncRhymeClient(server.url) as c:
+            h = await c.health()
+            cid = await c.add_clip(video=prompt_video.mp4, task="async")
+            clip = await c.get_clip(cid, embeddings=False)
+            res = await c.imagine(video=prompt_video.mp4, segments=2, frames_per_segment=10)
+            try:
+                await c.get_clip("missing-clip")
+            except RhymeAPIError as exc:
+                err = exc
+            assert await c.delete_clip(cid)
+            return h, clip, res, err
+
+    h, clip, res, err = asyncio.run(main())
+    assert h.encoder is not None and clip.task == "async" and len(res.segments) == 2
+    assert err.status == 404 and "missing-clip" in str(err.detail)
+    with RhymeClient(server.url) as c:
+        assert c.imagine(video=prompt_video.mp4, segments=2, frames_per_segment=10).clip_ids == res.clip_ids
+
+
+def test_connection_errors_are_retried_until_the_server_is_up(serve, tmp_path: Path) -> None:
+    port = free_port()
+    with RhymeClient(f"http://127.0.0.1:{port}", retry=FAST_RETRY) as c, pytest.raises(RhymeConnectionError):
+        c.health()  # nothing listens: fails after 2 attempts
+    started = threading.Event()
+
+    def start_later() -> None:
+        time.sleep(1.0)
+        started.set()
+        serve(["--store", str(tmp_path / "store")], port=port)
+
+    t = threading.Thread(target=start_later)
+    t.start()
+    try:
+        with RhymeClient(f"http://127.0.0.1:{port}", retry=Retry(attempts=40, base=0.25, cap=2.0)) as c:
+            h = c.health()  # refused at first, then answered once the server is up
+        assert started.is_set() and h.status == "ok"
+    finally:
+        t.join()
+
+
+def test_rhyme_client_command(server: ActServer, tmp_path: Path, prompt_video: PromptVideo) -> None:
+    runner = CliRunner()
+    base = ["--url", server.url]
+    r = runner.invoke(client_app, [*base, "health"])
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.output)["encoder"]["dim"] == 256
+    rng = np.random.default_rng(1)
+    npz = tmp_path / "clips.npz"
+    np.savez(
+        npz,
+        **{
+            "play/sphere-easy/clip_000000": rng.standard_normal((10, 256)),
+            "b": rng.standard_normal((6, 256)),
+        },
+    )
+    r = runner.invoke(client_app, [*base, "add-clips", str(npz), "--task", "cli", "--keys-as-ids"])
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.output)["ids"] == ["play:sphere-easy:clip_000000", "b"]
+    r = runner.invoke(client_app, [*base, "imagine", "--video", str(prompt_video.mp4), "--segments", "2"])
+    assert r.exit_code == 0, r.output
+    assert len(json.loads(r.output)["segments"]) == 2
+    r = runner.invoke(
+        client_app, [*base, "imagine", "--embeddings", str(npz), "--key", "b", "--segments", "1"]
+    )
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(client_app, [*base, "act", str(prompt_video.mp4)])
+    assert r.exit_code == 1 and "409" in r.output and "policy" in r.output
