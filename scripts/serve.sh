@@ -1,13 +1,31 @@
 #!/usr/bin/env bash
-# Set up (if needed) and start the RHyME service on http://HOST:PORT (default 127.0.0.1:8000).
-# State lives under ./artifacts (git-ignored): the play-clip store and, once built, models.
+# Set up (if needed) and start the RHyME service with a working model on http://HOST:PORT
+# (default 127.0.0.1:8000). The first run bootstraps tiny models (`rhyme reproduce --preset
+# tiny`, a few minutes on 2 cores) into artifacts/tiny; later runs start at once.
+#   MANIFEST      models to serve (default artifacts/tiny/manifest.json, bootstrapped if missing)
+#   DEMONSTRATOR  whose encoder/policy/store to load (default sphere-easy); MODE (default rhyme-ot)
+#   STORE         clip store (default: the manifest's play store of the demonstrator)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 export MUJOCO_GL=egl
 HOST=${HOST:-127.0.0.1}
 PORT=${PORT:-8000}
-STORE=${STORE:-artifacts/store}
-mkdir -p "$STORE"
-echo "[serve] RHyME service on http://$HOST:$PORT  (docs: http://$HOST:$PORT/docs, store: $STORE)"
-exec .venv/bin/rhyme serve --store "$STORE" --host "$HOST" --port "$PORT"
+MODELS=artifacts/tiny
+MANIFEST=${MANIFEST:-$MODELS/manifest.json}
+DEMONSTRATOR=${DEMONSTRATOR:-sphere-easy}
+MODE=${MODE:-rhyme-ot}
+
+# results.json is written last: a manifest alone may be an interrupted run (reproduce resumes it).
+if [ "$MANIFEST" = "$MODELS/manifest.json" ] && [ ! -f "$MODELS/results.json" ]; then
+  echo "[serve] no models yet: building tiny ones (rhyme reproduce --preset tiny --out $MODELS)"
+  .venv/bin/rhyme reproduce --preset tiny --out "$MODELS"
+fi
+
+STORE_ARGS=()
+if [ -n "${STORE:-}" ]; then
+  mkdir -p "$STORE"
+  STORE_ARGS=(--store "$STORE")
+fi
+echo "[serve] RHyME service on http://$HOST:$PORT  (docs: http://$HOST:$PORT/docs; models: $MANIFEST, $DEMONSTRATOR, $MODE)"
+exec .venv/bin/rhyme serve --host "$HOST" --port "$PORT" --manifest "$MANIFEST" --demonstrator "$DEMONSTRATOR" --mode "$MODE" "${STORE_ARGS[@]}"
