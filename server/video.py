@@ -171,6 +171,18 @@ def _read_array(data: bytes, kind: str, limits: VideoLimits) -> np.ndarray:
 # -- containers (PyAV) -------------------------------------------------------------------
 
 
+def _fit_av(frame: object, size: int) -> np.ndarray:
+    """``fit_frame`` for a decoded frame, scaled by swscale first (~10x faster than PIL on big frames)."""
+    w, h = frame.width, frame.height  # type: ignore[attr-defined]
+    if w == h == size:
+        return frame.to_ndarray(format="rgb24")  # type: ignore[attr-defined]
+    short = min(w, h)
+    w2, h2 = max(size, round(w * size / short)), max(size, round(h * size / short))
+    mode = "AREA" if short > size else "BILINEAR"
+    scaled = frame.reformat(width=w2, height=h2, format="rgb24", interpolation=mode)  # type: ignore[attr-defined]
+    return fit_frame(scaled.to_ndarray(), size)
+
+
 def _decode_container(data: bytes, kind: str, size: int, limits: VideoLimits) -> np.ndarray:
     import av
 
@@ -204,13 +216,13 @@ def _decode_container(data: bytes, kind: str, size: int, limits: VideoLimits) ->
                     )
                 t = frame.time
                 if not period or t is None:
-                    emit(fit_frame(frame.to_ndarray(format="rgb24"), size))
+                    emit(_fit_av(frame, size))
                     continue
                 start = t if start is None else start
                 while held is not None and ticks * period < t - start - 1e-3:
                     emit(held)
                     ticks += 1
-                held = fit_frame(frame.to_ndarray(format="rgb24"), size)
+                held = _fit_av(frame, size)
             if held is not None:
                 emit(held)
     except VideoError:

@@ -87,6 +87,17 @@ def test_frames_are_centre_cropped_then_resized() -> None:
     assert decode_video(_npz(frames=video), 32).shape == (5, 32, 32, 3)
 
 
+def test_container_frames_are_centre_cropped_too(tmp_path: Path) -> None:
+    frame = np.zeros((96, 160, 3), dtype=np.uint8)  # a 32-px red band either side of a green square
+    frame[:, :32, 0] = 255
+    frame[:, 128:, 0] = 255
+    frame[:, 32:128, 1] = 255
+    path = write_video(tmp_path / "wide.mp4", np.repeat(frame[None], 6, axis=0))
+    out = decode_video(path.read_bytes(), 48)
+    assert out.shape == (6, 48, 48, 3)
+    assert out[..., 0].mean() < 20 and out[..., 1].mean() > 200  # only the green centre is left
+
+
 def test_high_frame_rate_is_resampled_to_the_control_rate(tmp_path: Path) -> None:
     frames = _frames(t=90, h=96, w=128)  # 3 s at 30 fps, not square
     path = tmp_path / "fast.mp4"
