@@ -143,7 +143,7 @@ def act(
         ..., exists=True, dir_okay=False, help="Prompt video (MP4, WebM, GIF, .npz)."
     ),
     seed: int = typer.Option(0),
-    max_steps: int | None = typer.Option(None, help="Control steps (server default 280)."),
+    max_steps: int | None = typer.Option(None, help="Control steps (server default 400)."),
     save_video: Path | None = typer.Option(None, "--save-video", help="Write the rollout MP4 here."),
     actions_out: Path | None = typer.Option(None, "--actions-out", help="Write the actions [N, 9] as .npy."),
     full: bool = typer.Option(False, "--full", help="Print every action, not only the shape."),

@@ -14,6 +14,7 @@ manifest's folder first, then the working directory (whichever exists).
 from __future__ import annotations
 
 import json
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -21,6 +22,8 @@ from typing import Any
 import numpy as np
 
 from server.settings import MODES, Settings
+
+log = logging.getLogger("rhyme.server")
 
 
 class ModelConfigError(ValueError):
@@ -82,8 +85,6 @@ def resolve_models(settings: Settings) -> ModelPaths:
         stores = doc.get("stores") or {}
         if demonstrator in stores:
             store = _resolve(manifest, stores[demonstrator], "store")
-    elif settings.policy_run is not None:
-        mode = settings.mode
     for what, path in (("encoder", encoder), ("policy", policy)):
         if path is not None and not Path(path).is_dir():
             raise ModelConfigError(f"the {what} run {path} is not a directory")
@@ -150,17 +151,27 @@ class LoadedPolicy:
     def describe(self) -> dict[str, Any]:
         cfg = self.runner.cfg
         step = getattr(self.runner, "step", None)
+        meta = getattr(self.runner, "meta", None) or {}
         return {
             "path": str(self.run),
             "step": int(step) if step is not None else None,
             "mode": self.mode,
             "demonstrator": self.demonstrator,
+            "trained_with_encoder": meta.get("encoder"),
+            "trained_with_encoder_step": meta.get("encoder_step"),
             "obs_dim": self.obs_dim,
             "action_dim": self.action_dim,
             "obs_horizon": int(cfg.obs_horizon),
             "action_horizon": int(cfg.action_horizon),
             "emb_dim": int(cfg.emb_dim),
         }
+
+
+def _run_config(run: Path) -> dict[str, Any]:
+    try:
+        return json.loads((Path(run) / "config.json").read_text())
+    except (OSError, ValueError):
+        return {}
 
 
 def load_models(paths: ModelPaths) -> tuple[LoadedEncoder | None, LoadedPolicy | None]:
@@ -173,7 +184,8 @@ def load_models(paths: ModelPaths) -> tuple[LoadedEncoder | None, LoadedPolicy |
             model, cfg, step = load_encoder(paths.encoder_run)
         except FileNotFoundError as exc:
             raise ModelConfigError(f"cannot load the encoder: {exc}") from None
-        encoder = LoadedEncoder(model, cfg, step, paths.encoder_run, paths.demonstrator)
+        demonstrator = paths.demonstrator or _run_config(paths.encoder_run).get("demonstrator")
+        encoder = LoadedEncoder(model, cfg, step, paths.encoder_run, demonstrator)
     if paths.policy_run is not None:
         if encoder is None:
             raise ModelConfigError("a policy needs an encoder to embed prompt videos: add --encoder RUN")
@@ -183,7 +195,19 @@ def load_models(paths: ModelPaths) -> tuple[LoadedEncoder | None, LoadedPolicy |
             runner = PolicyRunner.load(paths.policy_run)
         except FileNotFoundError as exc:
             raise ModelConfigError(f"cannot load the policy: {exc}") from None
-        policy = LoadedPolicy(runner, paths.policy_run, paths.mode, paths.demonstrator)
+        meta = getattr(runner, "meta", None) or {}
+        # By path, the run itself says what it is (its mode and demonstrator).
+        mode = paths.mode or getattr(runner.cfg, "mode", None)
+        demonstrator = paths.demonstrator or meta.get("demonstrator")
+        policy = LoadedPolicy(runner, paths.policy_run, mode, demonstrator)
+        trained = meta.get("encoder")
+        if trained and Path(trained).resolve() != Path(paths.encoder_run).resolve():
+            log.warning(
+                "policy %s was trained on encoder %s; serving with %s",
+                paths.policy_run,
+                trained,
+                paths.encoder_run,
+            )
         if int(runner.cfg.emb_dim) != encoder.dim:
             raise ModelConfigError(
                 f"the policy {paths.policy_run} takes {runner.cfg.emb_dim}-dim prompts but the encoder "

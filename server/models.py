@@ -141,6 +141,8 @@ class PolicyInfo(BaseModel):
     mode: str | None
     demonstrator: str | None
     manifest: str | None
+    trained_with_encoder: str | None = None
+    trained_with_encoder_step: int | None = None
     obs_dim: int
     action_dim: int
     obs_horizon: int
@@ -164,7 +166,7 @@ class ActOptions(_Strict):
 
     seed: int = Field(0, ge=0, le=2**31 - 1, description="Seed of the sim's start state.")
     max_steps: int | None = Field(
-        None, ge=1, description="Control steps (12.5 Hz) before the rollout stops; default 280."
+        None, ge=1, description="Control steps (12.5 Hz) before the rollout stops; default 400."
     )
     return_video: bool = Field(False, description="Render the rollout and return an MP4 URL.")
     video_size: int | None = Field(None, ge=32, le=512, description="Rollout video size in pixels.")

@@ -54,7 +54,7 @@ class Settings:
     video_fps: float = 12.5  # uploads are resampled to the control rate; 0 keeps every frame
     # --- /act ------------------------------------------------------------------------------
     max_act_steps: int = 1000  # upper bound on max_steps of one rollout
-    default_act_steps: int = 280  # the evaluation horizon
+    default_act_steps: int = 400  # the policy evaluation horizon (training.policy.runner.DEFAULT_MAX_STEPS)
     act_render_size: int = 128  # rollout video size (pixels) when return_video is asked for
     act_video_ttl_s: float = 600.0  # rollout videos are deleted this long after they are made
     max_act_videos: int = 32  # oldest rollout videos are deleted beyond this count

@@ -187,6 +187,11 @@ def test_bad_requests_get_4xx_with_a_clear_detail(server: ActServer, prompt_vide
 
 
 def test_limits_expiry_and_busy_retries(strict_server: ActServer, prompt_video: PromptVideo) -> None:
+    with RhymeClient(strict_server.url) as c:
+        policy = c.health().policy
+    # Loaded by path: the run itself says what it is.
+    assert policy is not None and policy["mode"] == "xskill" and policy["demonstrator"] == "sphere-easy"
+    assert policy["manifest"] is None and policy["trained_with_encoder_step"] == 3
     big = np.random.default_rng(0).integers(0, 255, size=(60, 64, 64, 3), dtype=np.uint8)  # ~740 kB
     with RhymeClient(strict_server.url, retry=Retry(attempts=1)) as c:
         with pytest.raises(RhymeAPIError) as info:

@@ -190,7 +190,10 @@ def _step(state: ServiceState, session_id: str, obs: np.ndarray) -> StepOut:
     sessions = _sessions(state)
     with sessions.use(session_id) as s:
         t0 = time.perf_counter()
-        chunk = np.asarray(s.policy_session.step(obs), dtype=np.float32)
+        try:
+            chunk = np.asarray(s.policy_session.step(obs), dtype=np.float32)
+        except ValueError as exc:  # the policy's own input check
+            raise InvalidRequest(f"the policy cannot take this observation: {exc}") from None
         elapsed = time.perf_counter() - t0
         s.steps += 1
         steps = s.steps
