@@ -69,9 +69,9 @@ def register(app: typer.Typer) -> None:
         except ModelConfigError as exc:
             typer.echo(f"error: {exc}", err=True)
             raise typer.Exit(2) from None
-        chosen = (
-            store or paths.store_dir or (settings.store_dir if os.environ.get("RHYME_STORE_DIR") else None)
-        )
+        # --store, then RHYME_STORE_DIR, then the manifest's play store of the demonstrator.
+        from_env = settings.store_dir if os.environ.get("RHYME_STORE_DIR") else None
+        chosen = store or from_env or paths.store_dir
         if chosen is None:
             typer.echo("error: --store DIR is needed (no manifest store for the demonstrator)", err=True)
             raise typer.Exit(2)

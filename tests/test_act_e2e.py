@@ -67,6 +67,10 @@ def test_health_says_what_is_loaded(server: ActServer, tiny_manifest: Path, tiny
     assert h.policy["mode"] == "xskill" and h.policy["demonstrator"] == "sphere-easy"
     assert Path(h.policy["manifest"]) == tiny_manifest and h.policy["step"] == 4
     assert h.policy["action_dim"] == 9 and h.policy["obs_dim"] == 30 and h.dim == 256
+    # No --store: the service opened the manifest's play store (relative to the manifest).
+    from retrieval.store import DB_NAME
+
+    assert (tiny_manifest.parent / "stores" / "sphere-easy" / DB_NAME).is_file()
 
 
 def test_act_turns_a_demonstrator_video_into_robot_actions(
