@@ -17,3 +17,14 @@ def tiny_dataset(tmp_path_factory):
     out = tmp_path_factory.mktemp("data") / "tiny"
     generate("tiny", out, workers=2, seed=0, progress=False)
     return out
+
+
+@pytest.fixture(scope="session")
+def tiny_reproduction(tiny_dataset, tmp_path_factory):
+    """``rhyme reproduce --preset tiny`` on the tiny dataset, run once: encoders, stores and
+    policies of every demonstrator and mode, listed in ``RUN/manifest.json``."""
+    from training.reproduce import PRESETS, reproduce
+
+    out = tmp_path_factory.mktemp("reproduce") / "tiny"
+    reproduce(PRESETS["tiny"], out, data=tiny_dataset, progress=False)
+    return out

@@ -52,7 +52,7 @@ PRESETS = {
         "tiny", "tiny", "tiny", "tiny", policy_steps=40, eval_checkpoints=1, eval_max_steps=96, videos=0
     ),
     # The CPU reproduction (hours on 2 cores, resumable).
-    "small": ReproduceConfig("small", "small", "small", "small", policy_steps=4000),
+    "small": ReproduceConfig("small", "small", "small", "small"),
     "paper": ReproduceConfig("paper", "paper", "paper", "paper"),
 }
 

@@ -31,16 +31,16 @@ class PolicyConfig:
     action_horizon: int = 8
     snapshot: int = 100  # prompt frames the alignment transformer reads (sorted random sample)
     # --- skill alignment transformer ------------------------------------------------------
-    sat_width: int = 128
-    sat_layers: int = 4
+    sat_width: int = 256
+    sat_layers: int = 16
     sat_heads: int = 4
     sat_dropout: float = 0.0
     skill_weight: float = 1.0  # weight of the skill-prediction MSE beside the diffusion loss
     # --- diffusion head -------------------------------------------------------------------
-    unet_dims: tuple[int, ...] = (64, 128, 256)
+    unet_dims: tuple[int, ...] = (256, 512, 1024)
     unet_kernel: int = 5
     unet_groups: int = 8
-    timestep_dim: int = 64
+    timestep_dim: int = 256
     diffusion_steps: int = 60  # DDPM training steps
     inference_steps: int = 10  # DDIM steps at inference (== diffusion_steps: plain DDPM)
     # --- optimisation ---------------------------------------------------------------------
@@ -48,7 +48,7 @@ class PolicyConfig:
     lr: float = 1e-4
     weight_decay: float = 1e-6
     warmup_steps: int = 500
-    steps: int = 6000
+    steps: int = 100_000
     ema_power: float = 0.75  # EMA decay 1 - (1 + step / 10) ** -power, capped at ema_max
     ema_max: float = 0.9999
     max_minutes: float = 0.0  # stop (and checkpoint) after this much training; 0 = no limit
@@ -108,19 +108,27 @@ PRESETS: dict[str, PolicyConfig] = {
         log_every=10,
         keep_checkpoints=2,
         inference_steps=4,
-        threads=2,
+        threads=1,  # tiny models are overhead-bound: a second thread only contends
     ),
-    # CPU reproduction: minutes per policy on 2 cores.
-    "small": PolicyConfig(preset="small"),
+    # CPU reproduction: minutes per policy on 2 cores (12 policies fit the 6-hour budget).
+    # Smaller networks than the reference and a higher learning rate for the short schedule.
+    "small": PolicyConfig(
+        preset="small",
+        sat_width=64,
+        sat_layers=2,
+        sat_heads=4,
+        unet_dims=(32, 64, 128),
+        timestep_dim=32,
+        batch_size=64,
+        lr=5e-4,
+        warmup_steps=300,
+        steps=3000,
+        checkpoint_every=250,
+        threads=1,  # small nets: one thread is within ~1.5x of two, and far better when the cores are shared
+    ),
     # The reference's sizes (GPU welcome).
     "paper": PolicyConfig(
         preset="paper",
-        sat_width=256,
-        sat_layers=16,
-        sat_heads=4,
-        unet_dims=(256, 512, 1024),
-        timestep_dim=256,
-        steps=100_000,
         checkpoint_every=5000,
         inference_steps=60,
         threads=0,

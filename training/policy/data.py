@@ -4,8 +4,10 @@ A sample is a robot episode ``e`` and a step ``t`` (uniform over all steps of al
 episodes). It holds the observations at ``t - obs_horizon + 1 .. t`` and the actions at
 ``t .. t + pred_horizon - 1`` (indices clamped to the episode, i.e. the first observation
 and the last action are repeated at the edges, as Diffusion Policy pads), the robot's own
-embedding ``z_t`` as the skill target, and one prompt snapshot per prompt source: a sorted
-random sample of ``snapshot`` frames of that prompt (with replacement when shorter).
+embedding ``z_t`` as the skill target, and one prompt snapshot: a sorted random sample of
+``snapshot`` frames (with replacement when shorter) of one of the episode's prompts. The
+prompt sources take turns row by row, so every batch holds each source equally (an update
+sees both the robot video and the imagined demo) at the cost of one transformer pass.
 """
 
 from __future__ import annotations
@@ -59,24 +61,24 @@ def snapshot_indices(length: int, size: int, rng: np.random.Generator | None = N
 
 def sample_batch(
     data: PolicyData, batch: int, obs_horizon: int, pred_horizon: int, snapshot: int, rng: np.random.Generator
-) -> dict[str, torch.Tensor | list[torch.Tensor]]:
+) -> dict[str, torch.Tensor]:
     lengths = data.lengths
     flat = rng.integers(0, lengths.sum(), size=batch)
     ep_idx = np.searchsorted(np.cumsum(lengths), flat, side="right")
     t_idx = flat - np.concatenate([[0], np.cumsum(lengths)[:-1]])[ep_idx]
-    obs, act, skill = [], [], []
-    snaps: dict[str, list[np.ndarray]] = {k: [] for k in data.prompts}
-    for e, t in zip(ep_idx, t_idx, strict=True):
+    obs, act, skill, snaps = [], [], [], []
+    sources = list(data.prompts.values())
+    for row, (e, t) in enumerate(zip(ep_idx, t_idx, strict=True)):
         n = lengths[e]
         obs.append(data.states[e][np.clip(np.arange(t - obs_horizon + 1, t + 1), 0, n - 1)])
         act.append(data.actions[e][np.clip(np.arange(t, t + pred_horizon), 0, n - 1)])
         skill.append(data.skills[e][t])
-        for source, prompts in data.prompts.items():
-            p = prompts[e]
-            snaps[source].append(p[snapshot_indices(len(p), snapshot, rng)])
+        prompt = sources[row % len(sources)][e]
+        snaps.append(prompt[snapshot_indices(len(prompt), snapshot, rng)])
     return {
         "obs": torch.from_numpy(np.stack(obs)),
         "actions": torch.from_numpy(np.stack(act)),
         "skill": torch.from_numpy(np.stack(skill)),
-        "snapshots": [torch.from_numpy(np.stack(v)) for v in snaps.values()],
+        "snapshot": torch.from_numpy(np.stack(snaps)),
+        "source": torch.arange(batch) % len(sources),
     }

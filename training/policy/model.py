@@ -2,8 +2,9 @@
 
 Training (one batch, every mode):
 
-    z_hat_p = SAT(o, snapshot(prompt_p))              for each prompt source p of the mode
-    L_skill = mean_p || z_hat_p - z_t ||^2             z_t: the robot's own embedding at t
+    z_hat   = SAT(o, snapshot(prompt))                 prompt: the row's source (robot video, or
+                                                       the imagined / paired demo), in turn
+    L_skill = mean || z_hat - z_t ||^2                 z_t: the robot's own embedding at t
     L_diff  = || eps - eps_theta(a_t^k, k | o, z_t) ||^2   (true z_t at train time)
     L       = L_diff + skill_weight * L_skill
 
@@ -58,13 +59,11 @@ class PromptPolicy(nn.Module):
         return self.sat(self.obs_features(obs), snapshot)
 
     def losses(
-        self, obs: torch.Tensor, actions: torch.Tensor, skill: torch.Tensor, snapshots: list[torch.Tensor]
+        self, obs: torch.Tensor, actions: torch.Tensor, skill: torch.Tensor, snapshot: torch.Tensor
     ) -> dict[str, torch.Tensor]:
-        """``obs [B, Ho, O]``, ``actions [B, Hp, A]`` (raw), ``skill [B, D]``, snapshots ``[B, S, D]`` each."""
+        """``obs [B, Ho, O]``, ``actions [B, Hp, A]`` (raw), ``skill [B, D]``, ``snapshot [B, S, D]``."""
         feats = self.obs_features(obs)
-        skill_loss = torch.stack(
-            [F.mse_loss(self.sat(feats, s), skill, reduction="none").sum(-1).mean() for s in snapshots]
-        ).mean()
+        skill_loss = F.mse_loss(self.sat(feats, snapshot), skill, reduction="none").sum(-1).mean()
         x0 = self.action_norm.normalize(actions)
         noise = torch.randn_like(x0)
         k = torch.randint(0, self.schedule.steps, (x0.shape[0],), device=x0.device)

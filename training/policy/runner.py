@@ -124,61 +124,80 @@ class PolicyRunner:
         camera: str | None = None,
     ) -> RolloutResult:
         """Run the policy in the kitchen from the standard start (seeded noise) for ``max_steps``."""
-        from sim.env import FrankaKitchenEnv
-        from sim.tasks import TASK_NAMES, completed_tasks, moved_tasks
-
-        started = time.perf_counter()
         session = self.new_session(prompt, seed)
-        kwargs = {"width": render_size, "height": render_size} if render_size else {}
-        if camera:
-            kwargs["camera"] = camera
-        env = FrankaKitchenEnv(**kwargs)
-        try:
-            obs, _ = env.reset(seed=seed)
-            start_q = obs.copy()
-            done_at_start = set(completed_tasks(start_q, TASK_NAMES))
-            history = [obs]
-            frames = [env.render()] if render_size else None
-            actions: list[np.ndarray] = []
-            completed: list[str] = []
-            attempted: set[str] = set()
-            timings = {"policy": 0.0, "physics": 0.0, "render": 0.0}
-            chunk_index = 0
-            first_chunk_ms = None
-            while len(actions) < max_steps:
+        return rollout(session.step, self.cfg.obs_horizon, seed, max_steps, render_size, on_chunk, camera)
+
+
+def rollout(
+    next_chunk: Callable[[np.ndarray], np.ndarray],
+    obs_horizon: int = 2,
+    seed: int = 0,
+    max_steps: int = DEFAULT_MAX_STEPS,
+    render_size: int | None = None,
+    on_chunk: Callable[[int, np.ndarray], None] | None = None,
+    camera: str | None = None,
+) -> RolloutResult:
+    """Drive the kitchen with any chunked controller: ``next_chunk(obs_history [k, 30]) -> [n, 9]``.
+
+    Starts from the standard start with ``seed``'s noise; every action of a chunk is
+    executed (up to ``max_steps``) before the next chunk is asked for. Tasks complete at
+    the start are not counted as completed.
+    """
+    from sim.env import FrankaKitchenEnv
+    from sim.tasks import TASK_NAMES, completed_tasks, moved_tasks
+
+    started = time.perf_counter()
+    kwargs: dict = {"width": render_size, "height": render_size} if render_size else {}
+    if camera:
+        kwargs["camera"] = camera
+    env = FrankaKitchenEnv(**kwargs)
+    timings = {"policy": 0.0, "physics": 0.0, "render": 0.0}
+    try:
+        obs, _ = env.reset(seed=seed)
+        start_q = obs.copy()
+        done_at_start = set(completed_tasks(start_q, TASK_NAMES))
+        history = [obs]
+        frames = [env.render()] if render_size else None
+        actions: list[np.ndarray] = []
+        completed: list[str] = []
+        attempted: set[str] = set()
+        chunk_index = 0
+        first_chunk_ms = None
+        while len(actions) < max_steps:
+            t0 = time.perf_counter()
+            chunk = np.asarray(next_chunk(np.stack(history[-obs_horizon:])), dtype=np.float32)
+            timings["policy"] += time.perf_counter() - t0
+            if first_chunk_ms is None:
+                first_chunk_ms = 1e3 * (time.perf_counter() - started)
+            if len(chunk) == 0:
+                break  # the controller has nothing more to do
+            if on_chunk is not None:
+                on_chunk(chunk_index, chunk)
+            chunk_index += 1
+            for action in chunk[: max_steps - len(actions)]:
                 t0 = time.perf_counter()
-                chunk = session.step(np.stack(history[-self.cfg.obs_horizon :]))
-                timings["policy"] += time.perf_counter() - t0
-                if first_chunk_ms is None:
-                    first_chunk_ms = 1e3 * (time.perf_counter() - started)
-                if on_chunk is not None:
-                    on_chunk(chunk_index, chunk)
-                chunk_index += 1
-                for action in chunk[: max_steps - len(actions)]:
+                obs, _, _, _, info = env.step(action.astype(np.float64))
+                timings["physics"] += time.perf_counter() - t0
+                actions.append(action)
+                history = history[-obs_horizon:] + [obs]
+                completed += [
+                    t for t in info["completed_tasks"] if t not in done_at_start and t not in completed
+                ]
+                attempted |= set(moved_tasks(obs, start_q))
+                if frames is not None:
                     t0 = time.perf_counter()
-                    obs, _, _, _, info = env.step(action.astype(np.float64))
-                    timings["physics"] += time.perf_counter() - t0
-                    actions.append(action)
-                    history = history[-self.cfg.obs_horizon :] + [obs]
-                    for task in info["completed_tasks"]:
-                        if task not in done_at_start and task not in completed:
-                            completed.append(task)
-                    attempted |= set(moved_tasks(obs, start_q))
-                    if frames is not None:
-                        t0 = time.perf_counter()
-                        frames.append(env.render())
-                        timings["render"] += time.perf_counter() - t0
-        finally:
-            env.close()
-        attempted |= set(completed)
-        ms = {k: 1e3 * v for k, v in timings.items()}
-        ms["first_chunk"] = first_chunk_ms or 0.0
-        ms["total"] = 1e3 * (time.perf_counter() - started)
-        return RolloutResult(
-            actions=np.asarray(actions, dtype=np.float32).reshape(-1, self.cfg.action_dim),
-            completed_tasks=completed,
-            attempted_tasks=sorted(attempted),
-            steps=len(actions),
-            frames=np.stack(frames) if frames is not None else None,
-            timings_ms=ms,
-        )
+                    frames.append(env.render())
+                    timings["render"] += time.perf_counter() - t0
+    finally:
+        env.close()
+    ms = {k: 1e3 * v for k, v in timings.items()}
+    ms["first_chunk"] = first_chunk_ms or 0.0
+    ms["total"] = 1e3 * (time.perf_counter() - started)
+    return RolloutResult(
+        actions=np.asarray(actions, dtype=np.float32).reshape(-1, 9),
+        completed_tasks=completed,
+        attempted_tasks=sorted(attempted | set(completed)),
+        steps=len(actions),
+        frames=np.stack(frames) if frames is not None else None,
+        timings_ms=ms,
+    )

@@ -70,7 +70,7 @@ class PolicyTrainer:
         batch = sample_batch(
             self.data, cfg.batch_size, cfg.obs_horizon, cfg.pred_horizon, cfg.snapshot, self.rng
         )
-        losses = self.model.losses(batch["obs"], batch["actions"], batch["skill"], batch["snapshots"])
+        losses = self.model.losses(batch["obs"], batch["actions"], batch["skill"], batch["snapshot"])
         self.optim.zero_grad(set_to_none=True)
         losses["loss"].backward()
         torch.nn.utils.clip_grad_norm_(self.model.parameters(), 1.0)
@@ -78,13 +78,12 @@ class PolicyTrainer:
         self.sched.step()
         with torch.no_grad():
             decay = self.ema_decay()
-            for e, p in zip(self.ema.parameters(), self.model.parameters(), strict=True):
-                e.lerp_(p, 1 - decay)
+            torch._foreach_lerp_(list(self.ema.parameters()), list(self.model.parameters()), 1 - decay)
             for e, b in zip(self.ema.buffers(), self.model.buffers(), strict=True):
                 e.copy_(b)
         self.step += 1
         self.elapsed += time.perf_counter() - started
-        return {k: float(v) for k, v in losses.items()} | {"lr": self.sched.get_last_lr()[0]}
+        return {k: float(v.detach()) for k, v in losses.items()} | {"lr": self.sched.get_last_lr()[0]}
 
     def state(self, meta: dict[str, Any]) -> dict[str, Any]:
         return {

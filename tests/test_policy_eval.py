@@ -1,0 +1,69 @@
+"""Task Recall / Imprecision: the formulas, and the rollout loop that feeds them, on scripted controllers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import sim  # noqa: F401  (MUJOCO_GL before mujoco)
+from sim.expert import run_expert
+from training.evaluation.metrics import summarise, task_imprecision, task_recall
+from training.policy.runner import rollout
+
+TASKS = ["microwave", "kettle", "light switch", "slide cabinet"]
+
+
+def test_recall_and_imprecision_formulas():
+    assert task_recall(TASKS, TASKS) == 1.0
+    assert task_recall(TASKS, ["kettle", "hinge cabinet"]) == 0.25
+    assert task_recall(TASKS, []) == 0.0
+    assert task_imprecision(TASKS, []) == 0.0  # nothing attempted, nothing imprecise
+    assert task_imprecision(TASKS, ["kettle", "hinge cabinet"]) == 0.5
+    assert task_imprecision(TASKS, ["bottom burner"]) == 1.0
+    with pytest.raises(ValueError):
+        task_recall([], ["kettle"])
+    s = summarise([{"recall": 1.0, "imprecision": 0.0}, {"recall": 0.5, "imprecision": 0.5}])
+    assert s == {"task_recall": 0.75, "task_imprecision": 0.25, "trials": 2}
+
+
+def _replay(actions: np.ndarray, chunk: int = 8):
+    starts = iter(range(0, len(actions), chunk))
+
+    def next_chunk(history: np.ndarray) -> np.ndarray:
+        assert history.shape[1] == 30 and 1 <= len(history) <= 2
+        i = next(starts, None)
+        return actions[i : i + chunk] if i is not None else actions[:0]
+
+    return next_chunk
+
+
+def test_expert_as_a_policy_scores_full_recall_and_no_imprecision():
+    """The scripted expert's actions, replayed in chunks through the evaluation's rollout loop."""
+    episode, final = run_expert(TASKS, seed=3)
+    assert set(final) >= set(TASKS)
+    result = rollout(_replay(np.asarray(episode.actions)), seed=3, max_steps=1000)
+    assert result.steps == len(episode.actions)
+    assert result.actions.shape == (len(episode.actions), 9)
+    assert set(result.completed_tasks) == set(TASKS)
+    assert task_recall(TASKS, result.completed_tasks) == 1.0
+    assert task_imprecision(TASKS, result.attempted_tasks) == 0.0
+
+
+def test_expert_of_other_tasks_is_imprecise():
+    """Prompted for one composition, the robot does another: recall counts only the overlap."""
+    done = ["kettle", "bottom burner"]
+    episode, _ = run_expert(done, seed=4)
+    result = rollout(_replay(np.asarray(episode.actions)), seed=4, max_steps=1000)
+    prompted = ["microwave", "kettle"]
+    assert task_recall(prompted, result.completed_tasks) == 0.5
+    assert task_imprecision(prompted, result.attempted_tasks) == pytest.approx(0.5)
+
+
+def test_holding_still_completes_nothing():
+    def hold(history: np.ndarray) -> np.ndarray:
+        return np.repeat(history[-1:, :9], 8, axis=0)
+
+    result = rollout(hold, seed=0, max_steps=40)
+    assert result.steps == 40
+    assert result.completed_tasks == [] and result.attempted_tasks == []
+    assert task_recall(TASKS, result.completed_tasks) == 0.0

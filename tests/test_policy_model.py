@@ -1,0 +1,144 @@
+"""The policy's parts: noise schedule, samplers, U-Net, normalisers, snapshots; and overfitting one episode."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from training.policy.config import PolicyConfig, preset
+from training.policy.data import PolicyData, sample_batch, snapshot_indices
+from training.policy.diffusion import NoiseSchedule, cosine_alpha_bars
+from training.policy.model import PromptPolicy
+from training.policy.normalizer import RangeNormalizer
+from training.policy.runner import PolicyRunner, PromptSession
+from training.policy.trainer import PolicyTrainer, warmup_cosine
+from training.policy.unet import ConditionalUnet1D
+
+
+def test_cosine_schedule_is_monotone_and_ends_near_pure_noise():
+    abar = cosine_alpha_bars(60)
+    assert abar.shape == (60,)
+    assert torch.all(abar[1:] < abar[:-1])
+    assert 0.99 < abar[0] < 1.0 and abar[-1] < 1e-3
+
+
+def test_ddim_timesteps_are_descending_subsets():
+    sched = NoiseSchedule(60)
+    assert sched.timesteps(60) == list(range(59, -1, -1))
+    ts = sched.timesteps(10)
+    assert len(ts) == 10 and ts == sorted(ts, reverse=True) and ts[-1] == 0 and ts[0] < 60
+
+
+def test_samplers_recover_a_known_x0_with_the_true_noise_predictor():
+    """With the exact eps of a fixed x0, DDIM and DDPM both land on x0."""
+    sched = NoiseSchedule(60)
+    x0 = torch.rand(3, 16, 9) * 1.6 - 0.8
+    abars = sched.alpha_bars
+
+    def true_eps(x, t):
+        a = abars[t[0]].float()
+        return (x - a.sqrt() * x0) / (1 - a).sqrt()
+
+    for steps in (60, 10, 3):
+        out = sched.sample(true_eps, tuple(x0.shape), steps, generator=torch.Generator().manual_seed(0))
+        assert torch.allclose(out, x0, atol=1e-4), steps
+
+
+def test_unet_keeps_shape_and_uses_its_condition():
+    net = ConditionalUnet1D(9, cond_dim=12, dims=(16, 32, 64), timestep_dim=16)
+    x, t = torch.randn(4, 16, 9), torch.randint(0, 60, (4,))
+    c1, c2 = torch.zeros(4, 12), torch.ones(4, 12)
+    out = net(x, t, c1)
+    assert out.shape == x.shape
+    assert not torch.allclose(out, net(x, t, c2))
+
+
+def test_range_normalizer_round_trip_and_constant_dims():
+    data = np.random.default_rng(0).normal(size=(100, 3)).astype(np.float32)
+    data[:, 2] = 5.0  # a joint that never moves
+    norm = RangeNormalizer(3).fit(data)
+    x = torch.from_numpy(data)
+    y = norm.normalize(x)
+    assert y[:, :2].min() >= -1 - 1e-6 and y[:, :2].max() <= 1 + 1e-6
+    assert torch.allclose(y[:, 2], torch.zeros(100))
+    assert torch.allclose(norm.unnormalize(y), x, atol=1e-5)
+
+
+def test_snapshot_indices_sorted_and_deterministic_without_rng():
+    assert list(snapshot_indices(5, 5)) == [0, 1, 2, 3, 4]
+    idx = snapshot_indices(300, 100)
+    assert idx[0] == 0 and idx[-1] == 299 and np.all(np.diff(idx) > 0)
+    rnd = snapshot_indices(30, 100, np.random.default_rng(0))  # shorter prompt: with replacement
+    assert len(rnd) == 100 and np.all(np.diff(rnd) >= 0) and rnd.max() < 30
+
+
+def test_warmup_cosine():
+    assert warmup_cosine(0, 10, 100) == 0.1
+    assert warmup_cosine(9, 10, 100) == 1.0
+    assert abs(warmup_cosine(100, 10, 100)) < 1e-12
+
+
+def _one_episode(T: int = 48, D: int = 16, seed: int = 0) -> PolicyData:
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0, 1, T)[:, None]
+    actions = np.sin(2 * np.pi * t * np.arange(1, 10) / 3 + np.arange(9)).astype(np.float32)
+    states = np.concatenate([actions, np.cumsum(rng.normal(0, 0.05, (T, 21)), axis=0)], 1).astype(np.float32)
+    skills = rng.normal(size=(T, D)).astype(np.float32)
+    skills = np.cumsum(skills, axis=0)
+    skills /= np.linalg.norm(skills, axis=1, keepdims=True)
+    return PolicyData(["ep"], [states], [actions], [skills], {"robot": [skills]})
+
+
+def test_policy_overfits_a_single_episode():
+    data = _one_episode()
+    cfg = preset(
+        "tiny",
+        emb_dim=16,
+        steps=600,
+        lr=1e-3,
+        warmup_steps=20,
+        batch_size=32,
+        snapshot=16,
+        threads=1,
+        unet_dims=(64, 128),
+    )
+    trainer = PolicyTrainer(cfg, data)
+    first = trainer.train_step()
+    for _ in range(cfg.steps - 1):
+        last = trainer.train_step()
+    assert last["diffusion"] < 0.3 * first["diffusion"]
+    assert last["skill"] < 0.3 * first["skill"]
+    # Denoised chunks (full 60-step DDPM) reproduce the episode's actions at random windows.
+    model = trainer.model.eval()
+    batch = sample_batch(data, 16, cfg.obs_horizon, cfg.pred_horizon, cfg.snapshot, np.random.default_rng(1))
+    actions, z_hat = model.act(
+        batch["obs"], batch["snapshot"], generator=torch.Generator().manual_seed(0), inference_steps=60
+    )
+    span = torch.from_numpy(data.actions[0].max(0) - data.actions[0].min(0))
+    err = ((actions - batch["actions"]).abs() / span).mean()
+    assert err < 0.1, float(err)
+    assert torch.nn.functional.cosine_similarity(z_hat, batch["skill"]).mean() > 0.8
+
+
+def test_session_validates_and_returns_chunks(tmp_path):
+    cfg = PolicyConfig(**{**preset("tiny").to_dict(), "emb_dim": 8, "snapshot": 10})
+    runner = PolicyRunner(PromptPolicy(cfg), step=0, meta={}, path=tmp_path)
+    session = runner.new_session(np.random.default_rng(0).normal(size=(25, 8)))
+    assert isinstance(session, PromptSession)
+    chunk = session.step(np.zeros(30))
+    assert chunk.shape == (cfg.action_horizon, 9) and chunk.dtype == np.float32
+    assert session.step(np.zeros((3, 30))).shape == (cfg.action_horizon, 9)
+    for bad in (np.zeros(29), np.full(30, np.nan), np.zeros((0, 30))):
+        try:
+            session.step(bad)
+        except ValueError as exc:
+            assert "observation" in str(exc)
+        else:
+            raise AssertionError(f"accepted {bad.shape}")
+    for prompt in (np.zeros((0, 8)), np.zeros((5, 7)), np.full((5, 8), np.inf)):
+        try:
+            runner.new_session(prompt)
+        except ValueError as exc:
+            assert "prompt" in str(exc)
+        else:
+            raise AssertionError("accepted a bad prompt")

@@ -1,0 +1,76 @@
+"""``rhyme reproduce --preset tiny``: every stage really runs, writes its outputs, and resumes."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from training.policy.config import MODES
+from training.reproduce import DEMONSTRATORS
+
+
+def test_tiny_pipeline_writes_results_manifest_and_report(tiny_reproduction):
+    run = tiny_reproduction
+    doc = json.loads((run / "results.json").read_text())
+    assert set(doc["results"]) == set(DEMONSTRATORS)
+    for demo in DEMONSTRATORS:
+        assert set(doc["results"][demo]) == set(MODES)
+        for r in doc["results"][demo].values():
+            assert 0.0 <= r["task_recall"] <= 1.0 and 0.0 <= r["task_imprecision"] <= 1.0
+            assert r["trials"] == 2  # 2 eval prompts x 1 checkpoint
+        assert doc["robot_prompts"][demo]["xskill"]["trials"] == 2
+    manifest = json.loads((run / "manifest.json").read_text())
+    for demo in DEMONSTRATORS:
+        assert (Path(manifest["encoders"][demo]) / "checkpoints").is_dir()
+        assert (Path(manifest["stores"][demo]) / "clips.sqlite").is_file()
+        for mode in MODES:
+            assert list((Path(manifest["policies"][demo][mode]) / "checkpoints").glob("step_*.pt"))
+        # Imagine-Demo answered every robot episode of both rhyme modes.
+        for metric in ("ot", "tcc"):
+            answers = json.loads(
+                (
+                    Path(manifest["policies"][demo][f"rhyme-{metric}"])
+                    / "prompts"
+                    / f"imagined-{metric}.json"
+                ).read_text()
+            )
+            assert answers and all(a["metric"] == metric for a in answers.values())
+    report = (run / "REPORT.md").read_text()
+    assert "RHyME-OT" in report and "sphere-hard" in report
+    assert (run / "results.png").stat().st_size > 10_000
+    per_trial = json.loads((run / "eval" / "sphere-hard" / "rhyme-ot.json").read_text())["per_trial"]
+    assert all(len(t["prompted"]) == 4 and t["steps"] == 96 for t in per_trial)
+
+
+def test_rerun_reuses_every_stage(tiny_reproduction, tiny_dataset):
+    """The CLI on a finished run trains nothing again and reports the same numbers."""
+    run = tiny_reproduction
+    before = json.loads((run / "results.json").read_text())["results"]
+    stamps = {p: p.stat().st_mtime_ns for p in run.glob("policies/*/*/checkpoints/*.pt")}
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "rhyme_cli",
+            "reproduce",
+            "--preset",
+            "tiny",
+            "--out",
+            str(run),
+            "--data",
+            str(tiny_dataset),
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=600,
+    )
+    assert out.returncode == 0, out.stderr
+    assert "| sphere-hard |" in out.stdout
+    assert json.loads((run / "results.json").read_text())["results"] == before
+    assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
