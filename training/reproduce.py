@@ -63,13 +63,18 @@ def _log(message: str) -> None:
     tqdm.write(f"[reproduce {time.strftime('%H:%M:%S')}] {message}")
 
 
-def _finished(run: Path, steps: int) -> bool:
+def _finished(run: Path, steps: int, max_minutes: float = 0.0) -> bool:
+    """Whether a trainer's run reached its step count or its time budget (so a rerun skips it)."""
     import torch
 
     from training.runs import latest_checkpoint
 
     last = latest_checkpoint(run)
-    return last is not None and int(torch.load(last, map_location="cpu", weights_only=False)["step"]) >= steps
+    if last is None:
+        return False
+    state = torch.load(last, map_location="cpu", weights_only=False)
+    out_of_time = max_minutes > 0 and float(state.get("elapsed", 0.0)) >= 60 * max_minutes
+    return int(state["step"]) >= steps or out_of_time
 
 
 def stage_data(cfg: ReproduceConfig, run: Path, data: Path | None, progress: bool) -> Path:
@@ -94,7 +99,7 @@ def stage_encoder(cfg: ReproduceConfig, run: Path, data: Path, demo: str, progre
 
     enc_cfg = preset(cfg.encoder_preset, **({"steps": cfg.encoder_steps} if cfg.encoder_steps else {}))
     out = run / "encoders" / demo
-    if not _finished(out, enc_cfg.steps):
+    if not _finished(out, enc_cfg.steps, enc_cfg.max_minutes):
         _log(f"encoder {demo}: {enc_cfg.steps} steps -> {out}")
         train(enc_cfg, data, demo, out, progress=progress)
     # Robot, this demonstrator's play/paired/eval and the robot eval prompts; cached.
@@ -126,7 +131,7 @@ def stage_policy(
 
     pol_cfg = preset(cfg.policy_preset, mode=mode, steps=cfg.policy_steps)
     out = run / "policies" / demo / mode
-    if not _finished(out, pol_cfg.steps):
+    if not _finished(out, pol_cfg.steps, pol_cfg.max_minutes):
         _log(f"policy {demo}/{mode}: {pol_cfg.steps} steps -> {out}")
         train(pol_cfg, data, encoder, demo, out, store_dir=store, progress=progress)
     return out
