@@ -68,7 +68,7 @@ def create_app(settings: Settings | None = None, store: ClipStore | None = None)
             import torch
 
             torch.set_num_threads(settings.torch_threads)
-        encoder, policy = load_models(paths)
+        encoder, policy = load_models(paths, settings.policy_inference_steps)
         dim = settings.dim if settings.dim is not None else (encoder.dim if encoder else None)
         opened = store or ClipStore(settings.store_dir, dim=dim, frames_per_clip=settings.frames_per_clip)
         if encoder is not None and opened.dim is not None and opened.dim != encoder.dim:

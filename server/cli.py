@@ -40,6 +40,9 @@ def register(app: typer.Typer) -> None:
         audit_rate: float | None = typer.Option(
             None, "--audit-rate", help="Share of approximate queries audited."
         ),
+        inference_steps: int | None = typer.Option(
+            None, "--inference-steps", help="DDIM steps per action chunk (default: the policy's own)."
+        ),
         log_level: str = typer.Option("info", "--log-level"),
     ) -> None:
         """Serve /clips, /imagine, /act, /healthz, /metrics (one process: the index lives in memory).
@@ -62,6 +65,7 @@ def register(app: typer.Typer) -> None:
             manifest=manifest,
             demonstrator=demonstrator,
             mode=mode,
+            policy_inference_steps=inference_steps,
         )
         # Check the model paths here, so a typo is one clear line rather than a startup traceback.
         try:

@@ -174,7 +174,9 @@ def _run_config(run: Path) -> dict[str, Any]:
         return {}
 
 
-def load_models(paths: ModelPaths) -> tuple[LoadedEncoder | None, LoadedPolicy | None]:
+def load_models(
+    paths: ModelPaths, inference_steps: int | None = None
+) -> tuple[LoadedEncoder | None, LoadedPolicy | None]:
     """Load what ``paths`` names; a policy needs an encoder of its embedding size."""
     encoder = policy = None
     if paths.encoder_run is not None:
@@ -192,8 +194,8 @@ def load_models(paths: ModelPaths) -> tuple[LoadedEncoder | None, LoadedPolicy |
         from training.policy.runner import PolicyRunner
 
         try:
-            runner = PolicyRunner.load(paths.policy_run)
-        except FileNotFoundError as exc:
+            runner = PolicyRunner.load(paths.policy_run, inference_steps=inference_steps)
+        except (FileNotFoundError, ValueError) as exc:
             raise ModelConfigError(f"cannot load the policy: {exc}") from None
         meta = getattr(runner, "meta", None) or {}
         # By path, the run itself says what it is (its mode and demonstrator).

@@ -142,3 +142,25 @@ def test_session_validates_and_returns_chunks(tmp_path):
             assert "prompt" in str(exc)
         else:
             raise AssertionError("accepted a bad prompt")
+
+
+def test_runner_loads_ema_weights_and_overrides_inference_steps(tmp_path):
+    from training.runs import save_checkpoint
+
+    cfg = preset("tiny", emb_dim=16, snapshot=16, steps=3)
+    trainer = PolicyTrainer(cfg, _one_episode())
+    for _ in range(3):
+        trainer.train_step()
+    save_checkpoint(tmp_path, trainer.state({"demonstrator": "sphere-easy"}), keep=2)
+    runner = PolicyRunner.load(tmp_path)
+    assert runner.step == 3 and runner.meta["demonstrator"] == "sphere-easy"
+    assert runner.cfg.inference_steps == cfg.inference_steps
+    for a, b in zip(runner.model.parameters(), trainer.ema.parameters(), strict=True):
+        assert torch.equal(a, b)
+    assert PolicyRunner.load(tmp_path, inference_steps=2).cfg.inference_steps == 2
+    try:
+        PolicyRunner.load(tmp_path, inference_steps=0)
+    except ValueError as exc:
+        assert "inference_steps" in str(exc)
+    else:
+        raise AssertionError("accepted 0 inference steps")

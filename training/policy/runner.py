@@ -97,12 +97,22 @@ class PolicyRunner:
         self.lock = threading.Lock()  # torch modules are shared; one forward pass at a time
 
     @classmethod
-    def load(cls, run: str | Path, checkpoint: str | Path | None = None, ema: bool = True) -> PolicyRunner:
+    def load(
+        cls,
+        run: str | Path,
+        checkpoint: str | Path | None = None,
+        ema: bool = True,
+        inference_steps: int | None = None,
+    ) -> PolicyRunner:
+        """The latest (or the named) checkpoint; ``inference_steps`` overrides the DDIM step count."""
         path = Path(checkpoint) if checkpoint else latest_checkpoint(run)
         if path is None:
             raise FileNotFoundError(f"{run}: no policy checkpoints")
         state = torch.load(path, map_location="cpu", weights_only=False)
-        model = PromptPolicy(PolicyConfig.from_dict(state["config"]))
+        cfg = PolicyConfig.from_dict(state["config"])
+        if inference_steps is not None:
+            cfg = cfg.replace(inference_steps=inference_steps)  # validated by PolicyConfig
+        model = PromptPolicy(cfg)
         model.load_state_dict(state["ema" if ema else "model"])
         return cls(model, int(state["step"]), state.get("meta", {}), path)
 
