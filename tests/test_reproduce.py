@@ -74,3 +74,19 @@ def test_rerun_reuses_every_stage(tiny_reproduction, tiny_dataset):
     assert "| sphere-hard |" in out.stdout
     assert json.loads((run / "results.json").read_text())["results"] == before
     assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
+
+
+def test_parallel_evaluation_matches_serial(tiny_reproduction):
+    """Trials are seeded per prompt: two worker processes give exactly the serial answers."""
+    from training.evaluation.evaluate import evaluate_policy
+
+    manifest = json.loads((tiny_reproduction / "manifest.json").read_text())
+    args = (
+        manifest["policies"]["sphere-easy"]["rhyme-ot"],
+        manifest["encoders"]["sphere-easy"],
+        manifest["data"],
+    )
+    serial = evaluate_policy(*args, "sphere-easy", checkpoints=2, max_steps=48, progress=False)
+    parallel = evaluate_policy(*args, "sphere-easy", checkpoints=2, max_steps=48, progress=False, workers=2)
+    assert serial["trials"] == 4
+    assert parallel["per_trial"] == serial["per_trial"]

@@ -168,6 +168,7 @@ def eval_command(
     max_prompts: int | None = typer.Option(None, help="Use only the first N prompts."),
     videos: int = typer.Option(2, help="Save this many rollouts as MP4 under the policy run."),
     out: Path | None = typer.Option(None, "--out", help="Write the full result JSON here."),
+    workers: int = typer.Option(1, "--workers", help="Rollout processes (one torch thread each)."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON only."),
 ) -> None:
     """Task Recall and Task Imprecision over prompts x checkpoints."""
@@ -186,6 +187,7 @@ def eval_command(
             videos=videos,
             video_dir=policy / "videos",
             progress=not as_json,
+            workers=workers,
         )
     except (ValueError, FileNotFoundError) as exc:
         _fail(str(exc))

@@ -41,7 +41,8 @@ class ReproduceConfig:
     eval_prompts: int | None = None  # None: every eval prompt of the dataset
     videos: int = 2  # rollouts saved as MP4 per policy
     robot_eval_modes: tuple[str, ...] = ("xskill",)
-    workers: int = 2
+    workers: int = 2  # data-generation processes
+    eval_workers: int = 1  # rollout processes (one torch thread each)
     demonstrators: tuple[str, ...] = DEMONSTRATORS
     modes: tuple[str, ...] = MODES
 
@@ -52,7 +53,7 @@ PRESETS = {
         "tiny", "tiny", "tiny", "tiny", policy_steps=40, eval_checkpoints=1, eval_max_steps=96, videos=0
     ),
     # The CPU reproduction (hours on 2 cores, resumable).
-    "small": ReproduceConfig("small", "small", "small", "small"),
+    "small": ReproduceConfig("small", "small", "small", "small", eval_workers=2),
     "paper": ReproduceConfig("paper", "paper", "paper", "paper"),
 }
 
@@ -166,6 +167,7 @@ def stage_eval(
         videos=cfg.videos,
         video_dir=policy / "videos",
         progress=progress,
+        workers=cfg.eval_workers,
     )
     write_result(result, path)
     return result
