@@ -90,3 +90,24 @@ def test_parallel_evaluation_matches_serial(tiny_reproduction):
     parallel = evaluate_policy(*args, "sphere-easy", checkpoints=2, max_steps=48, progress=False, workers=2)
     assert serial["trials"] == 4
     assert parallel["per_trial"] == serial["per_trial"]
+
+
+def test_policies_train_in_parallel_jobs(tiny_dataset, tmp_path):
+    """policy_jobs > 1 trains the modes in worker processes; the results document is the same shape."""
+    import dataclasses
+
+    from training.reproduce import PRESETS, reproduce
+
+    cfg = dataclasses.replace(
+        PRESETS["tiny"],
+        policy_jobs=2,
+        demonstrators=("sphere-easy",),
+        modes=("xskill", "rhyme-ot"),
+        robot_eval_modes=(),
+    )
+    doc = reproduce(cfg, tmp_path / "run", data=tiny_dataset, progress=False)
+    assert set(doc["results"]["sphere-easy"]) == {"xskill", "rhyme-ot"}
+    for mode in ("xskill", "rhyme-ot"):
+        assert list(
+            (tmp_path / "run" / "policies" / "sphere-easy" / mode / "checkpoints").glob("step_000040.pt")
+        )

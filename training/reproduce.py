@@ -43,6 +43,7 @@ class ReproduceConfig:
     robot_eval_modes: tuple[str, ...] = ("xskill",)
     workers: int = 2  # data-generation processes
     eval_workers: int = 1  # rollout processes (one torch thread each)
+    policy_jobs: int = 1  # policies trained at once, one process each (the small nets use one thread)
     demonstrators: tuple[str, ...] = DEMONSTRATORS
     modes: tuple[str, ...] = MODES
 
@@ -53,7 +54,7 @@ PRESETS = {
         "tiny", "tiny", "tiny", "tiny", policy_steps=40, eval_checkpoints=1, eval_max_steps=96, videos=0
     ),
     # The CPU reproduction (hours on 2 cores, resumable).
-    "small": ReproduceConfig("small", "small", "small", "small", eval_workers=2),
+    "small": ReproduceConfig("small", "small", "small", "small", eval_workers=2, policy_jobs=2),
     "paper": ReproduceConfig("paper", "paper", "paper", "paper"),
 }
 
@@ -138,6 +139,25 @@ def stage_policy(
     return out
 
 
+def train_policies(
+    cfg: ReproduceConfig, run: Path, data: Path, encoder: Path, store: Path, demo: str, progress: bool
+) -> dict[str, Path]:
+    """Every mode's policy for one demonstrator, ``policy_jobs`` at a time in worker processes."""
+    if cfg.policy_jobs <= 1:
+        return {
+            mode: stage_policy(cfg, run, data, encoder, store, demo, mode, progress) for mode in cfg.modes
+        }
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(cfg.policy_jobs, mp.get_context("spawn")) as pool:
+        futures = {
+            mode: pool.submit(stage_policy, cfg, run, data, encoder, store, demo, mode, False)
+            for mode in cfg.modes
+        }
+        return {mode: future.result() for mode, future in futures.items()}
+
+
 def stage_eval(
     cfg: ReproduceConfig,
     run: Path,
@@ -192,12 +212,12 @@ def reproduce(
         store = stage_store(run, data_dir, encoder, demo)
         manifest["encoders"][demo] = str(encoder)
         manifest["stores"][demo] = str(store)
-        manifest["policies"][demo] = {}
         results[demo], robot_results[demo] = {}, {}
+        policies = train_policies(cfg, run, data_dir, encoder, store, demo, progress)
+        manifest["policies"][demo] = {mode: str(policies[mode]) for mode in cfg.modes}
+        (run / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
         for mode in cfg.modes:
-            policy = stage_policy(cfg, run, data_dir, encoder, store, demo, mode, progress)
-            manifest["policies"][demo][mode] = str(policy)
-            (run / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
+            policy = policies[mode]
             res = stage_eval(cfg, run, data_dir, encoder, policy, demo, mode, demo, progress)
             results[demo][mode] = {k: res[k] for k in ("task_recall", "task_imprecision", "trials")}
             if mode in cfg.robot_eval_modes:
