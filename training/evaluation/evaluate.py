@@ -71,6 +71,7 @@ def evaluate_policy(
     trials: list[dict] = []
     bar = tqdm(total=len(jobs), desc=f"eval {demonstrator}", disable=not progress)
     if workers <= 1:
+        _init_worker()  # one torch thread here too: two spin against the physics on 2 cores
         results = map(run_trial, jobs)
     else:
         import multiprocessing as mp
