@@ -138,6 +138,9 @@ def policy_train(
     ),
     steps: int | None = typer.Option(None, help="Override the preset's step count."),
     max_minutes: float | None = typer.Option(None, help="Stop after this much training time."),
+    lr: float | None = typer.Option(None, "--lr", help="Override the peak learning rate."),
+    checkpoint_every: int | None = typer.Option(None, "--checkpoint-every"),
+    keep_checkpoints: int | None = typer.Option(None, "--keep-checkpoints", help="0 keeps every checkpoint."),
     seed: int | None = typer.Option(None),
     threads: int | None = typer.Option(None, help="torch threads (0 = torch's default)."),
     quiet: bool = typer.Option(False, "--quiet"),
@@ -148,7 +151,17 @@ def policy_train(
     from training.policy.trainer import train
 
     try:
-        cfg = preset(preset_name, mode=mode, steps=steps, max_minutes=max_minutes, seed=seed, threads=threads)
+        cfg = preset(
+            preset_name,
+            mode=mode,
+            steps=steps,
+            max_minutes=max_minutes,
+            lr=lr,
+            checkpoint_every=checkpoint_every,
+            keep_checkpoints=keep_checkpoints,
+            seed=seed,
+            threads=threads,
+        )
         if cfg.metric and imagine_url is None:
             store = store or out / "store"
             build_play_store(encoder, data, demonstrator, store).close()
