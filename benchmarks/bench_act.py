@@ -19,13 +19,13 @@ import argparse
 import json
 import os
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+from _serve import start_server
 
 REPO = Path(__file__).resolve().parents[1]
 PROMPT_FRAMES = 125  # 10 s at the 12.5 Hz control rate
@@ -40,26 +40,6 @@ def make_prompt(data: Path, demonstrator: str, scale: int, out: Path) -> Path:
     reps = -(-PROMPT_FRAMES // len(frames))
     frames = np.concatenate([frames] * reps)[:PROMPT_FRAMES]
     return write_video(out, frames, scale=scale)
-
-
-def start_server(args: list[str], port: int, torch_threads: int) -> subprocess.Popen:
-    import httpx
-
-    cmd = [sys.executable, "-c", "from rhyme_cli import app; app()", "serve"]
-    cmd += ["--host", "127.0.0.1", "--port", str(port), "--log-level", "warning", *args]
-    env = {**os.environ, "MUJOCO_GL": "egl", "RHYME_TORCH_THREADS": str(torch_threads)}
-    proc = subprocess.Popen(cmd, cwd=REPO, env=env)
-    deadline = time.monotonic() + 300
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise RuntimeError("server exited")
-        try:
-            if httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=2).status_code == 200:
-                return proc
-        except httpx.HTTPError:
-            time.sleep(0.5)
-    proc.kill()
-    raise TimeoutError("server did not start")
 
 
 def pct(values: list[float], q: float) -> float:
@@ -143,7 +123,9 @@ def main() -> None:
         serve += ["--mode", args.mode] if args.mode else []
     else:
         serve += ["--encoder", str(args.encoder), "--policy", str(args.policy)]
-    proc = start_server(serve, args.port, args.torch_threads)
+    proc = start_server(
+        serve, args.port, {**os.environ, "MUJOCO_GL": "egl", "RHYME_TORCH_THREADS": str(args.torch_threads)}
+    )
     try:
         with RhymeClient(f"http://127.0.0.1:{args.port}", timeout=600) as c:
             health = c.health()

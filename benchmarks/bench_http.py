@@ -13,14 +13,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
-import sys
 import tempfile
 import threading
 import time
 from pathlib import Path
 
 import numpy as np
+from _serve import start_server
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -41,27 +40,6 @@ def build_store(directory: Path, n_clips: int, dim: int, tasks: int) -> None:
                 for i in range(start, min(n_clips, start + 1000))
             ]
             store.add_many(batch)
-
-
-def start_server(store: Path, port: int) -> subprocess.Popen:
-    import httpx
-
-    cmd = [sys.executable, "-c", "from rhyme_cli import app; app()", "serve", "--store", str(store)]
-    cmd += ["--host", "127.0.0.1", "--port", str(port), "--log-level", "warning"]
-    proc = subprocess.Popen(
-        cmd, cwd=REPO, env={**os.environ, "RHYME_THREADS": os.environ.get("RHYME_THREADS", "2")}
-    )
-    deadline = time.monotonic() + 300
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise RuntimeError("server exited")
-        try:
-            if httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=2).status_code == 200:
-                return proc
-        except httpx.HTTPError:
-            time.sleep(0.5)
-    proc.kill()
-    raise TimeoutError("server did not start")
 
 
 def run_load(url: str, bodies: list[bytes], clients: int, total: int) -> dict:
@@ -146,7 +124,9 @@ def main() -> None:
             s.bind(("127.0.0.1", 0))
             port = s.getsockname()[1]
     t = time.perf_counter()
-    proc = start_server(store, port)
+    proc = start_server(
+        ["--store", str(store)], port, {**os.environ, "RHYME_THREADS": os.environ.get("RHYME_THREADS", "2")}
+    )
     startup_s = time.perf_counter() - t
     url = f"http://127.0.0.1:{port}"
     world = make_world(n_tasks=args.tasks, dim=args.dim, seed=0)

@@ -74,24 +74,26 @@ def imagined_prompts(
     prompts: dict[str, np.ndarray] = {}
     answers: dict[str, dict] = {}
     if imagine_url:
-        import httpx
+        import dataclasses
+
         from tqdm.auto import tqdm
 
-        with httpx.Client(base_url=imagine_url, timeout=300.0) as http:
+        from client import RhymeClient, RhymeError
+
+        with RhymeClient(imagine_url, timeout=300.0) as service:
             for name in tqdm(sorted(robot), desc=f"imagine ({metric})", disable=not progress):
-                body = {
-                    "embeddings": robot[name].tolist(),
-                    "segments": segments,
-                    "frames_per_segment": frames_per_segment,
-                    "metric": metric,
-                    "include_embeddings": True,
-                }
-                reply = http.post("/imagine", json=body)
-                if reply.status_code != 200:
-                    raise RuntimeError(f"{imagine_url}/imagine answered {reply.status_code}: {reply.text}")
-                answer = reply.json()
-                prompts[name] = np.asarray(answer.pop("embeddings"), dtype=np.float32)
-                answers[name] = answer
+                try:
+                    result = service.imagine(
+                        robot[name],
+                        segments=segments,
+                        frames_per_segment=frames_per_segment,
+                        metric=metric,
+                        include_embeddings=True,
+                    )
+                except RhymeError as exc:
+                    raise RuntimeError(f"{imagine_url}/imagine failed for {name}: {exc}") from exc
+                prompts[name] = np.asarray(result.embeddings, dtype=np.float32)
+                answers[name] = {k: v for k, v in dataclasses.asdict(result).items() if k != "embeddings"}
         return prompts, answers
     from retrieval.imagine import imagine_episodes
     from retrieval.store import ClipStore
