@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from training.policy.alignment import SkillAlignmentTransformer
 from training.policy.config import PolicyConfig, preset
 from training.policy.data import PolicyData, sample_batch, snapshot_indices
 from training.policy.diffusion import NoiseSchedule, cosine_alpha_bars
@@ -51,6 +52,22 @@ def test_unet_keeps_shape_and_uses_its_condition():
     out = net(x, t, c1)
     assert out.shape == x.shape
     assert not torch.allclose(out, net(x, t, c2))
+
+
+def test_skill_transformer_equals_a_full_pre_norm_encoder():
+    """Reading out only the observation token in the last block changes no number."""
+    torch.manual_seed(0)
+    sat = SkillAlignmentTransformer(12, 16, 9, 32, 3, 4, 0.0).eval()
+    layer = torch.nn.TransformerEncoderLayer(
+        32, 4, 128, dropout=0.0, activation="gelu", batch_first=True, norm_first=True
+    )
+    full = torch.nn.TransformerEncoder(layer, 3, enable_nested_tensor=False).eval()
+    full.load_state_dict(sat.encoder.state_dict())
+    obs, prompt = torch.randn(5, 12), torch.randn(5, 9, 16)
+    with torch.no_grad():
+        tokens = torch.cat([sat.obs_proj(obs)[:, None], sat.prompt_proj(prompt)], dim=1) + sat.position
+        expected = torch.nn.functional.normalize(sat.head(sat.norm(full(tokens)[:, 0])), dim=-1)
+        torch.testing.assert_close(sat(obs, prompt), expected, atol=1e-6, rtol=1e-5)
 
 
 def test_range_normalizer_round_trip_and_constant_dims():
