@@ -109,6 +109,7 @@ def main() -> None:
     p.add_argument("--session-steps", type=int, default=100)
     p.add_argument("--sessions", type=int, default=3)
     p.add_argument("--torch-threads", type=int, default=1)
+    p.add_argument("--inference-steps", type=int, help="Override the policy's DDIM step count.")
     p.add_argument("--port", type=int, default=8766)
     p.add_argument("--out", type=Path)
     args = p.parse_args()
@@ -123,6 +124,7 @@ def main() -> None:
         serve += ["--mode", args.mode] if args.mode else []
     else:
         serve += ["--encoder", str(args.encoder), "--policy", str(args.policy)]
+    serve += ["--inference-steps", str(args.inference_steps)] if args.inference_steps else []
     proc = start_server(
         serve, args.port, {**os.environ, "MUJOCO_GL": "egl", "RHYME_TORCH_THREADS": str(args.torch_threads)}
     )
@@ -142,6 +144,7 @@ def main() -> None:
         "cpus": os.cpu_count(),
         "loadavg_at_end": os.getloadavg(),
         "torch_threads": args.torch_threads,
+        "inference_steps": args.inference_steps,
         "prompt": {"frames": PROMPT_FRAMES, "pixels": 64 * args.prompt_scale, "bytes": prompt.stat().st_size},
         "encoder": health.encoder,
         "policy": health.policy,
