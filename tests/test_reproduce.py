@@ -40,6 +40,9 @@ def test_tiny_pipeline_writes_results_manifest_and_report(tiny_reproduction):
             assert answers and all(a["metric"] == metric for a in answers.values())
     report = (run / "REPORT.md").read_text()
     assert "RHyME-OT" in report and "sphere-hard" in report
+    # 3 orderings, RHyME-OT > XSkill, widest gap, OT recall on hard, 3 robot-prompt checks.
+    assert len(doc["targets"]) == 9 and all(t["met"] in (True, False) for t in doc["targets"])
+    assert "RHyME-OT task recall on sphere-hard >= 53%" in report
     assert (run / "results.png").stat().st_size > 10_000
     per_trial = json.loads((run / "eval" / "sphere-hard" / "rhyme-ot.json").read_text())["per_trial"]
     assert all(len(t["prompted"]) == 4 and t["steps"] == 96 for t in per_trial)

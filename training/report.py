@@ -34,6 +34,87 @@ def markdown_table(results: dict) -> str:
     return "\n".join(rows)
 
 
+# The paper's claims, as the reproduction checks them (issue #5; paper Fig. 3).
+HARD = "sphere-hard"
+OT_RECALL_ON_HARD = 0.53
+ROBOT_PROMPT_RECALL = 0.80
+
+
+def check_targets(results: dict, robot_prompts: dict | None = None) -> list[dict]:
+    """Each target as ``{"target", "measured", "met"}`` (``met`` None when a result is missing).
+
+    Orderings compare task recall per demonstrator: OraclePairing >= RHyME-OT > RHyME-TCC,
+    RHyME-OT > XSkill everywhere with the widest margin on sphere-hard; then RHyME-OT's
+    recall on sphere-hard and the robot-prompt recall of the sanity check.
+    """
+
+    def recall(demo: str, mode: str, source: dict | None = None) -> float | None:
+        entry = (source if source is not None else results).get(demo, {}).get(mode)
+        return None if entry is None else float(entry["task_recall"])
+
+    def check(target: str, values: dict, test, signed: bool = False) -> dict:
+        known = all(v is not None for v in values.values())
+        met = bool(test(values)) if known else None
+        return {"target": target, "measured": values, "met": met, "signed": signed}
+
+    out = []
+    for demo in results:
+        out.append(
+            check(
+                f"{demo}: OraclePairing >= RHyME-OT > RHyME-TCC",
+                {m: recall(demo, m) for m in ("oracle", "rhyme-ot", "rhyme-tcc")},
+                lambda v: v["oracle"] >= v["rhyme-ot"] > v["rhyme-tcc"],
+            )
+        )
+    gaps = {
+        d: (
+            None
+            if None in (recall(d, "rhyme-ot"), recall(d, "xskill"))
+            else recall(d, "rhyme-ot") - recall(d, "xskill")
+        )
+        for d in results
+    }
+    out.append(
+        check("RHyME-OT > XSkill on every demonstrator", gaps, lambda v: min(v.values()) > 0, signed=True)
+    )
+    if HARD in gaps:
+        out.append(
+            check(
+                "the RHyME-OT - XSkill gap is widest on sphere-hard",
+                gaps,
+                lambda v: all(v[HARD] > g for d, g in v.items() if d != HARD),
+                signed=True,
+            )
+        )
+        out.append(
+            check(
+                f"RHyME-OT task recall on sphere-hard >= {OT_RECALL_ON_HARD:.0%}",
+                {"rhyme-ot": recall(HARD, "rhyme-ot")},
+                lambda v: v["rhyme-ot"] >= OT_RECALL_ON_HARD,
+            )
+        )
+    for demo, per_mode in (robot_prompts or {}).items():
+        for mode in per_mode:
+            out.append(
+                check(
+                    f"{demo}/{mode} with robot prompts: task recall >= {ROBOT_PROMPT_RECALL:.0%}",
+                    {mode: recall(demo, mode, robot_prompts)},
+                    lambda v: next(iter(v.values())) >= ROBOT_PROMPT_RECALL,
+                )
+            )
+    return out
+
+
+def targets_table(targets: list[dict]) -> str:
+    rows = ["| target | measured | met |", "|---|---|---|"]
+    for t in targets:
+        fmt = "{:+.0%}" if t.get("signed") else "{:.0%}"
+        measured = ", ".join(f"{k} {'-' if v is None else fmt.format(v)}" for k, v in t["measured"].items())
+        met = {True: "yes", False: "**no**", None: "not measured"}[t["met"]]
+        rows.append(f"| {t['target']} | {measured} | {met} |")
+    return "\n".join(rows)
+
+
 def plot_results(results: dict, path: str | Path) -> None:
     import matplotlib
 
@@ -81,5 +162,12 @@ def write_report(document: dict, markdown_path: str | Path, chart_path: str | Pa
                 markdown_table(robot),
                 "",
             ]
-    lines += [f"![results]({Path(chart_path).name})", ""]
+    lines += [
+        "The paper's claims on this run (task recall; gaps are RHyME-OT minus XSkill).",
+        "",
+        targets_table(check_targets(results, document.get("robot_prompts"))),
+        "",
+        f"![results]({Path(chart_path).name})",
+        "",
+    ]
     Path(markdown_path).write_text("\n".join(lines))

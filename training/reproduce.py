@@ -197,7 +197,7 @@ def reproduce(
     cfg: ReproduceConfig, out: str | Path, data: str | Path | None = None, progress: bool = True
 ) -> dict:
     """Run (or resume) the whole experiment in ``out``; returns the results document."""
-    from training.report import write_report
+    from training.report import check_targets, write_report
 
     run = Path(out)
     run.mkdir(parents=True, exist_ok=True)
@@ -227,6 +227,7 @@ def reproduce(
         "preset": cfg.preset,
         "results": results,
         "robot_prompts": robot_results,
+        "targets": check_targets(results, robot_results),
         "config": dataclasses.asdict(cfg),
         "wall_time_s_this_invocation": round(time.perf_counter() - started, 1),
     }

@@ -1,0 +1,53 @@
+"""The reproduction report's check of the paper's claims, on hand-made results."""
+
+from __future__ import annotations
+
+from training.report import check_targets, targets_table
+
+
+def _results(recalls: dict[str, dict[str, float]]) -> dict:
+    return {
+        demo: {mode: {"task_recall": r, "task_imprecision": 0.0, "trials": 100} for mode, r in modes.items()}
+        for demo, modes in recalls.items()
+    }
+
+
+PAPER_LIKE = {
+    "sphere-easy": {"xskill": 0.60, "rhyme-tcc": 0.55, "rhyme-ot": 0.70, "oracle": 0.75},
+    "sphere-medium": {"xskill": 0.40, "rhyme-tcc": 0.40, "rhyme-ot": 0.60, "oracle": 0.70},
+    "sphere-hard": {"xskill": 0.01, "rhyme-tcc": 0.30, "rhyme-ot": 0.53, "oracle": 0.60},
+}
+
+
+def test_paper_like_results_meet_every_target():
+    robot = _results({"sphere-easy": {"xskill": 0.9}})
+    targets = check_targets(_results(PAPER_LIKE), robot)
+    assert [t["met"] for t in targets] == [True] * 7
+    assert "| RHyME-OT task recall on sphere-hard >= 53% | rhyme-ot 53% | yes |" in targets_table(targets)
+
+
+def test_each_broken_claim_is_reported():
+    recalls = {d: dict(m) for d, m in PAPER_LIKE.items()}
+    recalls["sphere-easy"]["rhyme-tcc"] = 0.70  # ties RHyME-OT: not strictly above
+    recalls["sphere-medium"]["xskill"] = 0.90  # beats RHyME-OT and narrows nothing else
+    recalls["sphere-hard"]["rhyme-ot"] = 0.50
+    recalls["sphere-hard"]["xskill"] = 0.45  # gap 0.05 < sphere-easy's 0.10
+    met = {
+        t["target"]: t["met"]
+        for t in check_targets(_results(recalls), _results({"sphere-easy": {"xskill": 0.5}}))
+    }
+    assert met["sphere-easy: OraclePairing >= RHyME-OT > RHyME-TCC"] is False
+    assert met["sphere-medium: OraclePairing >= RHyME-OT > RHyME-TCC"] is True
+    assert met["RHyME-OT > XSkill on every demonstrator"] is False
+    assert met["the RHyME-OT - XSkill gap is widest on sphere-hard"] is False
+    assert met["RHyME-OT task recall on sphere-hard >= 53%"] is False
+    assert met["sphere-easy/xskill with robot prompts: task recall >= 80%"] is False
+
+
+def test_missing_results_are_not_measured_rather_than_failed():
+    partial = _results({"sphere-easy": PAPER_LIKE["sphere-easy"], "sphere-hard": {"xskill": 0.1}})
+    met = {t["target"]: t["met"] for t in check_targets(partial)}
+    assert met["sphere-easy: OraclePairing >= RHyME-OT > RHyME-TCC"] is True
+    assert met["sphere-hard: OraclePairing >= RHyME-OT > RHyME-TCC"] is None
+    assert met["RHyME-OT task recall on sphere-hard >= 53%"] is None
+    assert "not measured" in targets_table(check_targets(partial))
