@@ -1,0 +1,67 @@
+"""How often Imagine-Demo's imagined pairs show the task the robot was doing.
+
+For each rhyme policy run of a reproduction, every imagined segment (a fixed-length window
+of a robot episode and the play clip retrieved for it) is scored against the robot's own
+segment labels: a hit when the clip's task(s) include the task the robot spends most of
+that window on. Chance is the share of play clips that would hit at random.
+
+    python benchmarks/imagined_pairs.py --run runs/reproduce-small --data data/small --out runs/imagined-pairs.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import Counter
+from pathlib import Path
+
+from sim.dataset import KitchenDataset
+
+
+def dominant_task(segments: list[tuple[str, int, int]], start: int, end: int) -> str:
+    """The labelled task covering most of frames ``[start, end)``."""
+    overlap = Counter()
+    for task, s, e in segments:
+        overlap[task] += max(0, min(e, end) - max(s, start))
+    return overlap.most_common(1)[0][0]
+
+
+def score_run(answers: dict, robot_segments: dict, clip_tasks: dict[str, set[str]]) -> dict:
+    hits, total, chance = 0, 0, 0.0
+    for episode, answer in answers.items():
+        for seg in answer["segments"]:
+            truth = dominant_task(robot_segments[episode], seg["start"], seg["end"])
+            hits += truth in clip_tasks[seg["clip_id"]]
+            chance += sum(truth in t for t in clip_tasks.values()) / len(clip_tasks)
+            total += 1
+    return {"segments": total, "task_hit_rate": hits / total, "chance": chance / total}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--run", type=Path, required=True, help="A `rhyme reproduce` output folder.")
+    p.add_argument("--data", type=Path, required=True)
+    p.add_argument("--out", type=Path)
+    args = p.parse_args()
+    ds = KitchenDataset(args.data)
+    robot_segments = {ep.path: ep.segments for ep in ds.episodes("robot")}
+    report: dict = {}
+    for demo_dir in sorted((args.run / "policies").iterdir()):
+        demo = demo_dir.name
+        clip_tasks = {
+            f"play:{demo}:{ep.path.rsplit('/', 1)[-1]}": set(ep.tasks) for ep in ds.episodes("play", demo)
+        }
+        for answers_file in sorted(demo_dir.glob("rhyme-*/prompts/imagined-*.json")):
+            mode = answers_file.parents[1].name
+            report.setdefault(demo, {})[mode] = score_run(
+                json.loads(answers_file.read_text()), robot_segments, clip_tasks
+            )
+    text = json.dumps(report, indent=2)
+    print(text)
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(text + "\n")
+
+
+if __name__ == "__main__":
+    main()
