@@ -109,7 +109,7 @@ def main() -> None:
     p.add_argument("--session-steps", type=int, default=100)
     p.add_argument("--sessions", type=int, default=3)
     p.add_argument("--torch-threads", type=int, default=1)
-    p.add_argument("--inference-steps", type=int, help="Override the policy's DDIM step count.")
+    p.add_argument("--inference-steps", type=int, help="Override the policy's denoising step count.")
     p.add_argument("--port", type=int, default=8766)
     p.add_argument("--out", type=Path)
     args = p.parse_args()

@@ -1,18 +1,24 @@
-"""Policy inference: DDPM (60 denoising steps) vs DDIM with fewer steps, same model, same process.
+"""Policy inference: sampler and step count against the 60-step DDPM chain, same model, same process.
 
     MUJOCO_GL=egl .venv/bin/python benchmarks/bench_policy.py --policy RUN --encoder ENC --data DIR \\
         --demonstrator robot --rollouts 5 --out runs/bench_policy.json
 
-For every sampler: milliseconds per action chunk (one observation, batch 1), the mean
-absolute difference of its chunks from DDPM-60's on the same observations (in units of
-each action dimension's range), and Task Recall of ``--rollouts`` rollouts prompted with
-eval videos of ``--demonstrator``. Ratios are against DDPM-60 measured here.
+For every ``sampler:steps`` (``ddpm`` = ancestral over the respaced chain, ``ddim`` = eta 0):
+
+* milliseconds per action chunk (prompt-conditioned ``act``, one observation, batch 1);
+* open-loop error of the diffusion head: on robot training episodes, conditioned on the
+  recorded observations and the robot's own skill embedding ``z_t`` (what the head is
+  trained on), the mean absolute error in radians between the sampled 16-action chunk and
+  the recorded actions over the 7 arm joints; ``hold`` is the error of repeating the
+  current joint positions, a floor any useful head must beat;
+* optionally Task Recall of ``--rollouts`` closed-loop rollouts prompted with eval videos.
+
+Speed-ups are against ``ddpm:60`` measured here.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import time
@@ -30,6 +36,21 @@ from training.evaluation.metrics import task_recall  # noqa: E402
 from training.policy.data import snapshot_indices  # noqa: E402
 from training.policy.runner import PolicyRunner  # noqa: E402
 
+ARM = slice(0, 7)
+
+
+def open_loop_windows(data: str, encoder: str, episodes: int, times: tuple[int, ...]) -> list[tuple]:
+    """``(obs [1, 2, 30], z [1, D], recorded actions [<=16, 9])`` at ``times`` of the first episodes."""
+    robot = load_embeddings(encoder, data, "robot")
+    out = []
+    for ep in list(KitchenDataset(data).episodes("robot"))[:episodes]:
+        s, a, z = ep["states"].astype(np.float32), ep["actions"].astype(np.float32), robot[ep.path]
+        for t in times:
+            if t < len(s):
+                obs = s[np.clip([t - 1, t], 0, len(s) - 1)]
+                out.append((torch.from_numpy(obs[None]), torch.from_numpy(z[t][None]), a[t : t + 16]))
+    return out
+
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -37,50 +58,58 @@ def main() -> None:
     ap.add_argument("--encoder", required=True)
     ap.add_argument("--data", required=True)
     ap.add_argument("--demonstrator", default="robot")
-    ap.add_argument("--steps", default="60,20,10,4", help="Sampler step counts (60 = DDPM).")
-    ap.add_argument("--chunks", type=int, default=50, help="Observations timed per sampler.")
+    ap.add_argument("--samplers", default="ddpm:60,ddpm:20,ddpm:10,ddpm:5,ddim:60,ddim:20,ddim:10,ddim:5")
+    ap.add_argument("--chunks", type=int, default=30, help="Observations timed per sampler.")
+    ap.add_argument("--episodes", type=int, default=24, help="Robot episodes for the open-loop error.")
     ap.add_argument("--rollouts", type=int, default=0, help="Rollouts per sampler (0: none).")
     ap.add_argument("--max-steps", type=int, default=400)
-    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
 
-    runner = PolicyRunner.load(args.policy)
-    model, cfg = runner.model, runner.cfg
     ds = KitchenDataset(args.data)
     prompts = list(ds.episodes("eval", args.demonstrator))
     emb = load_embeddings(args.encoder, args.data, "eval", args.demonstrator)
-    robot = next(ds.episodes("robot"))
-    states = robot["states"].astype(np.float32)
+    windows = open_loop_windows(args.data, args.encoder, args.episodes, (0, 40, 120, 200))
+    hold = float(np.mean([np.abs(o[0, -1, ARM].numpy() - a[:, ARM]).mean() for o, _, a in windows]))
+    states = next(ds.episodes("robot"))["states"].astype(np.float32)
     picks = np.linspace(1, len(states) - 1, args.chunks).astype(int)
-    obs = torch.from_numpy(np.stack([states[[t - 1, t]] for t in picks]))
+    timing_obs = torch.from_numpy(np.stack([states[[t - 1, t]] for t in picks]))
     prompt = emb[prompts[0].path]
-    snap = torch.from_numpy(prompt[snapshot_indices(len(prompt), cfg.snapshot)])[None]
 
-    def chunks(k: int) -> tuple[torch.Tensor, float]:
-        out, started = [], time.perf_counter()
-        for i in range(len(obs)):
-            a, _ = model.act(
-                obs[i : i + 1], snap, generator=torch.Generator().manual_seed(i), inference_steps=k
-            )
-            out.append(a[0])
-        return torch.stack(out), 1e3 * (time.perf_counter() - started) / len(obs)
-
-    span = (model.action_norm.hi - model.action_norm.lo).clamp(min=1e-6)
-    reference, ref_ms = chunks(cfg.diffusion_steps)
     rows = []
-    for k in [int(s) for s in args.steps.split(",")]:
-        actions, ms = chunks(k) if k != cfg.diffusion_steps else (reference, ref_ms)
+    for spec in args.samplers.split(","):
+        sampler, steps = spec.split(":")
+        runner = PolicyRunner.load(args.policy, inference_steps=int(steps), sampler=sampler)
+        model = runner.model
+        snap = torch.from_numpy(prompt[snapshot_indices(len(prompt), runner.cfg.snapshot)])[None]
+        with torch.no_grad():
+            started = time.perf_counter()
+            for i in range(len(timing_obs)):
+                model.act(timing_obs[i : i + 1], snap, generator=torch.Generator().manual_seed(i))
+            ms = 1e3 * (time.perf_counter() - started) / len(timing_obs)
+            errors = []
+            gen = torch.Generator().manual_seed(0)
+            for obs, z, recorded in windows:
+                cond = torch.cat([model.obs_features(obs), z], dim=-1)
+                x = model.schedule.sample(
+                    lambda a, k, c=cond, head=model.head: head(a, k, c),
+                    (1, runner.cfg.pred_horizon, runner.cfg.action_dim),
+                    runner.cfg.inference_steps,
+                    generator=gen,
+                    method=sampler,
+                )
+                chunk = model.action_norm.unnormalize(x)[0, : len(recorded)].numpy()
+                errors.append(np.abs(chunk[:, ARM] - recorded[:, ARM]).mean())
         row = {
-            "sampler": "ddpm" if k == cfg.diffusion_steps else "ddim",
-            "steps": k,
+            "sampler": sampler,
+            "steps": int(steps),
             "ms_per_chunk": round(ms, 2),
-            "speedup_vs_ddpm": round(ref_ms / ms, 2),
-            "mean_abs_diff_vs_ddpm": round(float(((actions - reference).abs() / span).mean()), 4),
+            "open_loop_error_rad": round(float(np.mean(errors)), 4),
+            "hold_error_rad": round(hold, 4),
         }
         if args.rollouts:
-            runner.cfg = runner.model.cfg = dataclasses.replace(cfg, inference_steps=k)
             recalls = []
             for i, ep in enumerate(prompts[: args.rollouts]):
                 res = runner.rollout(emb[ep.path], seed=50_000 + i, max_steps=args.max_steps)
@@ -89,7 +118,16 @@ def main() -> None:
             row["rollouts"] = len(recalls)
         rows.append(row)
         print(json.dumps(row), flush=True)
-    result = {"policy": args.policy, "checkpoint_step": runner.step, "threads": args.threads, "rows": rows}
+    base = next((r["ms_per_chunk"] for r in rows if (r["sampler"], r["steps"]) == ("ddpm", 60)), None)
+    for r in rows:
+        r["speedup_vs_ddpm60"] = round(base / r["ms_per_chunk"], 2) if base else None
+    result = {
+        "policy": args.policy,
+        "checkpoint_step": runner.step,
+        "threads": args.threads,
+        "open_loop_windows": len(windows),
+        "rows": rows,
+    }
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(json.dumps(result, indent=2) + "\n")

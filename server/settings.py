@@ -46,7 +46,7 @@ class Settings:
     # torch intra-op threads for phi and the policy. One: requests run side by side instead,
     # and on a busy 2-core box two spinning OpenMP threads made a 16 ms policy step take 2 s.
     torch_threads: int = 1  # 0 keeps torch's default
-    policy_inference_steps: int | None = None  # DDIM steps per action chunk; None: the policy's own
+    policy_inference_steps: int | None = None  # denoising calls per action chunk; None: the policy's own
     # --- video uploads ---------------------------------------------------------------------
     max_video_bytes: int = 32 * MB  # uploaded video file size
     max_video_frames: int = 1500  # frames after resampling (2 min at 12.5 Hz)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
 from training.policy.alignment import SkillAlignmentTransformer
@@ -31,7 +32,7 @@ def test_ddim_timesteps_are_descending_subsets():
 
 
 def test_samplers_recover_a_known_x0_with_the_true_noise_predictor():
-    """With the exact eps of a fixed x0, DDIM and DDPM both land on x0."""
+    """With the exact eps of a fixed x0, ancestral DDPM and DDIM land on x0 at any step count."""
     sched = NoiseSchedule(60)
     x0 = torch.rand(3, 16, 9) * 1.6 - 0.8
     abars = sched.alpha_bars
@@ -40,9 +41,25 @@ def test_samplers_recover_a_known_x0_with_the_true_noise_predictor():
         a = abars[t[0]].float()
         return (x - a.sqrt() * x0) / (1 - a).sqrt()
 
-    for steps in (60, 10, 3):
-        out = sched.sample(true_eps, tuple(x0.shape), steps, generator=torch.Generator().manual_seed(0))
-        assert torch.allclose(out, x0, atol=1e-4), steps
+    for method in ("ddpm", "ddim"):
+        for steps in (60, 10, 3):
+            gen = torch.Generator().manual_seed(0)
+            out = sched.sample(true_eps, tuple(x0.shape), steps, generator=gen, method=method)
+            assert torch.allclose(out, x0, atol=1e-4), (method, steps)
+
+
+def test_samplers_differ_and_unknown_ones_are_rejected():
+    sched = NoiseSchedule(60)
+    eps = lambda x, t: torch.zeros_like(x)  # noqa: E731  (a model that predicts no noise)
+    draws = {
+        m: sched.sample(eps, (2, 16, 9), 10, generator=torch.Generator().manual_seed(0), method=m)
+        for m in ("ddpm", "ddim")
+    }
+    assert not torch.allclose(draws["ddpm"], draws["ddim"])  # ancestral steps add fresh noise
+    with pytest.raises(ValueError, match="unknown sampler"):
+        sched.sample(eps, (1, 16, 9), 10, method="euler")
+    with pytest.raises(ValueError, match="unknown sampler"):
+        PolicyConfig(sampler="euler")
 
 
 def test_unet_keeps_shape_and_uses_its_condition():

@@ -114,3 +114,41 @@ def test_policies_train_in_parallel_jobs(tiny_dataset, tmp_path):
         assert list(
             (tmp_path / "run" / "policies" / "sphere-easy" / mode / "checkpoints").glob("step_000040.pt")
         )
+
+
+def test_eval_cli_overrides_the_sampler_and_rejects_unknown_ones(tiny_reproduction, tmp_path):
+    from typer.testing import CliRunner
+
+    from rhyme_cli import app
+
+    manifest = json.loads((tiny_reproduction / "manifest.json").read_text())
+    common = [
+        "eval",
+        "--policy",
+        manifest["policies"]["sphere-easy"]["xskill"],
+        "--encoder",
+        manifest["encoders"]["sphere-easy"],
+        "--data",
+        manifest["data"],
+        "--demonstrator",
+        "sphere-easy",
+        "--checkpoints",
+        "1",
+        "--max-prompts",
+        "1",
+        "--max-steps",
+        "16",
+        "--videos",
+        "0",
+        "--json",
+    ]
+    out = tmp_path / "ddim.json"
+    result = CliRunner().invoke(
+        app, [*common, "--sampler", "ddim", "--inference-steps", "3", "--out", str(out)]
+    )
+    assert result.exit_code == 0, result.output
+    doc = json.loads(out.read_text())
+    assert (doc["sampler"], doc["inference_steps"], doc["trials"]) == ("ddim", 3, 1)
+    bad = CliRunner().invoke(app, [*common, "--sampler", "euler", "--out", str(tmp_path / "bad.json")])
+    assert bad.exit_code != 0 and "unknown sampler" in bad.output
+    assert not (tmp_path / "bad.json").exists()

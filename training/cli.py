@@ -182,6 +182,10 @@ def eval_command(
     videos: int = typer.Option(2, help="Save this many rollouts as MP4 under the policy run."),
     out: Path | None = typer.Option(None, "--out", help="Write the full result JSON here."),
     workers: int = typer.Option(1, "--workers", help="Rollout processes (one torch thread each)."),
+    inference_steps: int | None = typer.Option(
+        None, "--inference-steps", help="Denoising network calls per chunk (default: the policy's own)."
+    ),
+    sampler: str | None = typer.Option(None, "--sampler", help="ddpm or ddim (default: the policy's own)."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON only."),
 ) -> None:
     """Task Recall and Task Imprecision over prompts x checkpoints."""
@@ -201,6 +205,8 @@ def eval_command(
             video_dir=policy / "videos",
             progress=not as_json,
             workers=workers,
+            inference_steps=inference_steps,
+            sampler=sampler,
         )
     except (ValueError, FileNotFoundError) as exc:
         _fail(str(exc))

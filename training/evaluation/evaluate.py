@@ -37,6 +37,8 @@ def evaluate_policy(
     video_dir: str | Path | None = None,
     progress: bool = True,
     workers: int = 1,
+    inference_steps: int | None = None,
+    sampler: str | None = None,
 ) -> dict:
     """``{"task_recall", "task_imprecision", "trials", "demonstrator", "checkpoints", "per_trial"}``."""
     from tqdm.auto import tqdm
@@ -52,6 +54,8 @@ def evaluate_policy(
     paths = PolicyRunner.checkpoints(policy_run, checkpoints)
     if not paths:
         raise FileNotFoundError(f"{policy_run}: no policy checkpoints")
+    # Fail here, not in a worker, on a bad --inference-steps / --sampler.
+    PolicyRunner.load(policy_run, paths[-1], inference_steps=inference_steps, sampler=sampler)
     jobs = [
         TrialJob(
             str(path),
@@ -62,6 +66,8 @@ def evaluate_policy(
             max_steps,
             demonstrator,
             str(video_dir or ""),
+            inference_steps,
+            sampler,
         )
         for path in paths
         for i, ep in enumerate(prompts)
@@ -93,6 +99,8 @@ def evaluate_policy(
         "demonstrator": demonstrator,
         "checkpoints": [p.name for p in paths],
         "max_steps": max_steps,
+        "inference_steps": inference_steps,  # None: the policy's own
+        "sampler": sampler,
         "per_trial": trials,
     }
 
@@ -107,6 +115,8 @@ class TrialJob:
     max_steps: int
     demonstrator: str
     video_dir: str
+    inference_steps: int | None = None  # None: the policy's own setting
+    sampler: str | None = None
     record: bool = False
 
 
@@ -127,7 +137,10 @@ def run_trial(job: TrialJob) -> dict:
     if runner is None:
         _RUNNERS.clear()  # one checkpoint at a time: jobs come grouped by checkpoint
         runner = _RUNNERS[job.checkpoint] = PolicyRunner.load(
-            Path(job.checkpoint).parent.parent, job.checkpoint
+            Path(job.checkpoint).parent.parent,
+            job.checkpoint,
+            inference_steps=job.inference_steps,
+            sampler=job.sampler,
         )
     result = runner.rollout(
         job.prompt,

@@ -15,6 +15,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from training.policy.diffusion import SAMPLERS
+
 MODES = ("xskill", "rhyme-ot", "rhyme-tcc", "oracle")
 
 
@@ -42,7 +44,8 @@ class PolicyConfig:
     unet_groups: int = 8
     timestep_dim: int = 256
     diffusion_steps: int = 60  # DDPM training steps
-    inference_steps: int = 10  # DDIM steps at inference (== diffusion_steps: plain DDPM)
+    inference_steps: int = 10  # network calls per action chunk (== diffusion_steps: the full chain)
+    sampler: str = "ddpm"  # "ddpm" (ancestral over the respaced chain) or "ddim"; see diffusion.py
     # --- optimisation ---------------------------------------------------------------------
     batch_size: int = 128
     lr: float = 1e-4
@@ -68,6 +71,8 @@ class PolicyConfig:
             raise ValueError("action_horizon must be between 1 and pred_horizon")
         if not 1 <= self.inference_steps <= self.diffusion_steps:
             raise ValueError("inference_steps must be between 1 and diffusion_steps")
+        if self.sampler not in SAMPLERS:
+            raise ValueError(f"unknown sampler {self.sampler!r}; samplers are {list(SAMPLERS)}")
 
     @property
     def metric(self) -> str | None:

@@ -2,11 +2,19 @@
 
 Forward process: ``x_t = sqrt(abar_t) x_0 + sqrt(1 - abar_t) eps`` with the
 ``squaredcos_cap_v2`` schedule ``abar(t) = cos^2(((t/T) + s) / (1 + s) * pi / 2)``, s = 0.008,
-betas capped at 0.999. The network predicts ``eps``; both samplers rebuild
-``x_0 = (x_t - sqrt(1 - abar_t) eps) / sqrt(abar_t)``, clip it to [-1, 1] (actions are
-normalised to that box) and step: DDPM draws from the posterior ``q(x_{t-1} | x_t, x_0)``;
-DDIM (eta = 0) jumps deterministically over a sub-sequence of timesteps, so inference can
-use far fewer network calls than the 60 training steps.
+betas capped at 0.999. The network predicts ``eps``; both samplers visit a descending
+sub-sequence ``t_1 > t_2 > ... `` of the training timesteps (all of them for plain DDPM),
+rebuild ``x_0 = (x_t - sqrt(1 - abar_t) eps) / sqrt(abar_t)``, clip it to [-1, 1] (actions
+are normalised to that box) and step to the next visited timestep ``s``:
+
+* ``ddpm`` (ancestral): draw from the posterior ``q(x_s | x_t, x_0)`` of the respaced chain,
+  ``beta = 1 - abar_t / abar_s``, mean ``(sqrt(abar_s) beta x_0 + sqrt(1 - beta) (1 - abar_s)
+  x_t) / (1 - abar_t)``, variance ``beta (1 - abar_s) / (1 - abar_t)``;
+* ``ddim`` (eta = 0): ``x_s = sqrt(abar_s) x_0 + sqrt(1 - abar_s) eps``, deterministic.
+
+Measured on the small policies (docs/BENCHMARKS.md): ancestral sampling with 10-20 steps is
+as close to the data as 60-step DDPM, while DDIM stays far off even with 60 steps, so
+``ddpm`` is the default and fewer steps means a shorter ancestral chain.
 """
 
 from __future__ import annotations
@@ -15,6 +23,8 @@ import math
 from collections.abc import Callable
 
 import torch
+
+SAMPLERS = ("ddpm", "ddim")
 
 
 def cosine_alpha_bars(steps: int, s: float = 0.008, max_beta: float = 0.999) -> torch.Tensor:
@@ -51,12 +61,15 @@ class NoiseSchedule:
         inference_steps: int,
         generator: torch.Generator | None = None,
         device: torch.device | str = "cpu",
+        method: str = "ddpm",
     ) -> torch.Tensor:
-        """Denoise pure noise of ``shape``; DDPM when ``inference_steps == steps`` else DDIM."""
+        """Denoise pure noise of ``shape`` in ``inference_steps`` network calls (``method``: see above)."""
+        if method not in SAMPLERS:
+            raise ValueError(f"unknown sampler {method!r}; samplers are {list(SAMPLERS)}")
         x = torch.randn(shape, generator=generator, device=device)
         abars = self.alpha_bars.to(device)
         ts = self.timesteps(inference_steps)
-        ddpm = len(ts) == self.steps
+        ddpm = method == "ddpm"
         for i, t in enumerate(ts):
             prev = ts[i + 1] if i + 1 < len(ts) else -1
             abar_t = abars[t]
@@ -74,6 +87,5 @@ class NoiseSchedule:
                     mean = mean + var.clamp(min=1e-20).sqrt() * noise
                 x = mean.float()
             else:
-                eps = (x.double() - abar_t.sqrt() * x0) / (1 - abar_t).sqrt()  # consistent with the clip
                 x = (abar_prev.sqrt() * x0 + (1 - abar_prev).sqrt() * eps).float()
         return x

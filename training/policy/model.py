@@ -91,5 +91,6 @@ class PromptPolicy(nn.Module):
             inference_steps or self.cfg.inference_steps,
             generator=generator,
             device=obs.device,
+            method=self.cfg.sampler,
         )
         return self.action_norm.unnormalize(x), z_hat

@@ -103,8 +103,9 @@ class PolicyRunner:
         checkpoint: str | Path | None = None,
         ema: bool = True,
         inference_steps: int | None = None,
+        sampler: str | None = None,
     ) -> PolicyRunner:
-        """The latest (or the named) checkpoint; ``inference_steps`` overrides the DDIM step count."""
+        """The latest (or the named) checkpoint; ``inference_steps`` / ``sampler`` override its own."""
         path = Path(checkpoint) if checkpoint else latest_checkpoint(run)
         if path is None:
             raise FileNotFoundError(f"{run}: no policy checkpoints")
@@ -112,6 +113,8 @@ class PolicyRunner:
         cfg = PolicyConfig.from_dict(state["config"])
         if inference_steps is not None:
             cfg = cfg.replace(inference_steps=inference_steps)  # validated by PolicyConfig
+        if sampler is not None:
+            cfg = cfg.replace(sampler=sampler)
         model = PromptPolicy(cfg)
         model.load_state_dict(state["ema" if ema else "model"])
         return cls(model, int(state["step"]), state.get("meta", {}), path)
