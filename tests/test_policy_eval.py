@@ -7,7 +7,7 @@ import pytest
 
 import sim  # noqa: F401  (MUJOCO_GL before mujoco)
 from sim.expert import run_expert
-from training.evaluation.metrics import summarise, task_imprecision, task_recall
+from training.evaluation.metrics import diagnostics, summarise, task_imprecision, task_recall
 from training.policy.runner import rollout
 
 TASKS = ["microwave", "kettle", "light switch", "slide cabinet"]
@@ -67,3 +67,26 @@ def test_holding_still_completes_nothing():
     assert result.steps == 40
     assert result.completed_tasks == [] and result.attempted_tasks == []
     assert task_recall(TASKS, result.completed_tasks) == 0.0
+
+
+def test_diagnostics_separate_reading_the_prompt_from_executing_it():
+    trials = [
+        {"prompted": ["kettle", "microwave"], "attempted": ["kettle"], "completed": [], "recall": 0.0},
+        {
+            "prompted": ["kettle", "microwave"],
+            "attempted": ["kettle"],
+            "completed": ["kettle"],
+            "recall": 0.5,
+        },
+        {
+            "prompted": ["microwave", "kettle"],
+            "attempted": ["slide cabinet"],
+            "completed": ["slide cabinet"],
+            "recall": 0.0,
+        },
+        {"prompted": ["microwave", "kettle"], "attempted": [], "completed": [], "recall": 0.0},
+    ]
+    d = diagnostics(trials)
+    assert d["first_task_attempted"] == 0.5 and d["first_task_completed"] == 0.25
+    assert d["tasks_completed_per_trial"] == 0.5
+    assert abs(d["task_recall_stderr"] - 0.125) < 1e-12  # sd 0.25 over 4 trials

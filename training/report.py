@@ -18,7 +18,8 @@ def _modes(results: dict) -> list[str]:
     return [m for m in ORDER if m in seen] + sorted(seen - set(ORDER))
 
 
-def markdown_table(results: dict) -> str:
+def markdown_table(results: dict, key: str | None = None) -> str:
+    """Recall / imprecision (trials) per cell, or one diagnostic ``key`` as a percentage."""
     modes = _modes(results)
     head = "| demonstrator | " + " | ".join(MODE_LABELS.get(m, m) for m in modes) + " |"
     rule = "|---|" + "---|" * len(modes)
@@ -27,9 +28,14 @@ def markdown_table(results: dict) -> str:
         cells = []
         for m in modes:
             r = per_mode.get(m)
-            cells.append(
-                f"{r['task_recall']:.0%} / {r['task_imprecision']:.0%} (n={r['trials']})" if r else "-"
-            )
+            if not r or (key and key not in r.get("diagnostics", {})):
+                cells.append("-")
+            elif key:
+                cells.append(f"{r['diagnostics'][key]:.0%}")
+            else:
+                se = r.get("diagnostics", {}).get("task_recall_stderr")
+                recall = f"{r['task_recall']:.1%}" + (f" ± {se:.1%}" if se is not None else "")
+                cells.append(f"{recall} / {r['task_imprecision']:.0%} (n={r['trials']})")
         rows.append(f"| {demo} | " + " | ".join(cells) + " |")
     return "\n".join(rows)
 
@@ -148,7 +154,8 @@ def write_report(document: dict, markdown_path: str | Path, chart_path: str | Pa
     lines = [
         f"# RHyME reproduction ({document['preset']} preset)",
         "",
-        "Task recall / task imprecision per demonstrator and training mode (trials = prompts x checkpoints).",
+        "Task recall (± its standard error over trials) / task imprecision per demonstrator and training"
+        " mode (trials = prompts x checkpoints).",
         "",
         markdown_table(results),
         "",
@@ -162,6 +169,13 @@ def write_report(document: dict, markdown_path: str | Path, chart_path: str | Pa
                 markdown_table(robot),
                 "",
             ]
+    if any("diagnostics" in r for per_mode in results.values() for r in per_mode.values()):
+        lines += [
+            "Prompt following: the share of rollouts that moved the prompt's first task.",
+            "",
+            markdown_table(results, "first_task_attempted"),
+            "",
+        ]
     lines += [
         "The paper's claims on this run (task recall; gaps are RHyME-OT minus XSkill).",
         "",

@@ -193,6 +193,16 @@ def stage_eval(
     return result
 
 
+def _summary(result: dict) -> dict:
+    """The results-document entry of one evaluation: the paper's metrics plus diagnostics."""
+    from training.evaluation.metrics import diagnostics
+
+    return {
+        **{k: result[k] for k in ("task_recall", "task_imprecision", "trials")},
+        "diagnostics": result.get("diagnostics") or diagnostics(result["per_trial"]),
+    }
+
+
 def reproduce(
     cfg: ReproduceConfig, out: str | Path, data: str | Path | None = None, progress: bool = True
 ) -> dict:
@@ -219,10 +229,10 @@ def reproduce(
         for mode in cfg.modes:
             policy = policies[mode]
             res = stage_eval(cfg, run, data_dir, encoder, policy, demo, mode, demo, progress)
-            results[demo][mode] = {k: res[k] for k in ("task_recall", "task_imprecision", "trials")}
+            results[demo][mode] = _summary(res)
             if mode in cfg.robot_eval_modes:
                 res = stage_eval(cfg, run, data_dir, encoder, policy, demo, mode, "robot", progress)
-                robot_results[demo][mode] = {k: res[k] for k in ("task_recall", "task_imprecision", "trials")}
+                robot_results[demo][mode] = _summary(res)
     document = {
         "preset": cfg.preset,
         "results": results,

@@ -19,7 +19,7 @@ import numpy as np
 
 from sim.dataset import KitchenDataset
 from training.encoder.embed import load_embeddings
-from training.evaluation.metrics import summarise, task_imprecision, task_recall
+from training.evaluation.metrics import diagnostics, summarise, task_imprecision, task_recall
 from training.policy.runner import DEFAULT_MAX_STEPS, PolicyRunner
 
 BASE_SEED = 50_000
@@ -96,6 +96,7 @@ def evaluate_policy(
     bar.close()
     return {
         **summarise(trials),
+        "diagnostics": diagnostics(trials),
         "demonstrator": demonstrator,
         "checkpoints": [p.name for p in paths],
         "max_steps": max_steps,

@@ -36,3 +36,27 @@ def summarise(trials: list[dict]) -> dict:
         "task_imprecision": sum(t["imprecision"] for t in trials) / n,
         "trials": n,
     }
+
+
+def diagnostics(trials: list[dict]) -> dict:
+    """What the two metrics hide, over trials with ``prompted``, ``completed``, ``attempted``, ``recall``.
+
+    * ``first_task_attempted`` / ``first_task_completed``: share of rollouts that moved / finished
+      the prompt's first task, i.e. whether the policy read the prompt at all, apart from
+      whether it could then execute it;
+    * ``tasks_completed_per_trial``: any task, prompted or not;
+    * ``task_recall_stderr``: standard error of the mean recall over trials (trials that
+      share a prompt are correlated, so this understates the spread between runs).
+    """
+    if not trials:
+        raise ValueError("no trials to summarise")
+    n = len(trials)
+    recalls = [t["recall"] for t in trials]
+    mean = sum(recalls) / n
+    var = sum((r - mean) ** 2 for r in recalls) / (n - 1) if n > 1 else 0.0
+    return {
+        "first_task_attempted": sum(t["prompted"][0] in t["attempted"] for t in trials) / n,
+        "first_task_completed": sum(t["prompted"][0] in t["completed"] for t in trials) / n,
+        "tasks_completed_per_trial": sum(len(t["completed"]) for t in trials) / n,
+        "task_recall_stderr": (var / n) ** 0.5,
+    }
