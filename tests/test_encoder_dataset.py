@@ -71,6 +71,10 @@ def test_eval_json(run, tiny_dataset, tmp_path):
     for demo in ("sphere-easy", "sphere-hard"):
         for method in ("ot", "tcc", "frame_centroid", "frame_best"):
             assert 0.0 <= report[demo][method] <= 1.0
+        confusion = report[demo]["ot_confusion"]  # every query counted once, hits on the diagonal
+        assert sum(sum(row.values()) for row in confusion.values()) == report[demo]["queries"]
+        hits = sum(row.get(q, 0) for q, row in confusion.items())
+        assert hits == round(report[demo]["ot"] * report[demo]["queries"])
         assert (run / f"eval-tsne-{demo}.png").is_file() and (run / f"eval-ot-{demo}.png").is_file()
 
 

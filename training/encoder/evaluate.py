@@ -111,6 +111,15 @@ def evaluate_demonstrator(
     result["queries"] = len(qs)
     result["clips"] = len(clips)
     result["tasks_per_query"] = arity
+    # Which task OT retrieves for each query task: a systematic swap (robot A -> clip of B)
+    # teaches an imagined-pair policy the swap, unlike scattered misses.
+    confusion: dict[str, dict[str, int]] = {}
+    for b, lab in zip(scores["ot"].argmin(1), queries.labels, strict=True):
+        row = confusion.setdefault(label_name(lab), {})
+        row[label_name(clip_labels[b])] = row.get(label_name(clip_labels[b]), 0) + 1
+    result["ot_confusion"] = {
+        q: dict(sorted(r.items(), key=lambda kv: -kv[1])) for q, r in sorted(confusion.items())
+    }
     extra = {"ot_costs": scores["ot"], "query_labels": queries.labels, "clip_labels": clip_labels}
     return result, extra
 
