@@ -51,3 +51,18 @@ def test_missing_results_are_not_measured_rather_than_failed():
     assert met["sphere-hard: OraclePairing >= RHyME-OT > RHyME-TCC"] is None
     assert met["RHyME-OT task recall on sphere-hard >= 53%"] is None
     assert "not measured" in targets_table(check_targets(partial))
+
+
+def test_write_report_renders_table_and_chart_with_error_bars(tmp_path):
+    from PIL import Image
+
+    from training.report import write_report
+
+    results = _results(PAPER_LIKE)
+    results["sphere-easy"]["rhyme-ot"]["diagnostics"] = {"task_recall_stderr": 0.05, "first_task_attempted": 0.4}
+    doc = {"preset": "tiny", "results": results, "robot_prompts": _results({"sphere-easy": {"xskill": 0.9}})}
+    write_report(doc, tmp_path / "REPORT.md", tmp_path / "results.png")
+    text = (tmp_path / "REPORT.md").read_text()
+    assert "| sphere-hard |" in text and "Sanity check" in text
+    with Image.open(tmp_path / "results.png") as img:
+        assert img.size[0] > 500 and img.size[1] > 200

@@ -136,8 +136,18 @@ def plot_results(results: dict, path: str | Path) -> None:
     ):
         x = np.arange(len(demos))
         for i, m in enumerate(modes):
-            vals = [results[d].get(m, {}).get(key, np.nan) for d in demos]
-            ax.bar(x + (i - (len(modes) - 1) / 2) * width, vals, width, label=MODE_LABELS.get(m, m))
+            cells = [results[d].get(m, {}) for d in demos]
+            vals = [c.get(key, np.nan) for c in cells]
+            # Recall carries its standard error over trials where the evaluation recorded it.
+            err = [c.get("diagnostics", {}).get("task_recall_stderr", 0.0) for c in cells]
+            ax.bar(
+                x + (i - (len(modes) - 1) / 2) * width,
+                vals,
+                width,
+                yerr=err if key == "task_recall" and any(err) else None,
+                capsize=2,
+                label=MODE_LABELS.get(m, m),
+            )
         ax.set_xticks(x, demos)
         ax.set_ylim(0, 1)
         ax.set_title(title)
