@@ -59,7 +59,10 @@ def test_write_report_renders_table_and_chart_with_error_bars(tmp_path):
     from training.report import write_report
 
     results = _results(PAPER_LIKE)
-    results["sphere-easy"]["rhyme-ot"]["diagnostics"] = {"task_recall_stderr": 0.05, "first_task_attempted": 0.4}
+    results["sphere-easy"]["rhyme-ot"]["diagnostics"] = {
+        "task_recall_stderr": 0.05,
+        "first_task_attempted": 0.4,
+    }
     doc = {"preset": "tiny", "results": results, "robot_prompts": _results({"sphere-easy": {"xskill": 0.9}})}
     write_report(doc, tmp_path / "REPORT.md", tmp_path / "results.png")
     text = (tmp_path / "REPORT.md").read_text()
