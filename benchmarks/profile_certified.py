@@ -43,6 +43,7 @@ def main() -> None:
     parser.add_argument("--dim", type=int, default=256)
     parser.add_argument("--frames", type=int, default=30)
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--sketch-directions", type=int, default=32, help="r of the sliced bound")
     parser.add_argument("--out", type=Path, default=Path("runs/profile_certified.json"))
     args = parser.parse_args()
     os.environ["RHYME_THREADS"] = "1"  # the pool is created on first use: the breakdown runs single-threaded
@@ -56,13 +57,18 @@ def main() -> None:
 
     world = make_world(n_tasks=args.tasks, dim=args.dim, seed=0)
     clips, tasks = make_clips(world, args.clips, n_frames=args.frames, seed=1)
-    index = ClipIndex.from_arrays(clips, tasks=tasks)
+    index = ClipIndex.from_arrays(clips, tasks=tasks, sketch_directions=args.sketch_directions)
     del clips
     episodes, _ = make_episodes(world, args.queries, frames_per_task=60, seed=7)
     queries = [prepare_query(ep, args.dim, 4, args.frames)[0] for ep in episodes]
     n_segments = 4 * len(queries)
     cfg = search.SearchConfig()
-    out: dict = {"clips": args.clips, "queries": len(queries), "segments": n_segments}
+    out: dict = {
+        "clips": args.clips,
+        "sketch_directions": args.sketch_directions,
+        "queries": len(queries),
+        "segments": n_segments,
+    }
 
     with index.lock.read():
         search.certified_ot(index, queries[0], cfg)  # warm-up: kernels, FAISS
@@ -120,6 +126,30 @@ def main() -> None:
         out["wall_ms_per_query_p50"] = float(np.median(walls) * 1e3)
         out["wall_ms_per_segment_p50"] = out["wall_ms_per_query_p50"] / 4
         out["thread_scaling"] = out["one_thread_ms_per_query"] / float(np.mean(walls) * 1e3)
+
+        # The centroid pass alone, 8 searches one after another and then 2 at a time.
+        from concurrent.futures import ThreadPoolExecutor
+
+        centroids = np.stack([q.mean(axis=1) for q in queries[:2]]).reshape(-1, args.dim)
+
+        def knn(i: int):
+            return index.nearest_centroids(centroids[i : i + 1], cfg.prefetch)
+
+        knn(0)
+        t = time.perf_counter()
+        for i in range(len(centroids)):
+            knn(i)
+        serial = time.perf_counter() - t
+        with ThreadPoolExecutor(args.threads) as pool:
+            t = time.perf_counter()
+            list(pool.map(knn, range(len(centroids))))
+            concurrent = time.perf_counter() - t
+        out["faiss_knn_concurrency"] = {
+            "searches": len(centroids),
+            "serial_ms": serial * 1e3,
+            "concurrent_ms": concurrent * 1e3,
+            "speedup": serial / concurrent,
+        }
 
         schedules = {}
         for first_batch, growth in ((16, 2), (16, 1), (64, 1), (128, 1)):

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from retrieval.distances import _kernels
 from retrieval.distances.bounds import block_average_matrix
 from retrieval.errors import DimensionMismatch
 from retrieval.locks import ReadWriteLock
@@ -82,10 +83,13 @@ class ClipIndex:
         clip_ids: Sequence[str] | None = None,
         tasks: Sequence[str | None] | None = None,
         frames_per_clip: int | None = None,
+        sketch_directions: int = SKETCH_DIRECTIONS,
     ) -> ClipIndex:
         """An index over ``clips [N, T, D]`` (unit rows); keys are 0..N-1, ids their strings."""
         n_clips, n_frames, dim = clips.shape
-        index = cls(dim, frames_per_clip or n_frames, capacity=max(1, n_clips))
+        index = cls(
+            dim, frames_per_clip or n_frames, capacity=max(1, n_clips), sketch_directions=sketch_directions
+        )
         infos = [
             ClipInfo(
                 key=i,
@@ -252,19 +256,23 @@ class ClipIndex:
         """
         if self.directions is None:
             return None
-        u = self.directions
-        q_centroid = (query.mean(axis=0, dtype=np.float64) @ u).astype(np.float32)
+        u = self.directions.astype(np.float64)
+        q_centroid = query.mean(axis=0, dtype=np.float64) @ u
         q_quant = np.sort(query.astype(np.float64) @ u, axis=0)
         if len(q_quant) != self.frames_per_clip:
             q_quant = block_average_matrix(len(q_quant), self.frames_per_clip) @ q_quant
-        # float32 differences, pairwise-summed squares: relative error ~1e-6, covered by the 1e-4 shrink below.
-        along = np.sum(np.square(self._centroid_proj[slots] - q_centroid), axis=1, dtype=np.float64)
-        perp = np.maximum(centroid_d2 - along, 0.0)
-        diff = self._sorted_proj[slots] - q_quant.astype(np.float32)
-        sliced = (
-            np.sum(np.square(diff).reshape(len(slots), -1), axis=1, dtype=np.float64) / self.frames_per_clip
+        out = np.empty(len(slots))
+        _kernels.sliced_bound_kernel(
+            self._sorted_proj,
+            self._centroid_proj,
+            np.ascontiguousarray(slots, dtype=np.int64),
+            np.ascontiguousarray(q_quant),
+            np.ascontiguousarray(q_centroid),
+            np.ascontiguousarray(centroid_d2, dtype=np.float64),
+            out,
         )
-        return 0.5 * (perp + sliced) * (1.0 - 1e-4)
+        # The sketches are float32 (projections rounded at ~1e-7 relative): the 1e-4 shrink covers that.
+        return out * (1.0 - 1e-4)
 
     def nbytes(self) -> int:
         """Memory held by the arrays and the FAISS copy of the centroids."""

@@ -64,3 +64,26 @@ def test_block_average_rows_are_averages():
     w = block_average_matrix(7, 3)
     np.testing.assert_allclose(w.sum(axis=1), 1.0)
     np.testing.assert_allclose(block_average_matrix(5, 5), np.eye(5))
+
+
+def test_index_sliced_bounds_match_the_float64_reference():
+    """The index's compiled, gathered form equals ``sliced_lower_bound`` and stays below the EMD."""
+    from retrieval.index import SKETCH_FIT_AT, ClipIndex
+
+    dim, frames = 16, 10
+    clips = np.stack([_unit(s, frames, dim, 0.8) for s in range(SKETCH_FIT_AT + 40)])
+    index = ClipIndex.from_arrays(clips, sketch_directions=6)
+    assert index.directions is not None
+    u = index.directions.astype(np.float64)
+    for n_query in (frames, 7, 23):  # equal length, and block-averaged query quantiles
+        query = _unit(10_000 + n_query, n_query, dim, 0.8)
+        slots = np.array([3, 0, len(clips) - 1, 17, 17])  # any order, repeats allowed
+        cq = query.mean(axis=0, dtype=np.float64).astype(np.float32)
+        d2 = np.sum((index.centroids[slots].astype(np.float64) - cq) ** 2, axis=1)
+        with index.lock.read():
+            got = index.sliced_bounds(query, d2, slots)
+        for value, slot in zip(got, slots, strict=True):
+            ref = sliced_lower_bound(query, index.embeddings[slot], u)
+            assert value <= ref + 1e-6
+            assert value >= ref * (1 - 2e-4) - 1e-6
+            assert value <= emd_distance(query, index.embeddings[slot]) + 1e-6

@@ -223,3 +223,32 @@ def tcc_kernel(sim, grams_a, gram_b, temperature, index_error, out):  # pragma: 
         out[p] = _cycle_error(s, ga, gb, temperature, index_error) + _cycle_error(
             s.T.copy(), gb, ga, temperature, index_error
         )
+
+
+@njit(nogil=True, cache=True, fastmath=_FAST)
+def sliced_bound_kernel(
+    sorted_proj, centroid_proj, slots, q_quant, q_centroid, centroid_d2, out
+):  # pragma: no cover - compiled
+    """The sliced lower bound (``bounds``) for the clips at ``slots``, gathered in place.
+
+    ``sorted_proj [N, m, r]`` and ``centroid_proj [N, r]`` are the index's float32 sketches,
+    ``q_quant [m, r]`` and ``q_centroid [r]`` the query's (float64), ``centroid_d2`` the
+    squared centroid distances FAISS returned. Sums run in float64; one pass over each
+    clip's sketch, no temporaries (the numpy form copied ~4 KB per clip twice).
+    """
+    m, r = q_quant.shape
+    for i in range(slots.shape[0]):
+        s = slots[i]
+        along = 0.0
+        for k in range(r):
+            d = centroid_proj[s, k] - q_centroid[k]
+            along += d * d
+        sliced = 0.0
+        for t in range(m):
+            for k in range(r):
+                d = sorted_proj[s, t, k] - q_quant[t, k]
+                sliced += d * d
+        perp = centroid_d2[i] - along
+        if perp < 0.0:
+            perp = 0.0
+        out[i] = 0.5 * (perp + sliced / m)
