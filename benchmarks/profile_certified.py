@@ -130,7 +130,7 @@ def main() -> None:
         # The centroid pass alone, 8 searches one after another and then 2 at a time.
         from concurrent.futures import ThreadPoolExecutor
 
-        centroids = np.stack([q.mean(axis=1) for q in queries[:2]]).reshape(-1, args.dim)
+        centroids = np.concatenate([search._centroids(q) for q in queries[:2]])
 
         def knn(i: int):
             return index.nearest_centroids(centroids[i : i + 1], cfg.prefetch)

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from retrieval.distances import _kernels
-from retrieval.distances.bounds import block_average_matrix
+from retrieval.distances.bounds import query_quantiles
 from retrieval.errors import DimensionMismatch
 from retrieval.locks import ReadWriteLock
 from retrieval.parallel import configure_native_threads
@@ -258,9 +258,7 @@ class ClipIndex:
             return None
         u = self.directions.astype(np.float64)
         q_centroid = query.mean(axis=0, dtype=np.float64) @ u
-        q_quant = np.sort(query.astype(np.float64) @ u, axis=0)
-        if len(q_quant) != self.frames_per_clip:
-            q_quant = block_average_matrix(len(q_quant), self.frames_per_clip) @ q_quant
+        q_quant = query_quantiles(query, u, self.frames_per_clip)
         out = np.empty(len(slots))
         _kernels.sliced_bound_kernel(
             self._sorted_proj,

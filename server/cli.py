@@ -41,7 +41,9 @@ def register(app: typer.Typer) -> None:
             None, "--audit-rate", help="Share of approximate queries audited."
         ),
         inference_steps: int | None = typer.Option(
-            None, "--inference-steps", help="Denoising network calls per action chunk (default: the policy's own)."
+            None,
+            "--inference-steps",
+            help="Denoising network calls per action chunk (default: the policy's own).",
         ),
         log_level: str = typer.Option("info", "--log-level"),
     ) -> None:

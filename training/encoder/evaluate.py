@@ -18,6 +18,7 @@ A hit is a clip whose task set equals the query's; top-1 accuracy is the share o
 
 from __future__ import annotations
 
+from collections import Counter, defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -113,13 +114,10 @@ def evaluate_demonstrator(
     result["tasks_per_query"] = arity
     # Which task OT retrieves for each query task: a systematic swap (robot A -> clip of B)
     # teaches an imagined-pair policy the swap, unlike scattered misses.
-    confusion: dict[str, dict[str, int]] = {}
+    confusion: dict[str, Counter[str]] = defaultdict(Counter)
     for b, lab in zip(scores["ot"].argmin(1), queries.labels, strict=True):
-        row = confusion.setdefault(label_name(lab), {})
-        row[label_name(clip_labels[b])] = row.get(label_name(clip_labels[b]), 0) + 1
-    result["ot_confusion"] = {
-        q: dict(sorted(r.items(), key=lambda kv: -kv[1])) for q, r in sorted(confusion.items())
-    }
+        confusion[label_name(lab)][label_name(clip_labels[b])] += 1
+    result["ot_confusion"] = {q: dict(row.most_common()) for q, row in sorted(confusion.items())}
     extra = {"ot_costs": scores["ot"], "query_labels": queries.labels, "clip_labels": clip_labels}
     return result, extra
 
