@@ -1,4 +1,4 @@
-"""Policy inference: sampler and step count against the 60-step DDPM chain, same model, same process.
+"""Diffusion-head inference: sampler and step count against the 60-step DDPM chain, same model and process.
 
     MUJOCO_GL=egl .venv/bin/python benchmarks/bench_policy.py --policy RUN --encoder ENC --data DIR \\
         --demonstrator robot --rollouts 5 --out runs/bench_policy.json
@@ -67,6 +67,10 @@ def main() -> None:
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
+    if PolicyRunner.load(args.policy).cfg.head != "diffusion":
+        raise SystemExit(
+            f"{args.policy} has no diffusion head: samplers do not apply (see `rhyme policy report`)"
+        )
 
     ds = KitchenDataset(args.data)
     prompts = list(ds.episodes("eval", args.demonstrator))
@@ -92,15 +96,7 @@ def main() -> None:
             errors = []
             gen = torch.Generator().manual_seed(0)
             for obs, z, recorded in windows:
-                cond = torch.cat([model.obs_features(obs), z], dim=-1)
-                x = model.schedule.sample(
-                    lambda a, k, c=cond, head=model.head: head(a, k, c),
-                    (1, runner.cfg.pred_horizon, runner.cfg.action_dim),
-                    runner.cfg.inference_steps,
-                    generator=gen,
-                    method=sampler,
-                )
-                chunk = model.action_norm.unnormalize(x)[0, : len(recorded)].numpy()
+                chunk = model.act_with_skill(obs, z, gen)[0, : len(recorded)].numpy()
                 errors.append(np.abs(chunk[:, ARM] - recorded[:, ARM]).mean())
         row = {
             "sampler": sampler,

@@ -157,6 +157,7 @@ class LoadedPolicy:
             "step": int(step) if step is not None else None,
             "mode": self.mode,
             "demonstrator": self.demonstrator,
+            "head": getattr(cfg, "head", None),
             "trained_with_encoder": meta.get("encoder"),
             "trained_with_encoder_step": meta.get("encoder_step"),
             "obs_dim": self.obs_dim,

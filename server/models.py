@@ -141,6 +141,7 @@ class PolicyInfo(BaseModel):
     mode: str | None
     demonstrator: str | None
     manifest: str | None
+    head: str | None = None  # "chunk" or "diffusion"
     trained_with_encoder: str | None = None
     trained_with_encoder_step: int | None = None
     obs_dim: int

@@ -68,12 +68,26 @@ def generate_cmd(
     workers: int = typer.Option(2, help="Parallel processes."),
     seed: int = typer.Option(0, min=0, help="Base seed: the dataset is a function of it."),
     holdout: str | None = typer.Option(None, help='Held-out compositions, "a,b,c,d;e,f,g,h".'),
+    noisy_share: float | None = typer.Option(
+        None, help="Share of robot episodes executed with DART noise, 0-1 (default: the preset's)."
+    ),
+    noise_sigma: float | None = typer.Option(
+        None, help="DART noise per arm joint in rad, redrawn every 8 steps (default 0.02)."
+    ),
 ) -> None:
     """Generate robot episodes, play clips, paired videos and eval prompts."""
     from sim.generate import generate
 
     try:
-        summary = generate(preset, out, workers=workers, seed=seed, holdout=holdout)
+        summary = generate(
+            preset,
+            out,
+            workers=workers,
+            seed=seed,
+            holdout=holdout,
+            noisy_share=noisy_share,
+            noise_sigma=noise_sigma,
+        )
     except ValueError as exc:
         _fail(str(exc))
     typer.echo(json.dumps(summary, indent=2))

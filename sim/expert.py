@@ -26,6 +26,7 @@ import numpy as np
 
 from sim.env import FRAME_SKIP, FrankaKitchenEnv
 from sim.ik import N_ARM, ArmIK
+from sim.presets import MAX_NOISE_SIGMA
 from sim.tasks import completed_tasks, is_complete, parse_tasks
 
 GRIP_OPEN = 0.04
@@ -93,12 +94,40 @@ class Segment:
 class ExpertEpisode:
     tasks: list[str]
     observations: list[np.ndarray] = field(default_factory=list)
-    actions: list[np.ndarray] = field(default_factory=list)
+    actions: list[np.ndarray] = field(default_factory=list)  # the expert's clean commands
     segments: list[Segment] = field(default_factory=list)
+    noise: list[np.ndarray] = field(default_factory=list)  # executed = actions + noise (DART)
 
     @property
     def success(self) -> bool:
         return bool(self.segments) and all(s.success for s in self.segments)
+
+
+class ChunkNoise:
+    """DART-style execution noise: a Gaussian offset on the arm joints, redrawn every ``chunk`` steps.
+
+    The expert still *records* its clean command; the env executes ``command + offset``, so
+    the episode visits the states a slightly imprecise policy would reach, labelled with the
+    expert's correction from there (Laskey et al., 2017). The offset is held for ``chunk``
+    steps because a chunked policy errs coherently over the actions it executes per call.
+    Fingers are left clean: a grip offset opens or closes them, not a precision error.
+    """
+
+    def __init__(self, sigma: float, chunk: int = 8, seed: int = 0) -> None:
+        if not 0.0 <= sigma <= MAX_NOISE_SIGMA:
+            raise ValueError(f"noise sigma must be within [0, {MAX_NOISE_SIGMA}] rad, got {sigma}")
+        if chunk < 1:
+            raise ValueError(f"noise chunk must be at least 1 step, got {chunk}")
+        self.sigma, self.chunk = float(sigma), int(chunk)
+        self.rng = np.random.default_rng(seed)
+        self._offset = np.zeros(N_ARM + 2)
+
+    def __call__(self, step: int) -> np.ndarray:
+        """The offset (9,) to add to the action executed at ``step``."""
+        if step % self.chunk == 0:
+            self._offset = np.zeros(N_ARM + 2)
+            self._offset[:N_ARM] = self.rng.normal(0.0, self.sigma, size=N_ARM)
+        return self._offset.copy()
 
 
 class ScriptedExpert:
@@ -417,9 +446,16 @@ class ScriptedExpert:
 
     # -- episodes -----------------------------------------------------------------
     def run(
-        self, tasks: Sequence[str] | str, max_steps: int | None = None, on_step: callable | None = None
+        self,
+        tasks: Sequence[str] | str,
+        max_steps: int | None = None,
+        on_step: callable | None = None,
+        noise: ChunkNoise | None = None,
     ) -> ExpertEpisode:
-        """Run the task sequence from the env's current state; returns the recorded episode."""
+        """Run the task sequence from the env's current state; returns the recorded episode.
+
+        With ``noise`` the env executes ``action + noise(step)`` while the episode records the
+        clean ``action`` (and the offset in ``ep.noise``)."""
         tasks = parse_tasks(tasks)
         ep = ExpertEpisode(tasks=list(tasks))
         pos, rot = self.ee_pose()
@@ -434,9 +470,13 @@ class ScriptedExpert:
                     if i >= self.cfg.task_timeout * 2 or (max_steps is not None and step >= max_steps):
                         break
                     action = self.action_for(target)
+                    executed = action
+                    if noise is not None:
+                        executed = np.clip(action + noise(step), self._ctrl_low, self._ctrl_high)
                     ep.observations.append(obs)
                     ep.actions.append(action)
-                    obs, _, _, _, info = self.env.step(action)
+                    ep.noise.append(executed - action)
+                    obs, _, _, _, _ = self.env.step(executed)
                     step += 1
                     if on_step is not None:
                         on_step(self.env)

@@ -28,7 +28,7 @@ from sim.compositions import (
 )
 from sim.dataset import CARD, GENERATOR_VERSION, STORE, KitchenDataset, group_path, is_complete, write_episode
 from sim.demonstrators import SPHERE_DEMONSTRATORS, pair_steps, single_steps
-from sim.presets import DatasetPreset, get_preset
+from sim.presets import DART_CHUNK, DatasetPreset, get_preset
 from sim.tasks import TASKS
 
 EVAL_DEMONSTRATORS = ("robot", *SPHERE_DEMONSTRATORS)
@@ -44,6 +44,7 @@ class Unit:
     tasks: tuple[str, ...]
     seed: int
     precomplete: tuple[str, ...] = ()
+    noise_sigma: float = 0.0  # robot units: DART execution noise (0 = the clean expert)
 
     @property
     def paths(self) -> list[str]:
@@ -73,8 +74,15 @@ def make_plan(preset: DatasetPreset, seed: int, holdout: list[Composition]) -> P
     rng = np.random.default_rng([seed, 7])
     plan = Plan(preset, seed, holdout)
     robot_comps = [train[i] for i in rng.integers(len(train), size=preset.robot_episodes)]
+    # Its own stream, so the noisy share changes nothing else in the plan.
+    noisy = set(
+        np.random.default_rng([seed, 8])
+        .choice(preset.robot_episodes, size=preset.noisy_episodes, replace=False)
+        .tolist()
+    )
     for i, comp in enumerate(robot_comps):
-        plan.units.append(Unit("robot", i, None, comp, _seed(seed, 0, i)))
+        sigma = preset.noise_sigma if i in noisy else 0.0
+        plan.units.append(Unit("robot", i, None, comp, _seed(seed, 0, i), noise_sigma=sigma))
     for d_i, demo in enumerate(("sphere-medium", "sphere-hard")):
         for i, comp in enumerate(robot_comps):
             plan.units.append(Unit("paired", i, demo, comp, _seed(seed, 10 + d_i, i)))
@@ -137,10 +145,10 @@ def render_states(states, agents, show_robot: bool, image_size: int, camera: str
     return frames
 
 
-def _robot_run(unit: Unit, image_size: int):
+def _robot_run(unit: Unit, image_size: int, noise_chunk: int):
     """Physics: the expert does ``unit.tasks`` from a (possibly pre-completed) start. Retries seeds."""
     from sim.demonstrators import pad_center
-    from sim.expert import ScriptedExpert
+    from sim.expert import ChunkNoise, ScriptedExpert
     from sim.tasks import is_complete as task_done
 
     env, _, _ = _worker_state(image_size)
@@ -156,20 +164,21 @@ def _robot_run(unit: Unit, image_size: int):
         def record_pad(e, pads=pads):
             pads.append(pad_center(e.model, e.data).copy())
 
-        ep = expert.run(list(unit.tasks), on_step=record_pad)
+        noise = ChunkNoise(unit.noise_sigma, noise_chunk, seed=seed) if unit.noise_sigma > 0 else None
+        ep = expert.run(list(unit.tasks), on_step=record_pad, noise=noise)
         if ep.success and all(task_done(env.data.qpos, t) for t in unit.tasks):
             states = np.asarray(ep.observations[:-1], dtype=np.float32)
             return ep, states, np.asarray(pads[:-1], dtype=np.float32), seed
     raise RuntimeError(f"expert failed {unit.tasks} for {EXPERT_RETRIES} seeds from {unit.seed}")
 
 
-def run_unit(unit: Unit, out: str, image_size: int) -> int:
+def run_unit(unit: Unit, out: str, image_size: int, noise_chunk: int = DART_CHUNK) -> int:
     """Generate and write one unit; returns the number of frames written."""
     from sim.assets import HIDDEN_AGENT_POS
 
     root = zarr.open_group(str(Path(out) / STORE), mode="a")
     if unit.kind == "robot" or unit.demonstrator in ("robot", "sphere-easy"):
-        ep, states, pads, seed = _robot_run(unit, image_size)
+        ep, states, pads, seed = _robot_run(unit, image_size, noise_chunk)
         segments = [[s.task, s.start, s.end] for s in ep.segments]
         agents = np.tile(HIDDEN_AGENT_POS, (len(states), 2, 1)).astype(np.float32)
         sphere = agents.copy()
@@ -181,6 +190,9 @@ def run_unit(unit: Unit, out: str, image_size: int) -> int:
             "precomplete": list(unit.precomplete),
         }
         n = 0
+        robot_attrs = attrs
+        if unit.kind == "robot":
+            robot_attrs = {**attrs, "noise_sigma": unit.noise_sigma}
         if unit.kind == "robot" or unit.demonstrator == "robot":
             frames = render_states(states, agents, True, image_size)
             path = unit.paths[0]
@@ -192,8 +204,13 @@ def run_unit(unit: Unit, out: str, image_size: int) -> int:
                     "states": states,
                     "actions": np.asarray(ep.actions, dtype=np.float32),
                     "ee": pads,
+                    **(
+                        {"action_noise": np.asarray(ep.noise, dtype=np.float32)}
+                        if unit.kind == "robot"
+                        else {}
+                    ),
                 },
-                attrs,
+                robot_attrs,
             )
             n += len(frames)
         if unit.kind == "robot" or unit.demonstrator == "sphere-easy":
@@ -223,8 +240,8 @@ def run_unit(unit: Unit, out: str, image_size: int) -> int:
 
 
 def _run_unit_entry(args) -> tuple[Unit, int]:
-    unit, out, image_size = args
-    return unit, run_unit(unit, out, image_size)
+    unit, out, image_size, noise_chunk = args
+    return unit, run_unit(unit, out, image_size, noise_chunk)
 
 
 # -- driver --------------------------------------------------------------------------------------
@@ -235,11 +252,16 @@ def generate(
     seed: int = 0,
     holdout: str | None = None,
     progress: bool = True,
+    noisy_share: float | None = None,
+    noise_sigma: float | None = None,
 ) -> dict:
-    """Generate (or finish generating) a dataset; returns its summary."""
+    """Generate (or finish generating) a dataset; returns its summary.
+
+    ``noisy_share`` / ``noise_sigma`` override the preset's DART episodes (docs/DATASETS.md).
+    """
     if workers < 1:
         raise ValueError(f"--workers must be at least 1, got {workers}")
-    cfg = get_preset(preset)
+    cfg = get_preset(preset).replace(noisy_share=noisy_share, noise_sigma=noise_sigma)
     plan = make_plan(cfg, seed, parse_holdout(holdout))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -256,6 +278,7 @@ def generate(
         "camera": CAMERA,
         "control_hz": 12.5,
         "format": "docs/DATASETS.md",
+        "noisy_episodes": [u.index for u in plan.units if u.kind == "robot" and u.noise_sigma > 0],
     }
     if card_path.is_file():
         old = json.loads(card_path.read_text())
@@ -282,11 +305,13 @@ def generate(
     frames = 0
     if workers == 1:
         for u in todo:
-            frames += run_unit(u, str(out), cfg.image_size)
+            frames += run_unit(u, str(out), cfg.image_size, cfg.noise_chunk)
             bar.update()
     else:
         with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
-            futures = [pool.submit(_run_unit_entry, (u, str(out), cfg.image_size)) for u in todo]
+            futures = [
+                pool.submit(_run_unit_entry, (u, str(out), cfg.image_size, cfg.noise_chunk)) for u in todo
+            ]
             for fut in as_completed(futures):
                 frames += fut.result()[1]
                 bar.update()

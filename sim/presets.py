@@ -2,7 +2,17 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import asdict, dataclass
+
+# DART noise (sim.expert.ChunkNoise) on a share of the robot episodes. Measured with a chunk
+# regressor on held-out compositions (docs/DATASETS.md): sigma 0.02 rad per 8-step chunk on
+# ~40 % of the episodes is what closes most of the gap to the expert.
+DART_SIGMA = 0.02
+DART_CHUNK = 8
+# Largest DART noise accepted (rad): the expert itself completes 4 tasks only 29 % of the
+# time at 0.08, so more than this is no longer "slightly imprecise".
+MAX_NOISE_SIGMA = 0.1
 
 
 @dataclass(frozen=True)
@@ -12,18 +22,42 @@ class DatasetPreset:
     play_clips: int  # per demonstrator
     eval_prompts: int  # per demonstrator
     image_size: int
+    noisy_share: float = 0.0  # share of robot episodes executed with DART noise
+    noise_sigma: float = DART_SIGMA  # rad, per arm joint, redrawn every noise_chunk steps
+    noise_chunk: int = DART_CHUNK
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.noisy_share <= 1.0:
+            raise ValueError(f"noisy share must be within [0, 1], got {self.noisy_share}")
+        if not 0.0 < self.noise_sigma <= MAX_NOISE_SIGMA:
+            raise ValueError(f"noise sigma must be within (0, {MAX_NOISE_SIGMA}] rad, got {self.noise_sigma}")
+        if self.noise_chunk < 1:
+            raise ValueError(f"noise chunk must be at least 1 step, got {self.noise_chunk}")
+
+    @property
+    def noisy_episodes(self) -> int:
+        return int(round(self.noisy_share * self.robot_episodes))
 
     def to_dict(self) -> dict:
         return asdict(self)
 
+    def replace(self, **changes) -> DatasetPreset:
+        return dataclasses.replace(self, **{k: v for k, v in changes.items() if v is not None})
+
 
 PRESETS: dict[str, DatasetPreset] = {
     # tests and CI: minutes on 2 cores
-    "tiny": DatasetPreset("tiny", robot_episodes=3, play_clips=8, eval_prompts=2, image_size=64),
+    "tiny": DatasetPreset(
+        "tiny", robot_episodes=3, play_clips=8, eval_prompts=2, image_size=64, noisy_share=1 / 3
+    ),
     # CPU reproduction: ~120 robot episodes, ~30 min of play per demonstrator (12.5 frames/s)
-    "small": DatasetPreset("small", robot_episodes=120, play_clips=360, eval_prompts=20, image_size=64),
+    "small": DatasetPreset(
+        "small", robot_episodes=120, play_clips=360, eval_prompts=20, image_size=64, noisy_share=0.4
+    ),
     # the paper's scale: 580 robot episodes, more than an hour of play per demonstrator
-    "paper": DatasetPreset("paper", robot_episodes=580, play_clips=800, eval_prompts=20, image_size=128),
+    "paper": DatasetPreset(
+        "paper", robot_episodes=580, play_clips=800, eval_prompts=20, image_size=128, noisy_share=0.4
+    ),
 }
 
 

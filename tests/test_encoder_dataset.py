@@ -28,6 +28,12 @@ def test_train_writes_run(run):
     assert (run / "checkpoints" / "step_000003.pt").is_file()
     assert (run / "losses.png").is_file()
     assert json.loads((run / "config.json").read_text())["preset"] == "tiny"
+    # The alignment probe ran at the end of training (probe_every is past 3 steps).
+    rows = [json.loads(line) for line in (run / "alignment.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in rows] == [3]
+    for key in ("knn_purity", "paired_match", "prototype_overlap", "prototype_span"):
+        assert 0.0 <= rows[0][key] <= 1.0, key
+    assert (run / "alignment.png").read_bytes()[:4] == b"\x89PNG"
 
 
 def test_embed_every_video(run, tiny_dataset):
@@ -76,6 +82,10 @@ def test_eval_json(run, tiny_dataset, tmp_path):
         hits = sum(row.get(q, 0) for q, row in confusion.items())
         assert hits == round(report[demo]["ot"] * report[demo]["queries"])
         assert (run / f"eval-tsne-{demo}.png").is_file() and (run / f"eval-ot-{demo}.png").is_file()
+        for key in ("knn_purity", "paired_match", "prototype_overlap", "prototype_span"):
+            assert 0.0 <= report[demo][key] <= 1.0, key
+        assert report[demo]["ln_k"] == pytest.approx(np.log(32), abs=1e-3)  # the tiny preset's 32 prototypes
+        assert report[demo]["swav_loss_final"] > 0
 
 
 def test_unknown_demonstrator_is_a_clean_error(tiny_dataset, tmp_path):

@@ -9,6 +9,7 @@ import torch.nn.functional as F
 
 from retrieval.distances.ot import sinkhorn_distances
 from training.encoder.losses import (
+    balanced_codes,
     sinkhorn_assignments,
     sinkhorn_ot,
     swav_loss,
@@ -114,3 +115,50 @@ def test_tcn_indices_respect_windows(length):
 def test_tcn_indices_reject_short_sequences():
     with pytest.raises(ValueError, match="frames"):
         tcn_indices(10, 4, 12, 16, torch.Generator().manual_seed(0))
+
+
+def test_per_embodiment_balancing_makes_each_embodiment_use_every_prototype():
+    """Two embodiments whose frames prefer disjoint halves of the prototypes: one balanced
+    problem over the mixed batch lets each keep its half; one per embodiment spreads each
+    embodiment over all of them (the reference's design)."""
+    k, n = 8, 64
+    gen = torch.Generator().manual_seed(0)
+    scores = 0.02 * torch.randn(2 * n, k, generator=gen)
+    scores[:n, : k // 2] += 0.3  # robot frames score high on prototypes 0-3
+    scores[n:, k // 2 :] += 0.3  # demonstrator frames on 4-7
+    robot, demo = slice(0, n), slice(n, 2 * n)
+    mixed = balanced_codes(scores, None, epsilon=0.03, iters=3)
+    split = balanced_codes(scores, [robot, demo], epsilon=0.03, iters=3)
+    for codes, label in ((mixed, "mixed"), (split, "per embodiment")):
+        assert torch.allclose(codes.sum(1), torch.ones(2 * n), atol=1e-4), label
+    # Mixed: the robot's codes put almost nothing on the demonstrator's prototypes.
+    assert mixed[robot, k // 2 :].sum(0).max() < 0.05 * n / k
+    # Per embodiment: each embodiment's codes carry ~n / k on *every* prototype.
+    for rows in (robot, demo):
+        mass = split[rows].sum(0)
+        assert torch.all(mass > 0.8 * n / k) and torch.all(mass < 1.2 * n / k), mass
+
+
+def test_the_trainer_balances_each_embodiment_separately(monkeypatch):
+    """``swav_balance="embodiment"`` hands swav_loss one row range per embodiment, in order."""
+    from test_encoder_training import _videos
+
+    import training.encoder.trainer as trainer_mod
+    from training.encoder.config import preset
+    from training.encoder.data import TrainingData
+
+    seen = []
+    real = trainer_mod.swav_loss
+
+    def spy(*args, **kwargs):
+        seen.append(args[6] if len(args) > 6 else kwargs.get("groups"))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(trainer_mod, "swav_loss", spy)
+    data = TrainingData(_videos(3, 60, 0), _videos(4, 45, 1), "synthetic")
+    for balance, expected in (("embodiment", [slice(0, 56), slice(56, 112)]), ("batch", None)):
+        cfg = preset("tiny", swav_balance=balance)  # 4 sequences: 2 robot, 2 demo, 28 frames each
+        trainer_mod.EncoderTrainer(cfg, data).train_step()
+        assert seen[-1] == expected
+    with pytest.raises(ValueError, match="swav_balance"):
+        preset("tiny", swav_balance="per-frame")

@@ -1,4 +1,5 @@
-"""The policy's parts: noise schedule, samplers, U-Net, normalisers, snapshots; and overfitting one episode."""
+"""The policy's parts: noise schedule, samplers, U-Net, heads, normalisers, features, snapshots; and
+both heads overfitting one episode."""
 
 from __future__ import annotations
 
@@ -10,8 +11,9 @@ from training.policy.alignment import SkillAlignmentTransformer
 from training.policy.config import PolicyConfig, preset
 from training.policy.data import PolicyData, sample_batch, snapshot_indices
 from training.policy.diffusion import NoiseSchedule, cosine_alpha_bars
+from training.policy.features import ObservationFeatures
 from training.policy.model import PromptPolicy
-from training.policy.normalizer import RangeNormalizer
+from training.policy.normalizer import StandardNormalizer
 from training.policy.runner import PolicyRunner, PromptSession
 from training.policy.trainer import PolicyTrainer, warmup_cosine
 from training.policy.unet import ConditionalUnet1D
@@ -87,15 +89,33 @@ def test_skill_transformer_equals_a_full_pre_norm_encoder():
         torch.testing.assert_close(sat(obs, prompt), expected, atol=1e-6, rtol=1e-5)
 
 
-def test_range_normalizer_round_trip_and_constant_dims():
-    data = np.random.default_rng(0).normal(size=(100, 3)).astype(np.float32)
+def test_standard_normalizer_round_trip_and_constant_dims():
+    data = np.random.default_rng(0).normal(3.0, 0.2, size=(1000, 3)).astype(np.float32)
     data[:, 2] = 5.0  # a joint that never moves
-    norm = RangeNormalizer(3).fit(data)
+    norm = StandardNormalizer(3).fit(data)
     x = torch.from_numpy(data)
     y = norm.normalize(x)
-    assert y[:, :2].min() >= -1 - 1e-6 and y[:, :2].max() <= 1 + 1e-6
-    assert torch.allclose(y[:, 2], torch.zeros(100))
+    assert torch.allclose(y[:, :2].mean(0), torch.zeros(2), atol=1e-4)
+    assert torch.allclose(y[:, :2].std(0), torch.ones(2), atol=1e-2)
+    assert torch.allclose(y[:, 2], torch.zeros(1000))  # centred, not stretched
     assert torch.allclose(norm.unnormalize(y), x, atol=1e-5)
+    assert torch.allclose(norm.lo, y.min(0).values) and torch.allclose(norm.hi, y.max(0).values)
+    with pytest.raises(ValueError, match="no data"):
+        StandardNormalizer(3).fit(np.zeros((0, 3)))
+
+
+def test_observation_features_are_state_and_standardised_velocity():
+    rng = np.random.default_rng(0)
+    states = [np.cumsum(rng.normal(0, 0.01, (50, 4)), axis=0).astype(np.float32) + 1.0 for _ in range(3)]
+    feats = ObservationFeatures(4, 2).fit(states)
+    assert feats.dim == 8
+    s = torch.from_numpy(states[0])
+    out = feats(torch.stack([s[:-1], s[1:]], dim=1))  # histories (o_{t-1}, o_t)
+    torch.testing.assert_close(out[:, :4], feats.state.normalize(s[1:]))
+    torch.testing.assert_close(out[:, 4:], feats.velocity.normalize(s[1:] - s[:-1]))
+    assert 0.5 < float(out[:, 4:].std()) < 1.5  # velocities at unit scale, not ~0.01
+    still = feats(torch.stack([s[:1], s[:1]], dim=1))  # a repeated first observation: no motion
+    torch.testing.assert_close(still[:, 4:], feats.velocity.normalize(torch.zeros(1, 4)))
 
 
 def test_snapshot_indices_sorted_and_deterministic_without_rng():
@@ -123,26 +143,30 @@ def _one_episode(T: int = 48, D: int = 16, seed: int = 0) -> PolicyData:
     return PolicyData(["ep"], [states], [actions], [skills], {"robot": [skills]})
 
 
-def test_policy_overfits_a_single_episode():
+@pytest.mark.parametrize(("head", "steps", "tolerance"), [("chunk", 400, 0.05), ("diffusion", 600, 0.1)])
+def test_policy_overfits_a_single_episode(head, steps, tolerance):
     data = _one_episode()
     cfg = preset(
         "tiny",
+        head=head,
         emb_dim=16,
-        steps=600,
+        steps=steps,
         lr=1e-3,
         warmup_steps=20,
         batch_size=32,
+        sat_batch_size=16,
         snapshot=16,
         threads=1,
         unet_dims=(64, 128),
+        mlp_width=128,
     )
     trainer = PolicyTrainer(cfg, data)
     first = trainer.train_step()
     for _ in range(cfg.steps - 1):
         last = trainer.train_step()
-    assert last["diffusion"] < 0.3 * first["diffusion"]
+    assert last["head"] < 0.3 * first["head"]
     assert last["skill"] < 0.3 * first["skill"]
-    # Denoised chunks (full 60-step DDPM) reproduce the episode's actions at random windows.
+    # Chunks (diffusion: the full 60-step DDPM) reproduce the episode's actions at random windows.
     model = trainer.model.eval()
     batch = sample_batch(data, 16, cfg.obs_horizon, cfg.pred_horizon, cfg.snapshot, np.random.default_rng(1))
     actions, z_hat = model.act(
@@ -150,8 +174,13 @@ def test_policy_overfits_a_single_episode():
     )
     span = torch.from_numpy(data.actions[0].max(0) - data.actions[0].min(0))
     err = ((actions - batch["actions"]).abs() / span).mean()
-    assert err < 0.1, float(err)
+    assert err < tolerance, float(err)
     assert torch.nn.functional.cosine_similarity(z_hat, batch["skill"]).mean() > 0.8
+    # The true skill given directly drives the same head.
+    direct = model.act_with_skill(
+        batch["obs"], batch["skill"], generator=torch.Generator().manual_seed(0), inference_steps=60
+    )
+    assert ((direct - batch["actions"]).abs() / span).mean() < tolerance
 
 
 def test_session_validates_and_returns_chunks(tmp_path):

@@ -40,6 +40,8 @@ def test_expert_json():
         (["data", "generate", "--out", "x", "--workers", "0"], "--workers"),
         (["data", "generate", "--out", "x", "--holdout", "kettle,kettle"], "distinct"),
         (["data", "show", "/nonexistent/dir"], "not a dataset"),
+        (["data", "generate", "--out", "x", "--noisy-share", "2"], "noisy share must be within [0, 1]"),
+        (["data", "generate", "--out", "x", "--noise-sigma", "0.3"], "noise sigma must be within"),
     ],
 )
 def test_bad_arguments(args, message, tmp_path, monkeypatch):

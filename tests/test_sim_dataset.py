@@ -102,3 +102,40 @@ def test_holdout_parsing_and_validation():
         parse_holdout("kettle,toaster")
     with pytest.raises(ValueError, match="adjacent pairs"):
         training_compositions([("hinge cabinet", "microwave", "kettle", "light switch")])
+
+
+def test_noisy_robot_episodes_record_clean_actions_and_their_noise(tiny_dataset):
+    """DART episodes: listed in the card, marked per episode, executed = actions + action_noise."""
+    card = json.loads((tiny_dataset / "card.json").read_text())
+    preset = get_preset("tiny")
+    assert len(card["noisy_episodes"]) == preset.noisy_episodes == 1
+    root = zarr.open_group(str(tiny_dataset / "data.zarr"), mode="r")
+    for name in sorted(root["robot"].group_keys()):
+        ep = root["robot"][name]
+        noise = ep["action_noise"][:]
+        assert noise.shape == ep["actions"].shape
+        if int(name.split("_")[1]) in card["noisy_episodes"]:
+            assert ep.attrs["noise_sigma"] == preset.noise_sigma
+            arm = noise[:, :7]
+            assert 0.5 * preset.noise_sigma < arm.std() < 2 * preset.noise_sigma
+            assert np.all(noise[:, 7:] == 0)  # the fingers are never perturbed
+            # one offset per 8-step chunk (the env clips at the joint limits, rarely)
+            chunks = arm[: len(arm) // 8 * 8].reshape(-1, 8, 7)
+            assert np.mean(np.all(np.isclose(chunks, chunks[:, :1]), axis=(1, 2))) > 0.9
+        else:
+            assert ep.attrs["noise_sigma"] == 0.0 and not noise.any()
+    # demonstrator data stays clean: no noise arrays outside robot/
+    assert "action_noise" not in root["eval/robot/prompt_000000"]
+
+
+def test_noise_options_out_of_range_are_refused(tmp_path):
+    from sim.generate import generate
+
+    for kwargs, message in (
+        ({"noisy_share": 1.5}, "noisy share"),
+        ({"noisy_share": -0.1}, "noisy share"),
+        ({"noise_sigma": 0.5}, "noise sigma"),
+        ({"noise_sigma": 0.0}, "noise sigma"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            generate("tiny", tmp_path / "x", progress=False, **kwargs)

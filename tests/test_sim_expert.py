@@ -49,3 +49,35 @@ def test_recorded_actions_are_what_the_env_applies():
     acts = np.asarray(ep.actions)
     assert acts.shape[1] == 9 and np.isfinite(acts).all()
     assert (acts >= low - 1e-12).all() and (acts <= high + 1e-12).all()
+
+
+def test_chunk_noise_is_held_per_chunk_on_the_arm_only():
+    from sim.expert import ChunkNoise
+
+    noise = ChunkNoise(0.02, chunk=8, seed=0)
+    offsets = np.stack([noise(t) for t in range(800)])
+    assert np.all(offsets[:, 7:] == 0)
+    chunks = offsets.reshape(100, 8, 9)
+    assert np.all(chunks == chunks[:, :1])  # constant within a chunk
+    assert np.all(np.any(chunks[1:, 0] != chunks[:-1, 0], axis=1))  # redrawn at each chunk
+    assert abs(chunks[:, 0, :7].std() - 0.02) < 0.003
+    with pytest.raises(ValueError, match="sigma"):
+        ChunkNoise(0.5)
+    with pytest.raises(ValueError, match="chunk"):
+        ChunkNoise(0.02, chunk=0)
+
+
+def test_noisy_expert_records_its_clean_command():
+    """With DART noise the episode differs, but every recorded action is the expert's own."""
+    from sim.env import FrankaKitchenEnv
+    from sim.expert import ChunkNoise, ScriptedExpert
+
+    env = FrankaKitchenEnv()
+    env.reset(seed=11)
+    ep = ScriptedExpert(env, seed=11).run(["slide cabinet"], noise=ChunkNoise(0.02, seed=1))
+    clean, _ = run_expert(["slide cabinet"], 11)
+    noise = np.asarray(ep.noise)
+    assert noise[:, :7].std() > 0.01 and np.all(noise[:, 7:] == 0)
+    assert not np.allclose(np.asarray(ep.observations[1:20]), np.asarray(clean.observations[1:20]))
+    assert len(clean.noise) == len(clean.actions) and not np.any(clean.noise)
+    env.close()

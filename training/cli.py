@@ -22,6 +22,21 @@ def _fail(message: str) -> None:
     raise typer.Exit(2)
 
 
+def parse_settings(items: list[str]) -> dict:
+    """``["a=1", "b=[2, 3]", "c=ddpm"]`` -> ``{"a": 1, "b": [2, 3], "c": "ddpm"}`` (JSON, else text)."""
+    out: dict = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        if not sep or not key.strip():
+            raise ValueError(f"--set takes KEY=VALUE, got {item!r}")
+        try:
+            value = json.loads(raw)
+        except json.JSONDecodeError:
+            value = raw
+        out[key.strip()] = tuple(value) if isinstance(value, list) else value
+    return out
+
+
 @encoder_app.command("train")
 def encoder_train(
     data: Path = typer.Option(..., "--data", help="Dataset directory (rhyme data generate)."),
@@ -117,7 +132,7 @@ def encoder_eval(
         typer.echo(f"{demo}: {accs}  ({r['queries']} queries, {r['clips']} clips)")
 
 
-policy_app = typer.Typer(help="The prompt-conditioned policy: train.", no_args_is_help=True)
+policy_app = typer.Typer(help="The prompt-conditioned policy: train, report.", no_args_is_help=True)
 
 
 @policy_app.command("train")
@@ -128,6 +143,9 @@ def policy_train(
     demonstrator: str = typer.Option(..., "--demonstrator", help="Whose play store / paired videos to use."),
     out: Path = typer.Option(..., "--out", help="Run directory (resumed if it holds checkpoints)."),
     preset_name: str = typer.Option("small", "--preset", help="tiny, small or paper."),
+    head: str | None = typer.Option(
+        None, "--head", help="chunk or diffusion (default: the preset's; paper: diffusion)."
+    ),
     store: Path | None = typer.Option(
         None,
         "--store",
@@ -143,6 +161,12 @@ def policy_train(
     keep_checkpoints: int | None = typer.Option(None, "--keep-checkpoints", help="0 keeps every checkpoint."),
     seed: int | None = typer.Option(None),
     threads: int | None = typer.Option(None, help="torch threads (0 = torch's default)."),
+    noisy_episodes: bool | None = typer.Option(
+        None, "--noisy-episodes/--clean-only", help="Train on the DART-noisy robot episodes too (default)."
+    ),
+    settings: list[str] = typer.Option(
+        None, "--set", help="Any PolicyConfig field, KEY=VALUE (JSON value), e.g. --set skill_noise=0.2."
+    ),
     quiet: bool = typer.Option(False, "--quiet"),
 ) -> None:
     """Train a policy on the robot episodes, prompted as the mode says."""
@@ -154,6 +178,7 @@ def policy_train(
         cfg = preset(
             preset_name,
             mode=mode,
+            head=head,
             steps=steps,
             max_minutes=max_minutes,
             lr=lr,
@@ -161,6 +186,8 @@ def policy_train(
             keep_checkpoints=keep_checkpoints,
             seed=seed,
             threads=threads,
+            noisy_episodes=noisy_episodes,
+            **parse_settings(settings or []),
         )
         if cfg.metric and imagine_url is None:
             store = store or out / "store"
@@ -169,6 +196,51 @@ def policy_train(
     except (ValueError, FileNotFoundError, RuntimeError) as exc:
         _fail(str(exc))
     typer.echo(f"checkpoint: {ckpt}")
+
+
+@policy_app.command("report")
+def policy_report_cmd(
+    run: list[str] = typer.Option(
+        ..., "--run", help="NAME=RUN, one per policy (e.g. chunk=runs/pol-chunk diffusion=runs/pol-diff)."
+    ),
+    encoder: Path = typer.Option(..., "--encoder", help="Encoder run that embeds the dataset."),
+    data: Path = typer.Option(
+        ..., "--data", help="Dataset directory (robot episodes and robot eval prompts)."
+    ),
+    out: Path = typer.Option(..., "--out", help="JSON report to write."),
+    checkpoints: int = typer.Option(5, help="Evaluate the last N checkpoints."),
+    seeds: int = typer.Option(4, help="Starts per task (x checkpoints) for the single-task success."),
+    workers: int = typer.Option(2, "--workers", help="Rollout processes (one torch thread each)."),
+    quiet: bool = typer.Option(False, "--quiet"),
+) -> None:
+    """Open-loop error, single-task and 4-task success with the true skill, robot-prompt recall, cost."""
+    import shlex
+    import sys
+
+    from training.evaluation.policy_report import policy_report
+
+    runs: dict[str, str] = {}
+    for spec in run:
+        name, sep, path = spec.partition("=")
+        if not sep or not name or not path:
+            _fail(f"--run takes NAME=RUN, got {spec!r}")
+        runs[name] = path
+    command = "rhyme " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    try:
+        document = policy_report(runs, encoder, data, command, checkpoints, seeds, workers, not quiet)
+    except (ValueError, FileNotFoundError) as exc:
+        _fail(str(exc))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(document, indent=2) + "\n")
+    for name, figures in document["heads"].items():
+        typer.echo(
+            f"{name}: open loop {figures['open_loop_rad']:.4f} rad (hold {figures['hold_rad']:.4f}), "
+            f"single task min {min(figures['single_task'].values()):.2f}, "
+            f"4-task true skill {figures['four_task_true_skill_recall']:.2f}, "
+            f"robot prompts {figures['robot_prompt_recall']:.2f} ({figures['trials']} trials), "
+            f"{figures['train_minutes']:.1f} min"
+        )
+    typer.echo(str(out))
 
 
 def eval_command(

@@ -12,6 +12,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+SWAV_BALANCE = ("embodiment", "batch")
+TCN_SPACES = ("scores", "embedding")
+
 
 @dataclass
 class EncoderConfig:
@@ -34,12 +37,20 @@ class EncoderConfig:
     swav_epsilon: float = 0.03
     swav_iters: int = 3
     swav_weight: float = 0.5
+    # "embodiment": one balanced (Sinkhorn-Knopp) assignment per embodiment, as the reference
+    # does, so each embodiment must use every prototype; "batch": one over the mixed batch,
+    # which lets the two embodiments take disjoint prototypes (measured: docs/BENCHMARKS.md).
+    swav_balance: str = "embodiment"
     # --- time-contrastive ---------------------------------------------------------------
     tcn_pos_window: int = 4
     tcn_neg_window: int = 12
     tcn_negatives: int = 16
     tcn_temperature: float = 0.1
     tcn_weight: float = 1.0
+    # "scores": the time-contrastive term on the prototype scores z C^T (the reference), which
+    # keeps the temporal structure inside the prototypes' span where SwAV can act on it;
+    # "embedding": on z itself.
+    tcn_space: str = "scores"
     # --- optional task alignment (paired snippets; off when weight is 0) ----------------
     task_weight: float = 0.0
     task_pairs: int = 8  # paired snippets per step
@@ -60,10 +71,19 @@ class EncoderConfig:
     steps: int = 3000
     max_minutes: float = 28.0  # stop (and checkpoint) once training has run this long; 0 = no limit
     checkpoint_every: int = 250
+    probe_every: int = 250  # alignment diagnostics on a fixed probe (RUN/alignment.jsonl); 0 = never
     log_every: int = 10
     keep_checkpoints: int = 3
     seed: int = 0
     threads: int = 2
+
+    def __post_init__(self) -> None:
+        if self.swav_balance not in SWAV_BALANCE:
+            raise ValueError(
+                f"unknown swav_balance {self.swav_balance!r}; choose one of {list(SWAV_BALANCE)}"
+            )
+        if self.tcn_space not in TCN_SPACES:
+            raise ValueError(f"unknown tcn_space {self.tcn_space!r}; choose one of {list(TCN_SPACES)}")
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

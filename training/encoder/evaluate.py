@@ -14,6 +14,9 @@ query retrieves the top-1 clip by
 * ``frame_best``: max cosine over all frame pairs.
 
 A hit is a clip whose task set equals the query's; top-1 accuracy is the share of hits.
+Beside the accuracies each demonstrator gets the alignment diagnostics of
+``training.encoder.diagnostics`` (k-NN embodiment purity, paired-frame match, prototype
+overlap and span) and the run's final SwAV loss against ``ln K``.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from retrieval.distances.ot import sinkhorn_distances
 from retrieval.distances.tcc import tcc_distances
 from retrieval.resample import resample_frames
 from sim.dataset import KitchenDataset
+from training.encoder.diagnostics import knn_purity, paired_match, prototype_overlap, prototype_span
 
 METHODS = ("ot", "tcc", "frame_centroid", "frame_best")
 
@@ -122,6 +126,56 @@ def evaluate_demonstrator(
     return result, extra
 
 
+def alignment_of_run(
+    run: str | Path,
+    ds: KitchenDataset,
+    robot: dict[str, np.ndarray],
+    play: dict[str, np.ndarray],
+    paired: dict[str, np.ndarray],
+    demonstrator: str,
+) -> dict[str, Any]:
+    """The ``diagnostics`` module's figures for one demonstrator, plus the run's last SwAV loss."""
+    import math
+
+    from training.encoder.trainer import load_encoder
+    from training.runs import METRICS, read_metrics
+
+    model, cfg, _ = load_encoder(run)
+    protos = model.prototypes.detach().numpy()
+    robot_frames = np.concatenate(list(robot.values()))
+    play_frames = np.concatenate(list(play.values()))
+    out = alignment_diagnostics(robot_frames, play_frames, protos)
+    pairs = paired_episodes(ds, robot, paired, demonstrator)
+    out["paired_match"] = round(paired_match(*pairs), 4) if pairs[0] else None
+    rows = read_metrics(Path(run) / METRICS)
+    out["swav_loss_final"] = round(float(rows[-1]["swav"]), 4) if rows else None
+    out["ln_k"] = round(math.log(cfg.prototypes), 4)
+    return out
+
+
+def alignment_diagnostics(robot_frames: np.ndarray, demo_frames: np.ndarray, prototypes: np.ndarray) -> dict:
+    """``knn_purity``, ``prototype_overlap`` and ``prototype_span`` of two embodiments' frames."""
+    return {
+        "knn_purity": round(knn_purity(robot_frames, demo_frames), 4),
+        "prototype_overlap": round(prototype_overlap(robot_frames, demo_frames, prototypes), 4),
+        "prototype_span": round(prototype_span(np.concatenate([robot_frames, demo_frames]), prototypes), 4),
+    }
+
+
+def paired_episodes(
+    ds: KitchenDataset, robot: dict[str, np.ndarray], paired: dict[str, np.ndarray], demonstrator: str
+) -> tuple[list, list]:
+    """``(robot pairs, demonstrator pairs)`` as ``(z, segments)`` lists for ``paired_match``."""
+    robot_eps = {ep.path.rsplit("/", 1)[-1]: ep for ep in ds.episodes("robot")}
+    r_out, d_out = [], []
+    for ep in ds.episodes("paired", demonstrator):
+        key = ep.path.rsplit("/", 1)[-1]
+        if key in robot_eps and ep.path in paired and robot_eps[key].path in robot:
+            r_out.append((robot[robot_eps[key].path], robot_eps[key].segments))
+            d_out.append((paired[ep.path], ep.segments))
+    return r_out, d_out
+
+
 def label_name(label: frozenset[str]) -> str:
     return " + ".join(sorted(label))
 
@@ -149,6 +203,8 @@ def evaluate_run(
     for demo in demonstrators:
         play = load_embeddings(run, data_dir, "play", demo, progress=progress)
         result, extra = evaluate_demonstrator(ds, robot, play, demo, frames, max_queries)
+        paired = load_embeddings(run, data_dir, "paired", demo, progress=progress)
+        result.update(alignment_of_run(run, ds, robot, play, paired, demo))
         out[demo] = result
         if figures is not None:
             prefix = str(figures)

@@ -6,6 +6,7 @@ All functions are pure: tensors in, scalar loss out.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import torch
 import torch.nn.functional as F
@@ -28,6 +29,21 @@ def sinkhorn_assignments(scores: torch.Tensor, epsilon: float = 0.03, iters: int
     return (q * n).t()
 
 
+@torch.no_grad()
+def balanced_codes(
+    scores: torch.Tensor, groups: Sequence[slice] | None = None, epsilon: float = 0.03, iters: int = 3
+) -> torch.Tensor:
+    """``sinkhorn_assignments`` solved separately for each row range in ``groups`` (all rows if None).
+
+    With one group per embodiment every embodiment must spread its own frames over all K
+    prototypes; one problem over a mixed batch only asks that of the union, which two
+    embodiments can satisfy by taking disjoint halves of the prototypes.
+    """
+    if groups is None:
+        return sinkhorn_assignments(scores, epsilon, iters)
+    return torch.cat([sinkhorn_assignments(scores[g], epsilon, iters) for g in groups])
+
+
 def swav_loss(
     z1: torch.Tensor,
     z2: torch.Tensor,
@@ -35,17 +51,20 @@ def swav_loss(
     temperature: float = 0.1,
     epsilon: float = 0.03,
     iters: int = 3,
+    groups: Sequence[slice] | None = None,
 ) -> torch.Tensor:
     """Swapped prediction between two views ``z1, z2 [N, D]`` (unit rows) of the same frames.
 
     With scores ``s_v = z_v C^T`` against unit prototypes ``C [K, D]``, codes
-    ``q_v = Sinkhorn(s_v)`` (no gradient) and predictions ``p_v = softmax(s_v / tau)``:
+    ``q_v = Sinkhorn(s_v)`` (no gradient; balanced within each of ``groups`` when given, see
+    ``balanced_codes``; the groups must tile the rows in order) and predictions
+    ``p_v = softmax(s_v / tau)``:
 
         L = -1/(2N) sum_n [ <q_2, log p_1> + <q_1, log p_2> ]
     """
     protos = F.normalize(prototypes, dim=1)
     s1, s2 = z1 @ protos.t(), z2 @ protos.t()
-    q1, q2 = sinkhorn_assignments(s1, epsilon, iters), sinkhorn_assignments(s2, epsilon, iters)
+    q1, q2 = balanced_codes(s1, groups, epsilon, iters), balanced_codes(s2, groups, epsilon, iters)
     logp1, logp2 = F.log_softmax(s1 / temperature, dim=1), F.log_softmax(s2 / temperature, dim=1)
     return -0.5 * ((q2 * logp1).sum(1).mean() + (q1 * logp2).sum(1).mean())
 
@@ -87,7 +106,7 @@ def time_contrastive_loss(
     temperature: float = 0.1,
     gen: torch.Generator | None = None,
 ) -> torch.Tensor:
-    """Time-contrastive InfoNCE on sequences ``z [B, L, D]`` (unit rows).
+    """Time-contrastive InfoNCE on sequences ``z [B, L, D]`` (unit embeddings, or prototype scores).
 
     Each anchor ``z_i`` is pulled towards a nearby frame ``z_j`` (``|i-j| <= pos_window``) and
     pushed from ``negatives`` frames ``z_k`` of the same sequence with ``|i-k| >= neg_window``:

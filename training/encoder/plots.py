@@ -40,6 +40,37 @@ def plot_losses(
     plt.close(fig)
 
 
+def plot_alignment(
+    losses: list[dict[str, Any]], alignment: list[dict[str, Any]], ln_k: float, path: str | Path
+) -> None:
+    """Two panels over training: SwAV loss against ln K, and the alignment diagnostics."""
+    if not losses and not alignment:
+        return
+    plt = _pyplot()
+    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 3.5), dpi=100)
+    left.plot([r["step"] for r in losses], [r.get("swav", 0.0) for r in losses], lw=1.2, label="SwAV loss")
+    left.axhline(ln_k, color="k", ls="--", lw=0.8, label="ln K (uniform codes)")
+    left.set_xlabel("step")
+    left.legend(frameon=False)
+    left.grid(alpha=0.3)
+    for key, label in (
+        ("knn_purity", "10-NN embodiment purity (0.5 = mixed)"),
+        ("paired_match", "paired-frame match (+-8 frames)"),
+        ("prototype_overlap", "prototype-usage overlap"),
+        ("prototype_span", "share of z in the prototypes' span"),
+    ):
+        pts = [(r["step"], r[key]) for r in alignment if r.get(key) is not None]
+        if pts:
+            right.plot(*zip(*pts, strict=True), marker="o", ms=3, lw=1.2, label=label)
+    right.set_ylim(0, 1.02)
+    right.set_xlabel("step")
+    right.legend(frameon=False, fontsize=7)
+    right.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
 def plot_tsne(
     points: np.ndarray,
     labels: list[str],

@@ -6,17 +6,23 @@ Run directory layout::
     RUN/checkpoints/step_000250.pt  model, optimiser, RNG states, step, elapsed seconds
     RUN/metrics.jsonl               one JSON line per logged step
     RUN/losses.png                  the loss curves
+    RUN/alignment.jsonl, .png       alignment diagnostics every ``probe_every`` steps (probe.py)
 
 Each step draws ``batch_episodes`` sequences (half robot, half demonstrator play) of
 ``frames_per_episode + slide`` consecutive frames, makes two augmented views, embeds every
 anchor frame (with its ``+slide`` partner) and minimises
 
-    L = w_swav SwAV(z1, z2) + w_tcn (TCN(z1) + TCN(z2)) / 2 + w_task Task(paired snippets).
+    L = w_swav SwAV(z1, z2) + w_tcn (TCN(s1) + TCN(s2)) / 2 + w_task Task(paired snippets)
+
+with SwAV's balanced assignment solved per embodiment (``swav_balance``) and the
+time-contrastive term on the prototype scores ``s = z C^T`` (``tcn_space``), as the
+reference implementation does both.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,12 +30,15 @@ from typing import Any
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from training.encoder.augment import augment_sequences, to_float
 from training.encoder.config import EncoderConfig
 from training.encoder.data import TrainingData, load_training_data, sample_sequences, sample_snippets
 from training.encoder.losses import swav_loss, task_alignment_loss, time_contrastive_loss
 from training.encoder.model import Encoder
+from training.encoder.plots import plot_alignment
+from training.encoder.probe import ALIGNMENT, ALIGNMENT_PLOT, AlignmentProbe
 from training.runs import (
     CHECKPOINTS,
     CONFIG,
@@ -114,7 +123,12 @@ class EncoderTrainer:
         views = [augment_sequences(x, cfg, self.gen) for _ in range(2)]
         # One CNN pass over both views.
         z = self.model.embed_sequence(torch.cat(views))[:, : cfg.frames_per_episode]
-        z1, z2 = z.chunk(2)
+        z1, z2 = z.chunk(2)  # [B, L, D] each: the robot sequences first, then the demonstrator's
+        frames = cfg.frames_per_episode
+        # One balanced assignment per embodiment (robot rows first), or one over the batch.
+        groups = None
+        if cfg.swav_balance == "embodiment":
+            groups = [slice(0, n_robot * frames), slice(n_robot * frames, (n_robot + n_demo) * frames)]
         swav = swav_loss(
             z1.flatten(0, 1),
             z2.flatten(0, 1),
@@ -122,9 +136,15 @@ class EncoderTrainer:
             cfg.swav_temperature,
             cfg.swav_epsilon,
             cfg.swav_iters,
+            groups,
         )
+        if cfg.tcn_space == "scores":
+            protos = F.normalize(self.model.prototypes, dim=1)
+            t1, t2 = z1 @ protos.t(), z2 @ protos.t()
+        else:
+            t1, t2 = z1, z2
         tcn_args = (cfg.tcn_pos_window, cfg.tcn_neg_window, cfg.tcn_negatives, cfg.tcn_temperature, self.gen)
-        tcn = 0.5 * (time_contrastive_loss(z1, *tcn_args) + time_contrastive_loss(z2, *tcn_args))
+        tcn = 0.5 * (time_contrastive_loss(t1, *tcn_args) + time_contrastive_loss(t2, *tcn_args))
         total = cfg.swav_weight * swav + cfg.tcn_weight * tcn
         task = torch.zeros(())
         if cfg.task_weight > 0 and self.data.paired is not None:
@@ -166,8 +186,12 @@ def train(
     out: str | Path,
     progress: bool = True,
     data: TrainingData | None = None,
+    probe: AlignmentProbe | None = None,
 ) -> Path:
     """Train (or resume) an encoder run in ``out``; returns the last checkpoint's path.
+
+    ``data`` / ``probe`` replace what would be read from ``data_dir`` (tests); without a
+    probe and with ``data`` given, no alignment diagnostics are logged.
 
     A run directory that already holds checkpoints is resumed from its latest one with its
     saved config; only ``steps`` and ``max_minutes`` are taken from ``cfg`` (to extend a run).
@@ -190,14 +214,28 @@ def train(
     (run / CONFIG).write_text(
         json.dumps({**cfg.to_dict(), "data": str(data_dir), "demonstrator": demonstrator}, indent=2) + "\n"
     )
+    from_dataset = data is None
     if data is None:
         data = load_training_data(data_dir, demonstrator, paired=cfg.task_weight > 0)
     trainer = EncoderTrainer(cfg, data)
     if state is not None:
         trainer.load_state(state)
-    metrics_path = run / METRICS
-    rows = read_metrics(metrics_path, upto=trainer.step)
-    metrics_path.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    metrics_path, alignment_path = run / METRICS, run / ALIGNMENT
+    for path in (metrics_path, alignment_path):  # drop rows past the checkpoint we resume from
+        rows = read_metrics(path, upto=trainer.step)
+        path.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    if probe is None and from_dataset and cfg.probe_every > 0:
+        probe = AlignmentProbe.from_dataset(data_dir, demonstrator)
+
+    def log_alignment() -> None:
+        if probe is None:
+            return
+        row = {"step": trainer.step, **{k: _round(v) for k, v in probe.measure(trainer.model).items()}}
+        with alignment_path.open("a") as f:
+            f.write(json.dumps(row) + "\n")
+        ln_k = math.log(cfg.prototypes)
+        plot_alignment(read_metrics(metrics_path), read_metrics(alignment_path), ln_k, run / ALIGNMENT_PLOT)
+
     budget = cfg.max_minutes * 60.0 if cfg.max_minutes > 0 else float("inf")
     bar = tqdm(total=cfg.steps, initial=trainer.step, disable=not progress, desc=f"encoder {demonstrator}")
     saved_step = trainer.step if state is not None else -1
@@ -217,6 +255,8 @@ def train(
                 save_checkpoint(run, trainer.state(), cfg.keep_checkpoints)
                 saved_step = trainer.step
                 plot_losses(read_metrics(metrics_path), run / LOSS_PLOT)
+            if probe is not None and trainer.step % cfg.probe_every == 0:
+                log_alignment()
     bar.close()
     if result is not None and logged != trainer.step:  # the last step is always logged
         row = {"step": trainer.step, "elapsed_s": round(trainer.elapsed, 2), **result.__dict__}
@@ -224,5 +264,11 @@ def train(
             log.write(json.dumps(row) + "\n")
     if saved_step != trainer.step:
         save_checkpoint(run, trainer.state(), cfg.keep_checkpoints)
+    if probe is not None and not any(r["step"] == trainer.step for r in read_metrics(alignment_path)):
+        log_alignment()
     plot_losses(read_metrics(metrics_path), run / LOSS_PLOT)
     return latest_checkpoint(run)
+
+
+def _round(value: float | None) -> float | None:
+    return None if value is None else round(float(value), 4)

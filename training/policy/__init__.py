@@ -1,4 +1,4 @@
-"""The prompt-conditioned policy (skill alignment transformer + diffusion head) and its trainer.
+"""The prompt-conditioned policy (skill alignment transformer + chunk or diffusion head) and its trainer.
 
 ``config`` holds the hyper-parameters, ``model`` the network, ``data`` the training
 windows, ``prompts`` where each mode's prompts come from, ``trainer`` the loop and

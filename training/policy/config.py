@@ -1,10 +1,11 @@
 """PolicyConfig: every hyper-parameter of the prompt-conditioned policy and its training.
 
 Defaults follow the reference (REFERENCE.md, "Policy"): obs horizon 2, prediction horizon
-16, action horizon 8, 100-frame prompt snapshots, DDPM with 60 steps and a
-squaredcos_cap_v2 schedule, AdamW 1e-4 / 1e-6 with a 500-step warm-up and cosine decay,
-EMA weights, batch 128. The ``paper`` preset keeps the reference's network sizes; ``small``
-shrinks them to train in minutes on 2 CPU cores; ``tiny`` is for tests.
+16, action horizon 8, 100-frame prompt snapshots, a diffusion head (DDPM with 60 steps and
+a squaredcos_cap_v2 schedule), AdamW 1e-4 / 1e-6 with a 500-step warm-up and cosine decay,
+EMA weights, batch 128. The ``paper`` preset keeps the reference's network sizes and head;
+``small`` and ``tiny`` use the deterministic chunk head (``heads.py``: what two CPU cores
+can train to the kitchen's precision in minutes) and smaller networks.
 """
 
 from __future__ import annotations
@@ -18,12 +19,17 @@ from typing import Any
 from training.policy.diffusion import SAMPLERS
 
 MODES = ("xskill", "rhyme-ot", "rhyme-tcc", "oracle")
+HEADS = ("chunk", "diffusion")
+# Checkpoints of this layout (standardised features, a head choice); older ones cannot load.
+POLICY_FORMAT = 2
 
 
 @dataclass(frozen=True)
 class PolicyConfig:
     preset: str = "small"
     mode: str = "rhyme-ot"
+    head: str = "diffusion"  # "chunk" (deterministic L1 regression) or "diffusion" (the paper's)
+    format: int = POLICY_FORMAT
     # --- shapes -------------------------------------------------------------------------
     obs_dim: int = 30
     action_dim: int = 9
@@ -37,7 +43,18 @@ class PolicyConfig:
     sat_layers: int = 16
     sat_heads: int = 4
     sat_dropout: float = 0.0
-    skill_weight: float = 1.0  # weight of the skill-prediction MSE beside the diffusion loss
+    skill_weight: float = 1.0  # weight of the skill-prediction MSE beside the head's loss
+    sat_batch_size: int = 0  # rows of a batch the transformer trains on (0: all of them)
+    # --- the head's skill condition -------------------------------------------------------
+    # The head trains on the robot's own z_t, but acts on the transformer's prediction. So a
+    # share of its rows is conditioned on that (detached) prediction, and the true z_t of the
+    # others is perturbed: z = normalize(z_t + skill_noise * N(0, I / D)).
+    predicted_skill_share: float = 0.0
+    skill_noise: float = 0.0
+    noisy_episodes: bool = True  # train on the DART-noisy robot episodes too (docs/DATASETS.md)
+    # --- chunk head -----------------------------------------------------------------------
+    mlp_width: int = 512
+    mlp_layers: int = 3
     # --- diffusion head -------------------------------------------------------------------
     unet_dims: tuple[int, ...] = (256, 512, 1024)
     unet_kernel: int = 5
@@ -67,6 +84,19 @@ class PolicyConfig:
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"unknown mode {self.mode!r}; modes are {list(MODES)}")
+        if self.head not in HEADS:
+            raise ValueError(f"unknown head {self.head!r}; heads are {list(HEADS)}")
+        if not 0.0 <= self.predicted_skill_share <= 1.0:
+            raise ValueError(f"predicted_skill_share must be within [0, 1], got {self.predicted_skill_share}")
+        if self.skill_noise < 0:
+            raise ValueError(f"skill_noise must be >= 0, got {self.skill_noise}")
+        if not 0 <= self.sat_batch_size <= self.batch_size:
+            raise ValueError(f"sat_batch_size must be within [0, batch_size], got {self.sat_batch_size}")
+        if self.predicted_rows > self.sat_rows:
+            raise ValueError(
+                f"predicted_skill_share {self.predicted_skill_share} of batch {self.batch_size} needs "
+                f"{self.predicted_rows} predicted skills, but the transformer sees {self.sat_rows} rows"
+            )
         if not 1 <= self.action_horizon <= self.pred_horizon:
             raise ValueError("action_horizon must be between 1 and pred_horizon")
         if not 1 <= self.inference_steps <= self.diffusion_steps:
@@ -75,12 +105,32 @@ class PolicyConfig:
             raise ValueError(f"unknown sampler {self.sampler!r}; samplers are {list(SAMPLERS)}")
 
     @property
+    def sat_rows(self) -> int:
+        """Rows of each batch the skill transformer sees (and predicts a skill for)."""
+        return self.sat_batch_size or self.batch_size
+
+    @property
+    def predicted_rows(self) -> int:
+        """Rows of each batch whose head condition is the transformer's (detached) prediction."""
+        return int(round(self.predicted_skill_share * self.batch_size))
+
+    @property
     def metric(self) -> str | None:
         """The Imagine-Demo metric of a rhyme mode (None for the others)."""
         return self.mode.split("-", 1)[1] if self.mode.startswith("rhyme-") else None
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
+
+    @classmethod
+    def from_checkpoint(cls, data: dict[str, Any], where: str | Path) -> PolicyConfig:
+        """The config saved in a checkpoint; a clear error for one of an older layout."""
+        if data.get("format", 1) != POLICY_FORMAT:
+            raise ValueError(
+                f"{where} holds a policy of an older layout (format {data.get('format', 1)}, this code "
+                f"reads {POLICY_FORMAT}: standardised features and a head choice); retrain it"
+            )
+        return cls.from_dict(data)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> PolicyConfig:
@@ -94,6 +144,9 @@ class PolicyConfig:
         Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
 
     def replace(self, **changes: Any) -> PolicyConfig:
+        unknown = set(changes) - {f.name for f in dataclasses.fields(self)}
+        if unknown:
+            raise ValueError(f"unknown policy config keys: {sorted(unknown)}")
         return dataclasses.replace(self, **changes)
 
 
@@ -101,6 +154,12 @@ PRESETS: dict[str, PolicyConfig] = {
     # Tests: a few seconds of training on 2 cores.
     "tiny": PolicyConfig(
         preset="tiny",
+        head="chunk",
+        mlp_width=64,
+        mlp_layers=2,
+        sat_batch_size=16,
+        predicted_skill_share=0.25,
+        skill_noise=0.1,
         sat_width=32,
         sat_layers=1,
         sat_heads=2,
@@ -115,20 +174,25 @@ PRESETS: dict[str, PolicyConfig] = {
         inference_steps=4,
         threads=1,  # tiny models are overhead-bound: a second thread only contends
     ),
-    # CPU reproduction: minutes per policy on 2 cores (12 policies fit the 6-hour budget).
-    # Smaller networks than the reference and a higher learning rate for the short schedule.
+    # CPU reproduction: minutes per policy on 2 cores. The chunk head, a small transformer
+    # that trains on a quarter of each batch, and a higher learning rate for the short schedule.
     "small": PolicyConfig(
         preset="small",
+        head="chunk",
         sat_width=64,
         sat_layers=2,
         sat_heads=4,
+        sat_batch_size=64,
+        predicted_skill_share=0.25,
+        skill_noise=0.3,
         unet_dims=(32, 64, 128),
         timestep_dim=32,
-        batch_size=64,
-        lr=5e-4,
+        batch_size=256,
+        lr=1e-3,
         warmup_steps=300,
-        steps=3000,
-        checkpoint_every=250,
+        steps=6000,
+        max_minutes=28.0,
+        checkpoint_every=500,
         threads=1,  # small nets: one thread is within ~1.5x of two, and far better when the cores are shared
     ),
     # The reference's sizes (GPU welcome).

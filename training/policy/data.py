@@ -4,7 +4,8 @@ A sample is a robot episode ``e`` and a step ``t`` (uniform over all steps of al
 episodes). It holds the observations at ``t - obs_horizon + 1 .. t`` and the actions at
 ``t .. t + pred_horizon - 1`` (indices clamped to the episode, i.e. the first observation
 and the last action are repeated at the edges, as Diffusion Policy pads), the robot's own
-embedding ``z_t`` as the skill target, and one prompt snapshot: a sorted random sample of
+embedding ``z_t`` as the skill target, and, for the first ``snapshot_rows`` rows (the ones
+the skill transformer trains on), one prompt snapshot: a sorted random sample of
 ``snapshot`` frames (with replacement when shorter) of one of the episode's prompts. The
 prompt sources take turns row by row, so every batch holds each source equally (an update
 sees both the robot video and the imagined demo) at the cost of one transformer pass.
@@ -33,12 +34,28 @@ class PolicyData:
         return np.array([len(s) for s in self.states])
 
 
-def load_robot_episodes(data_dir, robot_embeddings: dict[str, np.ndarray]) -> tuple[list, list, list, list]:
-    """``(names, states, actions, skills)`` of every robot episode that has embeddings."""
+POLICY_ARRAYS = ("states", "actions")  # what a robot episode needs for either head
+
+
+def load_robot_episodes(
+    data_dir, robot_embeddings: dict[str, np.ndarray], noisy: bool = True
+) -> tuple[list, list, list, list]:
+    """``(names, states, actions, skills)`` of every robot episode that has embeddings.
+
+    ``noisy=False`` leaves out the DART episodes (``noise_sigma > 0``; docs/DATASETS.md).
+    """
     names, states, actions, skills = [], [], [], []
     for ep in KitchenDataset(data_dir).episodes("robot"):
         if ep.path not in robot_embeddings:
             continue
+        if not noisy and float(ep.group.attrs.get("noise_sigma", 0.0)) > 0:
+            continue
+        missing = [a for a in POLICY_ARRAYS if a not in ep.group]
+        if missing:
+            raise ValueError(
+                f"{data_dir}: robot episode {ep.path} has no {', '.join(missing)} array; "
+                f"a policy trains on {' and '.join(POLICY_ARRAYS)} [T, dim] per robot episode"
+            )
         z = robot_embeddings[ep.path]
         s, a = ep["states"].astype(np.float32), ep["actions"].astype(np.float32)
         if not len(s) == len(a) == len(z):
@@ -60,8 +77,16 @@ def snapshot_indices(length: int, size: int, rng: np.random.Generator | None = N
 
 
 def sample_batch(
-    data: PolicyData, batch: int, obs_horizon: int, pred_horizon: int, snapshot: int, rng: np.random.Generator
+    data: PolicyData,
+    batch: int,
+    obs_horizon: int,
+    pred_horizon: int,
+    snapshot: int,
+    rng: np.random.Generator,
+    snapshot_rows: int | None = None,
 ) -> dict[str, torch.Tensor]:
+    """Windows for ``batch`` rows; snapshots (and their ``source``) for the first ``snapshot_rows``."""
+    snapshot_rows = batch if snapshot_rows is None else snapshot_rows
     lengths = data.lengths
     flat = rng.integers(0, lengths.sum(), size=batch)
     ep_idx = np.searchsorted(np.cumsum(lengths), flat, side="right")
@@ -73,12 +98,13 @@ def sample_batch(
         obs.append(data.states[e][np.clip(np.arange(t - obs_horizon + 1, t + 1), 0, n - 1)])
         act.append(data.actions[e][np.clip(np.arange(t, t + pred_horizon), 0, n - 1)])
         skill.append(data.skills[e][t])
-        prompt = sources[row % len(sources)][e]
-        snaps.append(prompt[snapshot_indices(len(prompt), snapshot, rng)])
+        if row < snapshot_rows:
+            prompt = sources[row % len(sources)][e]
+            snaps.append(prompt[snapshot_indices(len(prompt), snapshot, rng)])
     return {
         "obs": torch.from_numpy(np.stack(obs)),
         "actions": torch.from_numpy(np.stack(act)),
         "skill": torch.from_numpy(np.stack(skill)),
         "snapshot": torch.from_numpy(np.stack(snaps)),
-        "source": torch.arange(batch) % len(sources),
+        "source": torch.arange(snapshot_rows) % len(sources),
     }

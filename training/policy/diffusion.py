@@ -4,8 +4,9 @@ Forward process: ``x_t = sqrt(abar_t) x_0 + sqrt(1 - abar_t) eps`` with the
 ``squaredcos_cap_v2`` schedule ``abar(t) = cos^2(((t/T) + s) / (1 + s) * pi / 2)``, s = 0.008,
 betas capped at 0.999. The network predicts ``eps``; both samplers visit a descending
 sub-sequence ``t_1 > t_2 > ... `` of the training timesteps (all of them for plain DDPM),
-rebuild ``x_0 = (x_t - sqrt(1 - abar_t) eps) / sqrt(abar_t)``, clip it to [-1, 1] (actions
-are normalised to that box) and step to the next visited timestep ``s``:
+rebuild ``x_0 = (x_t - sqrt(1 - abar_t) eps) / sqrt(abar_t)``, clip it to the box the
+training actions span (per dimension, in normalised units; [-1, 1] by default) and step to
+the next visited timestep ``s``:
 
 * ``ddpm`` (ancestral): draw from the posterior ``q(x_s | x_t, x_0)`` of the respaced chain,
   ``beta = 1 - abar_t / abar_s``, mean ``(sqrt(abar_s) beta x_0 + sqrt(1 - beta) (1 - abar_s)
@@ -62,11 +63,15 @@ class NoiseSchedule:
         generator: torch.Generator | None = None,
         device: torch.device | str = "cpu",
         method: str = "ddpm",
+        clip: tuple[torch.Tensor | float, torch.Tensor | float] = (-1.0, 1.0),
     ) -> torch.Tensor:
-        """Denoise pure noise of ``shape`` in ``inference_steps`` network calls (``method``: see above)."""
+        """Denoise pure noise of ``shape`` in ``inference_steps`` network calls (``method``: see above).
+
+        ``clip``: lower and upper bounds of ``x_0`` (scalars, or tensors broadcast over ``shape``)."""
         if method not in SAMPLERS:
             raise ValueError(f"unknown sampler {method!r}; samplers are {list(SAMPLERS)}")
         x = torch.randn(shape, generator=generator, device=device)
+        lo, hi = (torch.as_tensor(b, dtype=torch.float64, device=device) for b in clip)
         abars = self.alpha_bars.to(device)
         ts = self.timesteps(inference_steps)
         ddpm = method == "ddpm"
@@ -75,7 +80,9 @@ class NoiseSchedule:
             abar_t = abars[t]
             abar_prev = abars[prev] if prev >= 0 else torch.ones((), dtype=abars.dtype, device=device)
             eps = eps_model(x, torch.full((shape[0],), t, dtype=torch.long, device=device)).double()
-            x0 = ((x.double() - (1 - abar_t).sqrt() * eps) / abar_t.sqrt()).clamp(-1, 1)
+            x0 = torch.maximum(
+                torch.minimum((x.double() - (1 - abar_t).sqrt() * eps) / abar_t.sqrt(), hi), lo
+            )
             if ddpm:
                 beta_t = 1 - abar_t / abar_prev
                 mean = (

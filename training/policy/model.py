@@ -1,15 +1,24 @@
-"""The prompt-conditioned policy: skill alignment transformer + conditional diffusion head.
+"""The prompt-conditioned policy: skill alignment transformer (SAT) + an action head.
 
-Training (one batch, every mode):
+Training (one batch of ``B`` robot windows, every mode):
 
-    z_hat   = SAT(o, snapshot(prompt))                 prompt: the row's source (robot video, or
-                                                       the imagined / paired demo), in turn
+    f       = features(o)                              newest state + velocity proxy, standardised
+    z_hat   = SAT(f, snapshot(prompt))                 on the first ``sat_rows`` rows; the prompt is
+                                                       the row's source (robot video, or the
+                                                       imagined / paired demo), in turn
     L_skill = mean || z_hat - z_t ||^2                 z_t: the robot's own embedding at t
-    L_diff  = || eps - eps_theta(a_t^k, k | o, z_t) ||^2   (true z_t at train time)
-    L       = L_diff + skill_weight * L_skill
+    z_c     = sg(z_hat) on the first ``predicted_rows`` rows, else normalize(z_t + noise)
+    L_head  = head.loss([f, z_c], standardise(a_{t:t+Hp}))
+    L       = L_head + skill_weight * L_skill
 
-Inference: ``z_hat = SAT(o, snapshot(prompt))``, then denoise 16 actions conditioned on
-``(o, z_hat)`` and execute the first ``action_horizon``.
+The SAT and the head share no parameter and no gradient (``sg``: stop-gradient; the
+features have no parameters), so the sum is two independent optimisations in one
+backward pass: the SAT keeps the paper's objective, and it costs only its ``sat_rows``
+rows, not the whole batch. The head, which the paper trains on the true ``z_t`` alone,
+also sees the SAT's predictions and perturbed ``z_t``: at test time it acts on ``z_hat``.
+
+Inference: ``z_hat = SAT(f, snapshot(prompt))``, then the head's chunk for ``[f, z_hat]``;
+``act_with_skill`` takes a skill directly (the evaluation's true-skill rollouts).
 """
 
 from __future__ import annotations
@@ -20,20 +29,26 @@ from torch import nn
 
 from training.policy.alignment import SkillAlignmentTransformer
 from training.policy.config import PolicyConfig
-from training.policy.diffusion import NoiseSchedule
-from training.policy.normalizer import RangeNormalizer
-from training.policy.unet import ConditionalUnet1D
+from training.policy.features import ObservationFeatures
+from training.policy.heads import make_head
+from training.policy.normalizer import StandardNormalizer
+
+
+def perturb_skill(z: torch.Tensor, scale: float) -> torch.Tensor:
+    """``normalize(z + scale * g / sqrt(D))``, ``g ~ N(0, I)``: a unit skill about ``scale`` away."""
+    if scale <= 0:
+        return z
+    return F.normalize(z + scale * torch.randn_like(z) / z.shape[-1] ** 0.5, dim=-1)
 
 
 class PromptPolicy(nn.Module):
     def __init__(self, cfg: PolicyConfig) -> None:
         super().__init__()
         self.cfg = cfg
-        obs_features = cfg.obs_horizon * cfg.obs_dim
-        self.obs_norm = RangeNormalizer(cfg.obs_dim)
-        self.action_norm = RangeNormalizer(cfg.action_dim)
+        self.features = ObservationFeatures(cfg.obs_dim, cfg.obs_horizon)
+        self.action_norm = StandardNormalizer(cfg.action_dim, min_std=1e-3)
         self.sat = SkillAlignmentTransformer(
-            obs_features,
+            self.features.dim,
             cfg.emb_dim,
             cfg.snapshot,
             cfg.sat_width,
@@ -41,36 +56,40 @@ class PromptPolicy(nn.Module):
             cfg.sat_heads,
             cfg.sat_dropout,
         )
-        self.head = ConditionalUnet1D(
-            cfg.action_dim,
-            obs_features + cfg.emb_dim,
-            cfg.unet_dims,
-            cfg.unet_kernel,
-            cfg.unet_groups,
-            cfg.timestep_dim,
-        )
-        self.schedule = NoiseSchedule(cfg.diffusion_steps)
-
-    def obs_features(self, obs: torch.Tensor) -> torch.Tensor:
-        """Raw observation history ``[B, obs_horizon, obs_dim]`` -> normalised, flattened."""
-        return self.obs_norm.normalize(obs).flatten(1)
+        self.head = make_head(cfg, self.features.dim + cfg.emb_dim)
 
     def predict_skill(self, obs: torch.Tensor, snapshot: torch.Tensor) -> torch.Tensor:
-        return self.sat(self.obs_features(obs), snapshot)
+        return self.sat(self.features(obs), snapshot)
 
     def losses(
         self, obs: torch.Tensor, actions: torch.Tensor, skill: torch.Tensor, snapshot: torch.Tensor
     ) -> dict[str, torch.Tensor]:
-        """``obs [B, Ho, O]``, ``actions [B, Hp, A]`` (raw), ``skill [B, D]``, ``snapshot [B, S, D]``."""
-        feats = self.obs_features(obs)
-        skill_loss = F.mse_loss(self.sat(feats, snapshot), skill, reduction="none").sum(-1).mean()
-        x0 = self.action_norm.normalize(actions)
-        noise = torch.randn_like(x0)
-        k = torch.randint(0, self.schedule.steps, (x0.shape[0],), device=x0.device)
-        eps = self.head(self.schedule.add_noise(x0, noise, k), k, torch.cat([feats, skill], dim=-1))
-        diffusion_loss = F.mse_loss(eps, noise)
-        total = diffusion_loss + self.cfg.skill_weight * skill_loss
-        return {"loss": total, "diffusion": diffusion_loss, "skill": skill_loss}
+        """``obs [B, Ho, O]``, ``actions [B, Hp, A]`` (raw), ``skill [B, D]``, ``snapshot [n, S, D]``.
+
+        The snapshots belong to the first ``n = sat_rows`` rows."""
+        cfg = self.cfg
+        feats = self.features(obs)
+        n = len(snapshot)
+        z_hat = self.sat(feats[:n], snapshot)
+        skill_loss = F.mse_loss(z_hat, skill[:n], reduction="none").sum(-1).mean()
+        k = cfg.predicted_rows
+        cond_skill = torch.cat([z_hat[:k].detach(), perturb_skill(skill[k:], cfg.skill_noise)])
+        head_loss = self.head.loss(
+            torch.cat([feats, cond_skill], dim=-1), self.action_norm.normalize(actions)
+        )
+        total = head_loss + cfg.skill_weight * skill_loss
+        return {"loss": total, "head": head_loss, "skill": skill_loss}
+
+    def _chunk(
+        self,
+        feats: torch.Tensor,
+        skill: torch.Tensor,
+        generator: torch.Generator | None,
+        inference_steps: int | None,
+    ) -> torch.Tensor:
+        clip = (self.action_norm.lo, self.action_norm.hi)
+        x = self.head.sample(torch.cat([feats, skill], dim=-1), generator, inference_steps, clip)
+        return self.action_norm.unnormalize(x)
 
     @torch.no_grad()
     def act(
@@ -81,16 +100,17 @@ class PromptPolicy(nn.Module):
         inference_steps: int | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """``(actions [B, pred_horizon, A] raw, z_hat [B, D])`` for observation histories and snapshots."""
-        feats = self.obs_features(obs)
+        feats = self.features(obs)
         z_hat = self.sat(feats, snapshot)
-        cond = torch.cat([feats, z_hat], dim=-1)
-        shape = (obs.shape[0], self.cfg.pred_horizon, self.cfg.action_dim)
-        x = self.schedule.sample(
-            lambda a, k: self.head(a, k, cond),
-            shape,
-            inference_steps or self.cfg.inference_steps,
-            generator=generator,
-            device=obs.device,
-            method=self.cfg.sampler,
-        )
-        return self.action_norm.unnormalize(x), z_hat
+        return self._chunk(feats, z_hat, generator, inference_steps), z_hat
+
+    @torch.no_grad()
+    def act_with_skill(
+        self,
+        obs: torch.Tensor,
+        skill: torch.Tensor,
+        generator: torch.Generator | None = None,
+        inference_steps: int | None = None,
+    ) -> torch.Tensor:
+        """Actions ``[B, pred_horizon, A]`` for a given skill ``[B, D]`` (no prompt, no SAT)."""
+        return self._chunk(self.features(obs), skill, generator, inference_steps)

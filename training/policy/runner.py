@@ -110,7 +110,7 @@ class PolicyRunner:
         if path is None:
             raise FileNotFoundError(f"{run}: no policy checkpoints")
         state = torch.load(path, map_location="cpu", weights_only=False)
-        cfg = PolicyConfig.from_dict(state["config"])
+        cfg = PolicyConfig.from_checkpoint(state["config"], path)
         if inference_steps is not None:
             cfg = cfg.replace(inference_steps=inference_steps)  # validated by PolicyConfig
         if sampler is not None:

@@ -1,4 +1,4 @@
-"""Policy training, top to bottom: embeddings -> prompts -> windows -> diffusion + skill loss.
+"""Policy training, top to bottom: embeddings -> prompts -> windows -> head + skill loss.
 
 Run directory layout::
 
@@ -32,7 +32,7 @@ from training.policy.prompts import mode_prompts
 from training.runs import CONFIG, METRICS, latest_checkpoint, read_metrics, save_checkpoint, seed_everything
 
 LOSS_PLOT = "losses.png"
-LOSS_KEYS = ("loss", "diffusion", "skill")
+LOSS_KEYS = ("loss", "head", "skill")
 
 
 def warmup_cosine(step: int, warmup: int, total: int) -> float:
@@ -49,7 +49,7 @@ class PolicyTrainer:
         self.cfg = cfg
         self.data = data
         self.model = PromptPolicy(cfg)
-        self.model.obs_norm.fit(np.concatenate(data.states))
+        self.model.features.fit(data.states)
         self.model.action_norm.fit(np.concatenate(data.actions))
         self.ema = copy.deepcopy(self.model).requires_grad_(False)
         self.optim = torch.optim.AdamW(self.model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
@@ -68,7 +68,7 @@ class PolicyTrainer:
         cfg = self.cfg
         self.model.train()
         batch = sample_batch(
-            self.data, cfg.batch_size, cfg.obs_horizon, cfg.pred_horizon, cfg.snapshot, self.rng
+            self.data, cfg.batch_size, cfg.obs_horizon, cfg.pred_horizon, cfg.snapshot, self.rng, cfg.sat_rows
         )
         losses = self.model.losses(batch["obs"], batch["actions"], batch["skill"], batch["snapshot"])
         self.optim.zero_grad(set_to_none=True)
@@ -122,7 +122,7 @@ def prepare_data(
 ) -> PolicyData:
     """Robot windows plus the mode's prompt sources, everything embedded by ``encoder_run``."""
     robot = load_embeddings(encoder_run, data_dir, "robot", progress=progress)
-    names, states, actions, skills = load_robot_episodes(data_dir, robot)
+    names, states, actions, skills = load_robot_episodes(data_dir, robot, noisy=cfg.noisy_episodes)
     robot = {n: robot[n] for n in names}
     sources = mode_prompts(
         cfg.mode,
@@ -160,9 +160,11 @@ def train(
     last = latest_checkpoint(run)
     state = torch.load(last, map_location="cpu", weights_only=False) if last else None
     if state is not None:
-        saved = PolicyConfig.from_dict(state["config"])
+        saved = PolicyConfig.from_checkpoint(state["config"], last)
         if saved.mode != cfg.mode:
             raise ValueError(f"{run} holds a {saved.mode} policy, not {cfg.mode}")
+        if saved.head != cfg.head:
+            raise ValueError(f"{run} holds a policy with a {saved.head} head, not {cfg.head}")
         cfg = saved.replace(steps=cfg.steps, max_minutes=cfg.max_minutes)
     _, enc_cfg, enc_step = load_encoder(encoder_run)
     cfg = cfg.replace(emb_dim=enc_cfg.dim)
@@ -197,7 +199,7 @@ def train(
                     json.dumps({"step": trainer.step, "elapsed_s": round(trainer.elapsed, 2), **row}) + "\n"
                 )
                 log.flush()
-                bar.set_postfix(diff=f"{row['diffusion']:.3f}", skill=f"{row['skill']:.3f}")
+                bar.set_postfix(head=f"{row['head']:.3f}", skill=f"{row['skill']:.3f}")
             if trainer.step % cfg.checkpoint_every == 0:
                 save_checkpoint(run, trainer.state(meta), cfg.keep_checkpoints)
                 saved_step = trainer.step

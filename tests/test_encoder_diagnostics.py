@@ -1,0 +1,66 @@
+"""The alignment diagnostics' definitions, on small hand-made embeddings."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from training.encoder.diagnostics import (
+    corresponding_frame,
+    knn_purity,
+    paired_match,
+    prototype_overlap,
+    prototype_span,
+)
+
+
+def _unit(x: np.ndarray) -> np.ndarray:
+    return x / np.linalg.norm(x, axis=-1, keepdims=True)
+
+
+def test_knn_purity_separate_clouds_versus_one_mixed_cloud():
+    rng = np.random.default_rng(0)
+    a = _unit(rng.normal(size=(300, 16)) + np.eye(16)[0] * 10)
+    b = _unit(rng.normal(size=(300, 16)) - np.eye(16)[0] * 10)
+    assert knn_purity(a, b, k=10) == 1.0  # two clouds
+    mixed = _unit(rng.normal(size=(600, 16)))
+    assert abs(knn_purity(mixed[:300], mixed[300:], k=10) - 0.5) < 0.05  # one cloud: chance
+
+
+def test_prototype_overlap_and_span():
+    protos = np.eye(4, 8)  # 4 prototypes spanning the first 4 of 8 dims
+    a = np.eye(8)[[0, 0, 1, 1]]  # uses prototypes 0 and 1 equally
+    b = np.eye(8)[[1, 1, 2, 3]]  # 1 half the time, 2 and 3 a quarter each
+    assert prototype_overlap(a, b, protos) == pytest.approx(0.5)  # min(0.5, 0.5) on prototype 1
+    assert prototype_overlap(a, a, protos) == pytest.approx(1.0)
+    assert prototype_overlap(np.eye(8)[[0]], np.eye(8)[[3]], protos) == 0.0
+    assert prototype_span(a, protos) == pytest.approx(1.0)
+    assert prototype_span(np.eye(8)[[5, 6]], protos) == pytest.approx(0.0)
+    assert prototype_span(_unit(np.array([[1.0, 0, 0, 0, 1.0, 0, 0, 0]])), protos) == pytest.approx(0.5)
+
+
+def test_corresponding_frame_maps_by_task_and_fraction():
+    robot = [("kettle", 0, 10), ("microwave", 10, 30)]
+    demo = [("microwave", 0, 5), ("kettle", 5, 25)]  # other order, other speeds
+    assert corresponding_frame(0, robot, demo) == 5  # start of the kettle segment
+    assert corresponding_frame(5, robot, demo) == 15  # half way through it (5 + 0.5 * 19, rounded)
+    assert corresponding_frame(10, robot, demo) == 0  # the microwave starts the demo
+    assert corresponding_frame(30, robot, demo) is None  # past every segment
+    assert corresponding_frame(3, robot, [("light switch", 0, 9)]) is None  # a task the demo lacks
+
+
+def test_paired_match_counts_the_own_pair_within_the_window():
+    rng = np.random.default_rng(0)
+    segs = [("kettle", 0, 20)]
+    # Pair i's demo frame t has robot frame t's embedding: a perfect match everywhere.
+    robot = [(_unit(rng.normal(size=(20, 64))), segs) for _ in range(2)]
+    demo = [(robot[0][0].copy(), segs), (robot[1][0].copy(), segs)]
+    assert paired_match(robot, demo, window=0) == 1.0
+    # Swap the demonstrator episodes: every nearest frame is in the wrong pair.
+    assert paired_match(robot, demo[::-1], window=8) == 0.0
+    # Shift pair 0's demo by 3 frames: a miss at window 2, a hit at window 3.
+    shifted = [(np.roll(demo[0][0], 3, axis=0), segs), demo[1]]
+    assert paired_match(robot, shifted, window=2) == pytest.approx(20 / 40)  # only pair 1 matches
+    assert paired_match(robot, shifted, window=3) == pytest.approx((17 + 20) / 40)  # 3 frames wrapped round
+    with pytest.raises(ValueError, match="as many paired"):
+        paired_match(robot, demo[:1])

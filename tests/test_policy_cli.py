@@ -1,0 +1,156 @@
+"""`rhyme policy train --head {chunk,diffusion}` and `rhyme policy report` on the tiny dataset,
+the true-skill oracle on hand-made data, and the errors a user meets."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from rhyme_cli import app
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def tiny_encoder(tiny_reproduction) -> Path:
+    return tiny_reproduction / "encoders" / "sphere-easy"
+
+
+def _train(head: str, data: Path, encoder: Path, out: Path) -> None:
+    args = ["policy", "train", "--mode", "xskill", "--head", head, "--preset", "tiny"]
+    args += ["--data", str(data), "--encoder", str(encoder), "--demonstrator", "sphere-easy"]
+    result = runner.invoke(app, [*args, "--out", str(out), "--steps", "30", "--quiet"])
+    assert result.exit_code == 0, result.output
+
+
+@pytest.fixture(scope="module")
+def tiny_policies(tiny_dataset, tiny_encoder, tmp_path_factory) -> dict[str, Path]:
+    root = tmp_path_factory.mktemp("policies")
+    runs = {head: root / head for head in ("chunk", "diffusion")}
+    for head, out in runs.items():
+        _train(head, tiny_dataset, tiny_encoder, out)
+    return runs
+
+
+def test_both_heads_train_and_record_their_head(tiny_policies):
+    from training.policy.runner import PolicyRunner
+
+    for head, run in tiny_policies.items():
+        assert json.loads((run / "config.json").read_text())["head"] == head
+        policy = PolicyRunner.load(run)
+        assert policy.cfg.head == head and policy.step == 30
+        chunk = policy.new_session(np.random.default_rng(0).normal(size=(20, policy.cfg.emb_dim))).step(
+            np.zeros(30)
+        )
+        assert chunk.shape == (policy.cfg.action_horizon, 9) and np.all(np.isfinite(chunk))
+
+
+def test_resuming_with_another_head_is_refused(tiny_policies, tiny_dataset, tiny_encoder):
+    args = ["policy", "train", "--mode", "xskill", "--head", "diffusion", "--preset", "tiny"]
+    args += ["--data", str(tiny_dataset), "--encoder", str(tiny_encoder), "--demonstrator", "sphere-easy"]
+    result = runner.invoke(app, [*args, "--out", str(tiny_policies["chunk"]), "--quiet"])
+    assert result.exit_code == 2 and "chunk head, not diffusion" in result.output
+
+
+def test_report_measures_every_figure(tiny_policies, tiny_dataset, tiny_encoder, tmp_path):
+    out = tmp_path / "policy.json"
+    args = ["policy", "report", "--encoder", str(tiny_encoder), "--data", str(tiny_dataset)]
+    args += [f"--run={h}={r}" for h, r in tiny_policies.items()]
+    result = runner.invoke(
+        app, [*args, "--out", str(out), "--checkpoints", "1", "--seeds", "1", "--workers", "1", "--quiet"]
+    )
+    assert result.exit_code == 0, result.output
+    doc = json.loads(out.read_text())
+    assert set(doc["heads"]) == {"chunk", "diffusion"} and doc["command"].startswith("rhyme policy report")
+    assert doc["dataset"]["noisy_episodes"] == 1
+    for head, figures in doc["heads"].items():
+        assert figures["head"] == head
+        assert figures["hold_rad"] > 0 and figures["open_loop_rad"] > 0 and figures["windows"] > 10
+        assert len(figures["single_task"]) == 7 and figures["single_task_trials"] == 1
+        assert all(0 <= v <= 1 for v in figures["single_task"].values())
+        assert 0 <= figures["four_task_true_skill_recall"] <= 1
+        assert figures["robot_prompt"]["trials"] == figures["trials"] == 2  # 2 robot prompts x 1 checkpoint
+        assert figures["train_minutes"] > 0 and figures["act_ms_per_chunk"] > 0
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--head", "transformer"], "unknown head 'transformer'"),
+        (["--mode", "bc"], "unknown mode 'bc'"),
+    ],
+)
+def test_bad_policy_options(extra, message, tiny_dataset, tiny_encoder, tmp_path):
+    args = ["policy", "train", "--mode", "xskill", "--preset", "tiny", "--data", str(tiny_dataset)]
+    args += ["--encoder", str(tiny_encoder), "--demonstrator", "sphere-easy", "--out", str(tmp_path / "p")]
+    result = runner.invoke(app, [*args, *extra])
+    assert result.exit_code == 2 and message in result.output
+
+
+def test_a_dataset_without_actions_is_refused_by_name(tmp_path):
+    import zarr
+
+    from sim.dataset import CARD, STORE, write_episode
+    from training.policy.data import load_robot_episodes
+
+    (tmp_path / CARD).write_text(json.dumps({"image_size": 8, "demonstrators": []}))
+    root = zarr.open_group(str(tmp_path / STORE), mode="a")
+    frames = np.zeros((5, 8, 8, 3), np.uint8)
+    write_episode(
+        root,
+        "robot/ep_000000",
+        {"frames": frames, "states": np.zeros((5, 30), np.float32)},
+        {
+            "tasks": ["kettle"],
+            "segments": [["kettle", 0, 5]],
+        },
+    )
+    with pytest.raises(ValueError, match="has no actions array"):
+        load_robot_episodes(tmp_path, {"robot/ep_000000": np.zeros((5, 4), np.float32)})
+    # A dataset of the first format (no action_noise, no noise_sigma) loads, as clean episodes.
+    arrays = {
+        "frames": frames,
+        "states": np.zeros((5, 30), np.float32),
+        "actions": np.ones((5, 9), np.float32),
+    }
+    write_episode(root, "robot/ep_000001", arrays, {"tasks": ["kettle"], "segments": [["kettle", 0, 5]]})
+    names, _, actions, _ = load_robot_episodes(tmp_path, {"robot/ep_000001": np.zeros((5, 4))}, noisy=False)
+    assert names == ["robot/ep_000001"] and actions[0].shape == (5, 9)
+
+
+def test_a_checkpoint_of_the_old_layout_is_refused_clearly(tiny_policies, tmp_path):
+    from training.policy.runner import PolicyRunner
+    from training.runs import latest_checkpoint
+
+    state = torch.load(latest_checkpoint(tiny_policies["chunk"]), weights_only=False)
+    del state["config"]["format"], state["config"]["head"]  # what an earlier version wrote
+    (tmp_path / "checkpoints").mkdir()
+    torch.save(state, tmp_path / "checkpoints" / "step_000001.pt")
+    with pytest.raises(ValueError, match="older layout .* retrain it"):
+        PolicyRunner.load(tmp_path)
+
+
+def test_skill_oracle_returns_the_nearest_frames_skill_of_the_task():
+    from training.evaluation.true_skill import SkillOracle, _keys
+
+    rng = np.random.default_rng(0)
+    states = np.zeros((40, 30))
+    states[:, :9] = np.linspace(0, 1, 40)[:, None]  # the arm sweeps one way
+    z = np.eye(40, 8)[np.minimum(np.arange(40) // 5, 7)]  # a skill per 5-frame stretch
+    oracle = SkillOracle({}, {}, neighbours=1)
+    for task, rows in (("kettle", slice(0, 20)), ("microwave", slice(20, 40))):
+        k = _keys(states, task)[rows]
+        oracle.mean[task], oracle.std[task] = k.mean(0), np.maximum(k.std(0), 1e-3)
+        oracle.keys[task] = (k - oracle.mean[task]) / oracle.std[task]
+        oracle.skills[task] = z[rows]
+    # an observation where frame 12 was (kettle): its skill, stretch 2
+    np.testing.assert_allclose(oracle.skill(states[11:13], "kettle"), z[12])
+    # the same arm pose asked for the microwave: the microwave's nearest frame (20, stretch 4)
+    np.testing.assert_allclose(oracle.skill(states[11:13], "microwave"), z[20])
+    with pytest.raises(ValueError, match="never do 'light switch'"):
+        oracle.skill(states[:2] + rng.normal(size=(2, 30)), "light switch")

@@ -1,0 +1,251 @@
+"""``rhyme policy report``: how good a policy's controller is, apart from its prompt reading.
+
+For each policy run (one per head) it measures, on a dataset and the encoder that embeds it:
+
+* ``open_loop_rad``: on the held-out robot videos (``eval/robot``: compositions no training
+  episode has), the mean absolute error per arm joint (rad) between the head's chunk and the
+  expert's recorded actions, conditioned on the recorded observations and the video's own
+  embedding ``z_t`` (what the head trains on); ``open_loop_predicted_rad`` the same with
+  the SAT's prediction from the video as its prompt; ``hold_rad`` repeating the current
+  joints, the floor any useful head must beat. Windows every ``stride`` steps.
+* ``single_task``: success of each of the 7 tasks alone from the standard start, the skill
+  given by ``true_skill.SkillOracle`` (``seeds`` starts x the last ``checkpoints``).
+* ``four_task_true_skill_recall``: Task Recall on the held-out compositions (those of the
+  robot eval prompts, one start per prompt), the skill given by the oracle.
+* ``robot_prompt_recall``: Task Recall with the held-out robot videos as prompts, through the
+  SAT (the reproduction's sanity row: ``rhyme eval --demonstrator robot``).
+* ``train_minutes``, ``seconds_per_step`` (from the last checkpoint), ``act_ms_per_chunk``
+  (one prompted ``act``, batch 1, one thread).
+
+Rollouts run in ``workers`` processes (one torch thread each); trials are seeded, so the
+numbers do not depend on the number of workers.
+"""
+
+from __future__ import annotations
+
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from sim.dataset import KitchenDataset
+from sim.tasks import TASK_NAMES
+from training.encoder.embed import load_embeddings
+from training.evaluation.evaluate import BASE_SEED, evaluate_policy
+from training.evaluation.metrics import diagnostics, summarise, task_imprecision, task_recall
+from training.policy.data import snapshot_indices
+from training.policy.runner import DEFAULT_MAX_STEPS, PolicyRunner, rollout
+
+ARM = slice(0, 7)
+SINGLE_TASK_STEPS = 200  # the expert needs 60-150 steps for one task from the start
+SINGLE_TASK_SEED = 70_000
+
+
+def open_loop_errors(
+    runner: PolicyRunner, data_dir: str | Path, encoder_run: str | Path, stride: int = 4
+) -> dict[str, float]:
+    """``{open_loop_rad, open_loop_predicted_rad, hold_rad, windows}`` over the held-out robot videos."""
+    cfg, model = runner.cfg, runner.model
+    emb = load_embeddings(encoder_run, data_dir, "eval", "robot")
+    head, predicted, hold = [], [], []
+    gen = torch.Generator().manual_seed(0)
+    for ep in KitchenDataset(data_dir).episodes("eval", "robot"):
+        states, actions, z = ep["states"].astype(np.float32), ep["actions"].astype(np.float32), emb[ep.path]
+        n = len(states)
+        ts = np.arange(0, n - 1, stride)
+        obs = np.stack([states[np.clip(np.arange(t - cfg.obs_horizon + 1, t + 1), 0, n - 1)] for t in ts])
+        snap = np.broadcast_to(z[snapshot_indices(n, cfg.snapshot)], (len(ts), cfg.snapshot, z.shape[1]))
+        obs_t = torch.from_numpy(obs)
+        with torch.no_grad():
+            direct = model.act_with_skill(obs_t, torch.from_numpy(z[ts]), gen).numpy()
+            prompted = model.act(obs_t, torch.from_numpy(np.ascontiguousarray(snap)), gen)[0].numpy()
+        for i, t in enumerate(ts):
+            rec = actions[t : t + cfg.pred_horizon, ARM]
+            m = len(rec)
+            head.append(np.abs(direct[i, :m, ARM] - rec).mean())
+            predicted.append(np.abs(prompted[i, :m, ARM] - rec).mean())
+            hold.append(np.abs(states[t, ARM] - rec).mean())
+    if not head:
+        raise ValueError(f"{data_dir}: no held-out robot videos (eval/robot) to measure open-loop error on")
+    return {
+        "open_loop_rad": round(float(np.mean(head)), 4),
+        "open_loop_predicted_rad": round(float(np.mean(predicted)), 4),
+        "hold_rad": round(float(np.mean(hold)), 4),
+        "windows": len(head),
+    }
+
+
+@dataclass(frozen=True)
+class SkillTrial:
+    checkpoint: str
+    tasks: tuple[str, ...]
+    seed: int
+    max_steps: int
+
+
+_WORKER: dict = {}  # per process: the oracle, and the runner of the checkpoint in use
+
+
+def _init_worker(data_dir: str, encoder_run: str) -> None:
+    from training.evaluation.true_skill import SkillOracle
+
+    torch.set_num_threads(1)
+    _WORKER["oracle"] = SkillOracle.from_dataset(data_dir, load_embeddings(encoder_run, data_dir, "robot"))
+
+
+def run_skill_trial(job: SkillTrial) -> dict:
+    from training.evaluation.true_skill import TrueSkillController
+
+    if _WORKER.get("path") != job.checkpoint:
+        _WORKER["runner"] = PolicyRunner.load(Path(job.checkpoint).parent.parent, job.checkpoint)
+        _WORKER["path"] = job.checkpoint
+    runner = _WORKER["runner"]
+    controller = TrueSkillController(runner, _WORKER["oracle"], list(job.tasks), seed=job.seed)
+    result = rollout(controller, runner.cfg.obs_horizon, job.seed, job.max_steps)
+    return {
+        "checkpoint_step": runner.step,
+        "prompted": list(job.tasks),
+        "completed": result.completed_tasks,
+        "attempted": result.attempted_tasks,
+        "recall": task_recall(job.tasks, result.completed_tasks),
+        "imprecision": task_imprecision(job.tasks, result.attempted_tasks),
+        "steps": result.steps,
+        "seed": job.seed,
+    }
+
+
+def run_skill_trials(
+    jobs: list[SkillTrial],
+    data_dir: str | Path,
+    encoder_run: str | Path,
+    workers: int,
+    desc: str,
+    progress: bool,
+) -> list[dict]:
+    from tqdm.auto import tqdm
+
+    init = (str(data_dir), str(encoder_run))
+    bar = tqdm(total=len(jobs), desc=desc, disable=not progress)
+    out: list[dict] = []
+    if workers <= 1:
+        _init_worker(*init)
+        for job in jobs:
+            out.append(run_skill_trial(job))
+            bar.update()
+    else:
+        with ProcessPoolExecutor(
+            workers, get_context("spawn"), initializer=_init_worker, initargs=init
+        ) as pool:
+            for trial in pool.map(run_skill_trial, jobs):
+                out.append(trial)
+                bar.update()
+    bar.close()
+    return out
+
+
+def act_ms_per_chunk(runner: PolicyRunner, prompt: np.ndarray, calls: int = 30) -> float:
+    """Milliseconds per prompted ``act`` (SAT + head), batch 1, one thread, after a warm-up call."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        session = runner.new_session(prompt, seed=0)
+        obs = np.zeros(runner.cfg.obs_dim, dtype=np.float32)
+        session.step(obs)
+        started = time.perf_counter()
+        for _ in range(calls):
+            session.step(obs)
+        return 1e3 * (time.perf_counter() - started) / calls
+    finally:
+        torch.set_num_threads(threads)
+
+
+def report_head(
+    run: str | Path,
+    encoder_run: str | Path,
+    data_dir: str | Path,
+    checkpoints: int = 5,
+    seeds: int = 4,
+    workers: int = 2,
+    progress: bool = True,
+) -> dict:
+    """Every figure of the module docstring for one policy run."""
+    paths = PolicyRunner.checkpoints(run, checkpoints)
+    if not paths:
+        raise FileNotFoundError(f"{run}: no policy checkpoints")
+    runner = PolicyRunner.load(run, paths[-1])
+    state = torch.load(paths[-1], map_location="cpu", weights_only=False)
+    out: dict = {"run": str(run), "head": runner.cfg.head, "mode": runner.cfg.mode, "step": runner.step}
+    out.update(open_loop_errors(runner, data_dir, encoder_run))
+
+    single_jobs = [
+        SkillTrial(str(p), (task,), SINGLE_TASK_SEED + s, SINGLE_TASK_STEPS)
+        for p in paths
+        for task in TASK_NAMES
+        for s in range(seeds)
+    ]
+    single = run_skill_trials(single_jobs, data_dir, encoder_run, workers, "single task", progress)
+    out["single_task"] = {
+        task: round(float(np.mean([t["recall"] for t in single if t["prompted"] == [task]])), 3)
+        for task in TASK_NAMES
+    }
+    out["single_task_trials"] = len(single) // len(TASK_NAMES)
+
+    prompts = list(KitchenDataset(data_dir).episodes("eval", "robot"))
+    comp_jobs = [
+        SkillTrial(str(p), tuple(ep.tasks), BASE_SEED + i, DEFAULT_MAX_STEPS)
+        for p in paths
+        for i, ep in enumerate(prompts)
+    ]
+    comps = run_skill_trials(comp_jobs, data_dir, encoder_run, workers, "4-task, true skill", progress)
+    out["four_task_true_skill_recall"] = round(summarise(comps)["task_recall"], 4)
+    out["four_task_true_skill"] = {**summarise(comps), "diagnostics": diagnostics(comps)}
+
+    robot = evaluate_policy(
+        run, encoder_run, data_dir, "robot", checkpoints=checkpoints, progress=progress, workers=workers
+    )
+    out["robot_prompt_recall"] = round(robot["task_recall"], 4)
+    out["robot_prompt"] = {k: robot[k] for k in ("task_recall", "task_imprecision", "trials", "diagnostics")}
+    out["trials"] = robot["trials"]
+
+    emb = load_embeddings(encoder_run, data_dir, "eval", "robot")
+    out["train_minutes"] = round(float(state["elapsed"]) / 60, 2)
+    out["seconds_per_step"] = round(float(state["elapsed"]) / max(1, int(state["step"])), 4)
+    out["act_ms_per_chunk"] = round(act_ms_per_chunk(runner, emb[prompts[0].path]), 2)
+    return out
+
+
+def policy_report(
+    runs: dict[str, str | Path],
+    encoder_run: str | Path,
+    data_dir: str | Path,
+    command: str,
+    checkpoints: int = 5,
+    seeds: int = 4,
+    workers: int = 2,
+    progress: bool = True,
+) -> dict:
+    """``{"heads": {name: figures}, "command", "dataset", "encoder"}`` for runs named by head."""
+    ds = KitchenDataset(data_dir)
+    heads = {
+        name: report_head(run, encoder_run, data_dir, checkpoints, seeds, workers, progress)
+        for name, run in runs.items()
+    }
+    robot_n, robot_frames = ds.count("robot")
+    return {
+        "heads": heads,
+        "command": command,
+        "dataset": {
+            "path": str(data_dir),
+            "preset": ds.card.get("preset", {}).get("name"),
+            "robot_episodes": robot_n,
+            "robot_frames": robot_frames,
+            "noisy_episodes": len(ds.card.get("noisy_episodes", [])),
+            "noise_sigma": ds.card.get("preset", {}).get("noise_sigma"),
+            "holdout": ds.card.get("holdout"),
+        },
+        "encoder": str(encoder_run),
+    }

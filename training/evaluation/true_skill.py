@@ -1,0 +1,117 @@
+"""The skill the alignment transformer *should* predict, given directly: the controller alone.
+
+Task Recall through a prompt measures two things at once: whether the skill transformer
+(SAT) reads the prompt, and whether the head can then execute the skill. To measure the
+head alone, the evaluation replaces the SAT by an oracle with perfect task inference:
+
+* the **current task** is the first task of the composition not yet completed in this
+  rollout (the controller is told the composition and watches the success test);
+* the **true skill** for an observation ``o`` and a task ``k`` is the average robot
+  embedding ``z_t`` of the ``neighbours`` training frames of task ``k`` whose state is
+  nearest to ``o``, renormalised: a non-parametric estimate of ``E[z_t | o, k]``, which is
+  what the SAT is trained to output when it has read the prompt right. "Nearest" is the
+  Euclidean distance over the robot's joints, their one-step change and the task's own
+  object joints, each standardised over the training frames (the other objects say which
+  tasks came before, which the skill does not depend on).
+
+``rollout`` of ``training.policy.runner`` drives the kitchen with
+``TrueSkillController(...)`` as it does with a prompt session.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from sim.dataset import KitchenDataset
+from sim.tasks import TASKS, is_complete
+from training.policy.runner import PolicyRunner
+
+ROBOT = slice(0, 9)
+
+
+def _key_dims(task: str) -> list[int]:
+    return list(range(9)) + list(TASKS[task].indices)
+
+
+def _keys(states: np.ndarray, task: str) -> np.ndarray:
+    """``[T, 30]`` consecutive states -> keys ``[T, 18 + |task|]`` (velocity 0 at the first)."""
+    diff = np.diff(states[:, ROBOT], axis=0, prepend=states[:1, ROBOT])
+    return np.concatenate([states[:, _key_dims(task)], diff], axis=1)
+
+
+@dataclass
+class SkillOracle:
+    keys: dict[str, np.ndarray]  # task -> standardised keys [N_k, F_k]
+    skills: dict[str, np.ndarray]  # task -> z [N_k, D]
+    mean: dict[str, np.ndarray] = field(default_factory=dict)
+    std: dict[str, np.ndarray] = field(default_factory=dict)
+    neighbours: int = 8
+
+    @classmethod
+    def from_dataset(
+        cls, data_dir, robot_embeddings: dict[str, np.ndarray], neighbours: int = 8
+    ) -> SkillOracle:
+        """Index every labelled frame of the robot training episodes that have embeddings."""
+        raw_keys: dict[str, list[np.ndarray]] = {t: [] for t in TASKS}
+        raw_z: dict[str, list[np.ndarray]] = {t: [] for t in TASKS}
+        for ep in KitchenDataset(data_dir).episodes("robot"):
+            z = robot_embeddings.get(ep.path)
+            if z is None:
+                continue
+            states = ep["states"].astype(np.float64)
+            for task, start, end in ep.segments:
+                raw_keys[task].append(_keys(states, task)[start:end])
+                raw_z[task].append(z[start:end])
+        oracle = cls({}, {}, neighbours=neighbours)
+        for task in TASKS:
+            if not raw_keys[task]:
+                continue
+            k = np.concatenate(raw_keys[task])
+            oracle.mean[task], oracle.std[task] = k.mean(0), np.maximum(k.std(0), 1e-3)
+            oracle.keys[task] = ((k - oracle.mean[task]) / oracle.std[task]).astype(np.float32)
+            oracle.skills[task] = np.concatenate(raw_z[task]).astype(np.float32)
+        if not oracle.keys:
+            raise ValueError(f"{data_dir}: no labelled robot frames with embeddings")
+        return oracle
+
+    def skill(self, history: np.ndarray, task: str) -> np.ndarray:
+        """Unit skill ``[D]`` for the newest observation of ``history [k, 30]`` doing ``task``."""
+        if task not in self.keys:
+            raise ValueError(f"the training episodes never do {task!r}")
+        q = _keys(np.asarray(history, dtype=np.float64)[-2:], task)[-1]
+        d = np.square(self.keys[task] - (q - self.mean[task]) / self.std[task]).sum(1)
+        near = np.argpartition(d, min(self.neighbours, len(d) - 1))[: self.neighbours]
+        z = self.skills[task][near].mean(0)
+        return (z / max(np.linalg.norm(z), 1e-12)).astype(np.float32)
+
+
+class TrueSkillController:
+    """``next_chunk(history)`` for ``rollout``: the policy's head on the oracle's skill.
+
+    Returns an empty chunk (the rollout ends) once every task of the composition is done.
+    """
+
+    def __init__(self, runner: PolicyRunner, oracle: SkillOracle, tasks: list[str], seed: int = 0) -> None:
+        self.runner, self.oracle, self.tasks = runner, oracle, list(tasks)
+        self.done: set[str] = set()
+        self.generator = torch.Generator().manual_seed(seed)
+
+    def current_task(self, obs: np.ndarray) -> str | None:
+        self.done |= {t for t in self.tasks if is_complete(obs, t)}
+        return next((t for t in self.tasks if t not in self.done), None)
+
+    def __call__(self, history: np.ndarray) -> np.ndarray:
+        cfg = self.runner.cfg
+        task = self.current_task(history[-1])
+        if task is None:
+            return np.zeros((0, cfg.action_dim), dtype=np.float32)
+        hist = np.asarray(history, dtype=np.float32)
+        pad = np.repeat(hist[:1], max(0, cfg.obs_horizon - len(hist)), axis=0)  # as in training
+        hist = np.concatenate([pad, hist])[-cfg.obs_horizon :]
+        z = torch.from_numpy(self.oracle.skill(hist, task))[None]
+        with self.runner.lock:
+            actions = self.runner.model.act_with_skill(torch.from_numpy(hist)[None], z, self.generator)
+        return actions[0, : cfg.action_horizon].numpy()
