@@ -11,6 +11,8 @@ from __future__ import annotations
 import itertools
 from collections.abc import Iterable, Sequence
 
+import numpy as np
+
 from sim.tasks import parse_tasks
 
 CANONICAL_ORDER = (
@@ -52,6 +54,37 @@ def parse_holdout(spec: str | None) -> list[Composition]:
 
 def adjacent_pairs(comp: Sequence[str]) -> set[tuple[str, str]]:
     return {(comp[i], comp[i + 1]) for i in range(len(comp) - 1)}
+
+
+def runs_of(comp: Sequence[str], length: int) -> set[Composition]:
+    """The contiguous runs of ``length`` tasks in ``comp``."""
+    return {tuple(comp[i : i + length]) for i in range(len(comp) - length + 1)}
+
+
+def short_compositions(
+    n: int, rng: np.random.Generator, holdout: Iterable[Composition], max_tasks: int = TASKS_PER_EPISODE - 1
+) -> list[Composition]:
+    """``n`` compositions of 1..``max_tasks`` tasks, the first task cycling through all 7.
+
+    They put *every* task at the start of an episode (a 4-task canonical composition can only
+    start with one of the first four), the rest following in canonical order. A run of 3 or
+    more tasks that a held-out composition contains is never drawn, so the held-out
+    compositions stay unseen beyond their adjacent pairs.
+    """
+    held = [tuple(c) for c in holdout]
+    out: list[Composition] = []
+    for i in range(n):
+        first = CANONICAL_ORDER[i % len(CANONICAL_ORDER)]
+        rest = list(CANONICAL_ORDER[CANONICAL_ORDER.index(first) + 1 :])
+        size = int(rng.integers(1, min(max_tasks, 1 + len(rest)) + 1))
+        while True:
+            picks = sorted(rng.choice(len(rest), size - 1, replace=False).tolist()) if size > 1 else []
+            comp = (first, *(rest[j] for j in picks))
+            if size < 3 or not any(comp in runs_of(h, size) for h in held):
+                break
+            size -= 1  # the run is held out: a shorter one
+        out.append(comp)
+    return out
 
 
 def training_compositions(holdout: Iterable[Composition]) -> list[Composition]:

@@ -24,6 +24,7 @@ from sim.compositions import (
     CANONICAL_ORDER,
     Composition,
     parse_holdout,
+    short_compositions,
     training_compositions,
 )
 from sim.dataset import CARD, GENERATOR_VERSION, STORE, KitchenDataset, group_path, is_complete, write_episode
@@ -80,6 +81,12 @@ def make_plan(preset: DatasetPreset, seed: int, holdout: list[Composition]) -> P
         .choice(preset.robot_episodes, size=preset.noisy_episodes, replace=False)
         .tolist()
     )
+    # Short episodes after the 4-task ones, from their own stream: the rest of the plan is the
+    # same with or without them.
+    short_rng = np.random.default_rng([seed, 9])
+    short = short_compositions(preset.short_episodes, short_rng, holdout)
+    noisy |= {preset.robot_episodes + j for j in range(len(short)) if short_rng.random() < preset.noisy_share}
+    robot_comps = robot_comps + short
     for i, comp in enumerate(robot_comps):
         sigma = preset.noise_sigma if i in noisy else 0.0
         plan.units.append(Unit("robot", i, None, comp, _seed(seed, 0, i), noise_sigma=sigma))

@@ -18,13 +18,16 @@ MAX_NOISE_SIGMA = 0.1
 @dataclass(frozen=True)
 class DatasetPreset:
     name: str
-    robot_episodes: int
+    robot_episodes: int  # 4-task episodes
     play_clips: int  # per demonstrator
     eval_prompts: int  # per demonstrator
     image_size: int
     noisy_share: float = 0.0  # share of robot episodes executed with DART noise
     noise_sigma: float = DART_SIGMA  # rad, per arm joint, redrawn every noise_chunk steps
     noise_chunk: int = DART_CHUNK
+    # More robot episodes, of 1-3 tasks from the standard start, the first task cycling through
+    # all 7: a 4-task canonical episode only ever starts with one of the first four tasks.
+    short_episodes: int = 0
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.noisy_share <= 1.0:
@@ -33,9 +36,12 @@ class DatasetPreset:
             raise ValueError(f"noise sigma must be within (0, {MAX_NOISE_SIGMA}] rad, got {self.noise_sigma}")
         if self.noise_chunk < 1:
             raise ValueError(f"noise chunk must be at least 1 step, got {self.noise_chunk}")
+        if self.short_episodes < 0:
+            raise ValueError(f"short episodes must be >= 0, got {self.short_episodes}")
 
     @property
     def noisy_episodes(self) -> int:
+        """Noisy 4-task episodes (the short ones draw their own, at the same share)."""
         return int(round(self.noisy_share * self.robot_episodes))
 
     def to_dict(self) -> dict:
@@ -52,11 +58,23 @@ PRESETS: dict[str, DatasetPreset] = {
     ),
     # CPU reproduction: ~120 robot episodes, ~30 min of play per demonstrator (12.5 frames/s)
     "small": DatasetPreset(
-        "small", robot_episodes=120, play_clips=360, eval_prompts=20, image_size=64, noisy_share=0.4
+        "small",
+        robot_episodes=120,
+        play_clips=360,
+        eval_prompts=20,
+        image_size=64,
+        noisy_share=0.4,
+        short_episodes=28,
     ),
     # the paper's scale: 580 robot episodes, more than an hour of play per demonstrator
     "paper": DatasetPreset(
-        "paper", robot_episodes=580, play_clips=800, eval_prompts=20, image_size=128, noisy_share=0.4
+        "paper",
+        robot_episodes=580,
+        play_clips=800,
+        eval_prompts=20,
+        image_size=128,
+        noisy_share=0.4,
+        short_episodes=70,
     ),
 }
 

@@ -139,3 +139,28 @@ def test_noise_options_out_of_range_are_refused(tmp_path):
     ):
         with pytest.raises(ValueError, match=message):
             generate("tiny", tmp_path / "x", progress=False, **kwargs)
+
+
+def test_short_episodes_start_every_task_from_the_standard_start():
+    """The short robot episodes come after the 4-task ones and change nothing else in the plan."""
+    from sim.compositions import CANONICAL_ORDER, runs_of, short_compositions
+
+    holdout = parse_holdout(None)
+    comps = short_compositions(21, np.random.default_rng(0), holdout)
+    assert [c[0] for c in comps] == list(CANONICAL_ORDER) * 3
+    for c in comps:
+        assert 1 <= len(c) <= 3
+        assert list(c) == sorted(c, key=CANONICAL_ORDER.index)  # canonical order
+        assert not any(len(c) >= 3 and c in runs_of(h, len(c)) for h in holdout)
+    preset = get_preset("small")
+    with_short = make_plan(preset, 0, holdout).units
+    without = {
+        (u.kind, u.index, u.demonstrator): u
+        for u in make_plan(preset.replace(short_episodes=0), 0, holdout).units
+    }
+    assert all(without.get((u.kind, u.index, u.demonstrator), u) == u for u in with_short)
+    extra = [u for u in with_short if (u.kind, u.index, u.demonstrator) not in without]
+    robots = [u for u in extra if u.kind == "robot"]
+    assert len(robots) == preset.short_episodes and min(u.index for u in robots) == preset.robot_episodes
+    # every short robot episode has its sphere-medium and sphere-hard pair
+    assert len([u for u in extra if u.kind == "paired"]) == 2 * preset.short_episodes

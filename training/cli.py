@@ -50,6 +50,9 @@ def encoder_train(
     task_weight: float | None = typer.Option(
         None, help="Weight of the OT task-alignment loss (needs paired data)."
     ),
+    settings: list[str] = typer.Option(
+        None, "--set", help="Any EncoderConfig field, KEY=VALUE (JSON value), e.g. --set sampling=spread."
+    ),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
 ) -> None:
     """Train phi on unpaired robot videos plus one demonstrator's play videos."""
@@ -64,6 +67,7 @@ def encoder_train(
             seed=seed,
             threads=threads,
             task_weight=task_weight,
+            **parse_settings(settings or []),
         )
         ckpt = train(cfg, data, demonstrator, out, progress=not quiet)
     except (ValueError, FileNotFoundError) as exc:

@@ -14,6 +14,7 @@ from typing import Any
 
 SWAV_BALANCE = ("embodiment", "batch")
 TCN_SPACES = ("scores", "embedding")
+SAMPLINGS = ("windows", "spread")
 
 
 @dataclass
@@ -41,6 +42,10 @@ class EncoderConfig:
     # does, so each embodiment must use every prototype; "batch": one over the mixed batch,
     # which lets the two embodiments take disjoint prototypes (measured: docs/BENCHMARKS.md).
     swav_balance: str = "embodiment"
+    # SwAV's queue: this many earlier embeddings per embodiment join each balancing problem,
+    # from step queue_start on (0 = no queue; a queue from step 0 collapsed a trial run).
+    queue_size: int = 0
+    queue_start: int = 500
     # --- time-contrastive ---------------------------------------------------------------
     tcn_pos_window: int = 4
     tcn_neg_window: int = 12
@@ -65,7 +70,11 @@ class EncoderConfig:
     blur_p: float = 0.5
     # --- optimisation -------------------------------------------------------------------
     batch_episodes: int = 8  # sequences per step, half robot and half demonstrator
-    frames_per_episode: int = 32  # consecutive anchor frames per sequence
+    frames_per_episode: int = 32  # anchor frames per sequence
+    # "windows": each sequence is frames_per_episode consecutive frames (+ slide for the
+    # partners); "spread": frames_per_episode sorted random frames over the whole video, each
+    # with its t + slide partner (the reference's sampling; twice the images per anchor).
+    sampling: str = "windows"
     lr: float = 3e-4
     weight_decay: float = 1e-6
     steps: int = 3000
@@ -82,6 +91,8 @@ class EncoderConfig:
             raise ValueError(
                 f"unknown swav_balance {self.swav_balance!r}; choose one of {list(SWAV_BALANCE)}"
             )
+        if self.sampling not in SAMPLINGS:
+            raise ValueError(f"unknown sampling {self.sampling!r}; choose one of {list(SAMPLINGS)}")
         if self.tcn_space not in TCN_SPACES:
             raise ValueError(f"unknown tcn_space {self.tcn_space!r}; choose one of {list(TCN_SPACES)}")
 
@@ -105,6 +116,9 @@ class EncoderConfig:
         return cls.from_dict(json.loads(Path(path).read_text()))
 
     def replace(self, **changes: Any) -> EncoderConfig:
+        unknown = set(changes) - {f.name for f in dataclasses.fields(self)}
+        if unknown:
+            raise ValueError(f"unknown encoder config keys: {sorted(unknown)}")
         return dataclasses.replace(self, **changes)
 
 

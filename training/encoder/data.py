@@ -115,6 +115,25 @@ def sample_sequences(videos: VideoSet, n: int, count: int, rng: np.random.Genera
     return torch.from_numpy(np.stack(out))
 
 
+def sample_spread(
+    videos: VideoSet, n: int, count: int, slide: int, rng: np.random.Generator
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``n`` random videos, each ``count`` sorted random frames spread over the whole video, and
+    each frame's window partner ``t + slide`` (clamped) -> two uint8 ``[n, count, H, W, 3]``.
+
+    The reference's sampling: every balanced SwAV problem then sees every part of the videos
+    (every task of a robot episode), not one stretch of each.
+    """
+    picks = rng.integers(0, len(videos), size=n)
+    first, last = [], []
+    for p in picks:
+        video = videos.videos[int(p)]
+        idx = np.sort(rng.choice(len(video), size=count, replace=len(video) < count))
+        first.append(video[idx])
+        last.append(video[np.minimum(idx + slide, len(video) - 1)])
+    return torch.from_numpy(np.stack(first)), torch.from_numpy(np.stack(last))
+
+
 def sample_snippets(
     snippets: PairedSnippets, n: int, frames: int, slide: int, rng: np.random.Generator
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:

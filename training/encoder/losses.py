@@ -31,17 +31,33 @@ def sinkhorn_assignments(scores: torch.Tensor, epsilon: float = 0.03, iters: int
 
 @torch.no_grad()
 def balanced_codes(
-    scores: torch.Tensor, groups: Sequence[slice] | None = None, epsilon: float = 0.03, iters: int = 3
+    scores: torch.Tensor,
+    groups: Sequence[slice] | None = None,
+    epsilon: float = 0.03,
+    iters: int = 3,
+    queued: Sequence[torch.Tensor | None] | None = None,
 ) -> torch.Tensor:
     """``sinkhorn_assignments`` solved separately for each row range in ``groups`` (all rows if None).
 
     With one group per embodiment every embodiment must spread its own frames over all K
     prototypes; one problem over a mixed batch only asks that of the union, which two
     embodiments can satisfy by taking disjoint halves of the prototypes.
+
+    ``queued[i]``: scores of earlier frames of group ``i`` (SwAV's queue) that join its
+    balancing problem, so that a batch much smaller than ``K`` need not be spread one frame
+    per prototype; only the batch rows' codes are returned.
     """
     if groups is None:
-        return sinkhorn_assignments(scores, epsilon, iters)
-    return torch.cat([sinkhorn_assignments(scores[g], epsilon, iters) for g in groups])
+        groups = [slice(0, len(scores))]
+    out = []
+    for i, g in enumerate(groups):
+        extra = queued[i] if queued is not None else None
+        rows = scores[g]
+        if extra is None or len(extra) == 0:
+            out.append(sinkhorn_assignments(rows, epsilon, iters))
+        else:
+            out.append(sinkhorn_assignments(torch.cat([extra, rows]), epsilon, iters)[len(extra) :])
+    return torch.cat(out)
 
 
 def swav_loss(
@@ -52,19 +68,23 @@ def swav_loss(
     epsilon: float = 0.03,
     iters: int = 3,
     groups: Sequence[slice] | None = None,
+    queues: Sequence[torch.Tensor | None] | None = None,
 ) -> torch.Tensor:
     """Swapped prediction between two views ``z1, z2 [N, D]`` (unit rows) of the same frames.
 
     With scores ``s_v = z_v C^T`` against unit prototypes ``C [K, D]``, codes
     ``q_v = Sinkhorn(s_v)`` (no gradient; balanced within each of ``groups`` when given, see
-    ``balanced_codes``; the groups must tile the rows in order) and predictions
+    ``balanced_codes``; the groups must tile the rows in order; ``queues[i]``, earlier
+    embeddings of group ``i``, join its balancing problem) and predictions
     ``p_v = softmax(s_v / tau)``:
 
         L = -1/(2N) sum_n [ <q_2, log p_1> + <q_1, log p_2> ]
     """
     protos = F.normalize(prototypes, dim=1)
     s1, s2 = z1 @ protos.t(), z2 @ protos.t()
-    q1, q2 = balanced_codes(s1, groups, epsilon, iters), balanced_codes(s2, groups, epsilon, iters)
+    queued = None if queues is None else [None if q is None else q @ protos.t() for q in queues]
+    q1 = balanced_codes(s1, groups, epsilon, iters, queued)
+    q2 = balanced_codes(s2, groups, epsilon, iters, queued)
     logp1, logp2 = F.log_softmax(s1 / temperature, dim=1), F.log_softmax(s2 / temperature, dim=1)
     return -0.5 * ((q2 * logp1).sum(1).mean() + (q1 * logp2).sum(1).mean())
 

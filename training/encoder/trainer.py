@@ -34,7 +34,13 @@ import torch.nn.functional as F
 
 from training.encoder.augment import augment_sequences, to_float
 from training.encoder.config import EncoderConfig
-from training.encoder.data import TrainingData, load_training_data, sample_sequences, sample_snippets
+from training.encoder.data import (
+    TrainingData,
+    load_training_data,
+    sample_sequences,
+    sample_snippets,
+    sample_spread,
+)
 from training.encoder.losses import swav_loss, task_alignment_loss, time_contrastive_loss
 from training.encoder.model import Encoder
 from training.encoder.plots import plot_alignment
@@ -65,6 +71,30 @@ def load_encoder(run: str | Path, checkpoint: str | Path | None = None) -> tuple
     return model, cfg, int(state["step"])
 
 
+class EmbeddingQueues:
+    """SwAV's queue, one per balancing group: the newest ``size`` detached embeddings of each.
+
+    Not checkpointed: a resumed run refills it within ``size / batch`` steps.
+    """
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self.items: list[torch.Tensor] = []
+
+    def push(self, groups: list[torch.Tensor]) -> None:
+        if self.size <= 0:
+            return
+        if not self.items:
+            self.items = [g[:0] for g in groups]
+        self.items = [torch.cat([g, q])[: self.size] for g, q in zip(groups, self.items, strict=True)]
+
+    def read(self, groups: int) -> list[torch.Tensor | None] | None:
+        """The queues once full (None before, or without a queue)."""
+        if self.size <= 0 or len(self.items) != groups or any(len(q) < self.size for q in self.items):
+            return None
+        return list(self.items)
+
+
 @dataclass
 class StepResult:
     loss: float
@@ -86,6 +116,7 @@ class EncoderTrainer:
         self.gen = torch.Generator().manual_seed(cfg.seed)
         self.step = 0
         self.elapsed = 0.0
+        self.queues = EmbeddingQueues(cfg.queue_size)
 
     # -- state ---------------------------------------------------------------------------
     def state(self) -> dict[str, Any]:
@@ -112,32 +143,50 @@ class EncoderTrainer:
         cfg = self.cfg
         n_robot = max(1, cfg.batch_episodes // 2)
         n_demo = max(1, cfg.batch_episodes - n_robot)
-        count = cfg.frames_per_episode + cfg.slide
-        seqs = torch.cat(
-            [
-                sample_sequences(self.data.robot, n_robot, count, self.rng),
-                sample_sequences(self.data.demo, n_demo, count, self.rng),
-            ]
-        )
-        x = to_float(seqs, cfg.resize)
-        views = [augment_sequences(x, cfg, self.gen) for _ in range(2)]
-        # One CNN pass over both views.
-        z = self.model.embed_sequence(torch.cat(views))[:, : cfg.frames_per_episode]
-        z1, z2 = z.chunk(2)  # [B, L, D] each: the robot sequences first, then the demonstrator's
         frames = cfg.frames_per_episode
+        if cfg.sampling == "spread":
+            parts = [
+                sample_spread(videos, n, frames, cfg.slide, self.rng)
+                for videos, n in ((self.data.robot, n_robot), (self.data.demo, n_demo))
+            ]
+            # Anchors and partners side by side, so one augmentation draw covers a window.
+            seqs = torch.cat([torch.cat([a, b], dim=1) for a, b in parts])
+        else:
+            count = frames + cfg.slide
+            seqs = torch.cat(
+                [
+                    sample_sequences(self.data.robot, n_robot, count, self.rng),
+                    sample_sequences(self.data.demo, n_demo, count, self.rng),
+                ]
+            )
+        x = to_float(seqs, cfg.resize)
+        views = torch.cat([augment_sequences(x, cfg, self.gen) for _ in range(2)])
+        # One CNN pass over both views.
+        if cfg.sampling == "spread":
+            b = views.shape[0]
+            feats = self.model.frame_features(views.flatten(0, 1)).view(b, 2 * frames, -1)
+            z = self.model.from_features(feats[:, :frames].flatten(0, 1), feats[:, frames:].flatten(0, 1))
+            z = z.view(b, frames, -1)
+        else:
+            z = self.model.embed_sequence(views)[:, :frames]
+        z1, z2 = z.chunk(2)  # [B, L, D] each: the robot sequences first, then the demonstrator's
         # One balanced assignment per embodiment (robot rows first), or one over the batch.
-        groups = None
-        if cfg.swav_balance == "embodiment":
-            groups = [slice(0, n_robot * frames), slice(n_robot * frames, (n_robot + n_demo) * frames)]
+        groups = [slice(0, n_robot * frames), slice(n_robot * frames, (n_robot + n_demo) * frames)]
+        if cfg.swav_balance != "embodiment":
+            groups = [slice(0, (n_robot + n_demo) * frames)]
+        flat1, flat2 = z1.flatten(0, 1), z2.flatten(0, 1)
+        queues = self.queues.read(len(groups)) if self.step >= cfg.queue_start else None
         swav = swav_loss(
-            z1.flatten(0, 1),
-            z2.flatten(0, 1),
+            flat1,
+            flat2,
             self.model.prototypes,
             cfg.swav_temperature,
             cfg.swav_epsilon,
             cfg.swav_iters,
-            groups,
+            groups if cfg.swav_balance == "embodiment" else None,
+            queues,
         )
+        self.queues.push([torch.cat([flat1[g], flat2[g]]).detach() for g in groups])
         if cfg.tcn_space == "scores":
             protos = F.normalize(self.model.prototypes, dim=1)
             t1, t2 = z1 @ protos.t(), z2 @ protos.t()

@@ -38,6 +38,17 @@ def summarise(trials: list[dict]) -> dict:
     }
 
 
+def per_task_completion(trials: list[dict]) -> dict[str, float]:
+    """For each task that some prompt shows: the share of those trials that completed it."""
+    shown: dict[str, int] = {}
+    done: dict[str, int] = {}
+    for t in trials:
+        for task in t["prompted"]:
+            shown[task] = shown.get(task, 0) + 1
+            done[task] = done.get(task, 0) + int(task in t["completed"])
+    return {task: round(done[task] / n, 4) for task, n in sorted(shown.items())}
+
+
 def diagnostics(trials: list[dict]) -> dict:
     """What the two metrics hide, over trials with ``prompted``, ``completed``, ``attempted``, ``recall``.
 
@@ -46,7 +57,8 @@ def diagnostics(trials: list[dict]) -> dict:
       whether it could then execute it;
     * ``tasks_completed_per_trial``: any task, prompted or not;
     * ``task_recall_stderr``: standard error of the mean recall over trials (trials that
-      share a prompt are correlated, so this understates the spread between runs).
+      share a prompt are correlated, so this understates the spread between runs);
+    * ``per_task_completion``: for each prompted task, the share of its trials that did it.
     """
     if not trials:
         raise ValueError("no trials to summarise")
@@ -59,4 +71,5 @@ def diagnostics(trials: list[dict]) -> dict:
         "first_task_completed": sum(t["prompted"][0] in t["completed"] for t in trials) / n,
         "tasks_completed_per_trial": sum(len(t["completed"]) for t in trials) / n,
         "task_recall_stderr": (var / n) ** 0.5,
+        "per_task_completion": per_task_completion(trials),
     }
