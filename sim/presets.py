@@ -56,15 +56,17 @@ PRESETS: dict[str, DatasetPreset] = {
     "tiny": DatasetPreset(
         "tiny", robot_episodes=3, play_clips=8, eval_prompts=2, image_size=64, noisy_share=1 / 3
     ),
-    # CPU reproduction: ~120 robot episodes, ~30 min of play per demonstrator (12.5 frames/s)
+    # CPU reproduction: 240 + 56 short robot episodes, ~30 min of play per demonstrator (12.5
+    # frames/s). The robot data is what a CPU-sized policy learns the kitchen's contacts from
+    # (docs/BENCHMARKS.md, "Policy heads"); the play data is what the paper keeps scarce.
     "small": DatasetPreset(
         "small",
-        robot_episodes=120,
+        robot_episodes=240,
         play_clips=360,
         eval_prompts=20,
         image_size=64,
         noisy_share=0.4,
-        short_episodes=28,
+        short_episodes=56,
     ),
     # the paper's scale: 580 robot episodes, more than an hour of play per demonstrator
     "paper": DatasetPreset(

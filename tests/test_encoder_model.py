@@ -63,3 +63,26 @@ def test_config_round_trip(tmp_path):
     cfg = preset("small", steps=17, seed=3)
     cfg.save(tmp_path / "c.json")
     assert EncoderConfig.load(tmp_path / "c.json") == cfg
+
+
+def test_fused_jitter_equals_the_four_steps_in_order():
+    """One affine map per sequence = brightness, contrast, saturation, hue applied one by one."""
+    import math
+
+    from training.encoder.augment import _GRAY, _RGB2YIQ, _YIQ2RGB, jitter_matrices
+
+    x = 0.3 + 0.4 * torch.rand(1, 3, 8, 8, generator=torch.Generator().manual_seed(0))  # no clipping
+    f_b, f_c, f_s, h = (torch.tensor([v]) for v in (1.2, 0.7, 1.1, 0.05))
+
+    def gray(v):
+        return (v * _GRAY.view(3, 1, 1)).sum(-3, keepdim=True)
+
+    y = x * f_b
+    y = gray(y).mean() + f_c * (y - gray(y).mean())
+    y = gray(y) + f_s * (y - gray(y))
+    c, s = math.cos(2 * math.pi * 0.05), math.sin(2 * math.pi * 0.05)
+    rot = torch.tensor([[1.0, 0, 0], [0, c, -s], [0, s, c]])
+    y = torch.einsum("ij,bjhw->bihw", _YIQ2RGB @ rot @ _RGB2YIQ, y)
+    m, offset = jitter_matrices(f_b, f_c, f_s, h)
+    fused = torch.einsum("ij,bjhw->bihw", m[0], x) + offset[0] * gray(x).mean()
+    torch.testing.assert_close(fused, y, atol=1e-5, rtol=1e-5)

@@ -135,22 +135,25 @@ def test_a_checkpoint_of_the_old_layout_is_refused_clearly(tiny_policies, tmp_pa
         PolicyRunner.load(tmp_path)
 
 
-def test_skill_oracle_returns_the_nearest_frames_skill_of_the_task():
-    from training.evaluation.true_skill import SkillOracle, _keys
+def test_skill_oracle_returns_the_reference_skill_at_the_nearest_state():
+    from training.evaluation.true_skill import SkillOracle, single_task_references
 
-    rng = np.random.default_rng(0)
     states = np.zeros((40, 30))
     states[:, :9] = np.linspace(0, 1, 40)[:, None]  # the arm sweeps one way
     z = np.eye(40, 8)[np.minimum(np.arange(40) // 5, 7)]  # a skill per 5-frame stretch
-    oracle = SkillOracle({}, {}, neighbours=1)
-    for task, rows in (("kettle", slice(0, 20)), ("microwave", slice(20, 40))):
-        k = _keys(states, task)[rows]
-        oracle.mean[task], oracle.std[task] = k.mean(0), np.maximum(k.std(0), 1e-3)
-        oracle.keys[task] = (k - oracle.mean[task]) / oracle.std[task]
-        oracle.skills[task] = z[rows]
-    # an observation where frame 12 was (kettle): its skill, stretch 2
+    segments = [("kettle", 0, 20), ("microwave", 20, 40)]
+    oracle = SkillOracle.from_references([(states, z, segments)], neighbours=1)
+    # where frame 12 was (kettle): its skill, stretch 2
     np.testing.assert_allclose(oracle.skill(states[11:13], "kettle"), z[12])
     # the same arm pose asked for the microwave: the microwave's nearest frame (20, stretch 4)
     np.testing.assert_allclose(oracle.skill(states[11:13], "microwave"), z[20])
     with pytest.raises(ValueError, match="never do 'light switch'"):
-        oracle.skill(states[:2] + rng.normal(size=(2, 30)), "light switch")
+        oracle.skill(states[:2], "light switch")
+    # Single-task references: the first segment of episodes that start with the task ...
+    other = (states, z, [("microwave", 0, 40)])
+    refs = single_task_references([(states, z, segments), other], "microwave")
+    assert [r[2] for r in refs] == [[("microwave", 0, 40)]]
+    # ... or, when none does, every segment of the task.
+    assert [r[2] for r in single_task_references([(states, z, segments)], "microwave")] == [
+        [("microwave", 20, 40)]
+    ]

@@ -4,8 +4,11 @@ colour jitter, grayscale, blur).
 Parameters are drawn once per *sequence* and shared by all of its frames, so that the
 time-contrastive loss compares frames under one appearance; the two SwAV views of a
 sequence get independent draws. All randomness comes from an explicit ``torch.Generator``.
+The strengths and probabilities are the reference's (brightness and contrast 0.4,
+saturation and hue 0.1, jitter p 0.8, grayscale p 0.2, blur p 0.2 with a sigma scaled to
+our half-size crops).
 
-Colour jitter (each factor ``f ~ U[1 - a, 1 + a]``, in random order is not needed here):
+Colour jitter (each factor ``f ~ U[1 - a, 1 + a]``, applied in this order, then clamped):
 
 * brightness  ``x <- f x``
 * contrast    ``x <- mean(gray(x)) + f (x - mean(gray(x)))``
@@ -62,8 +65,32 @@ def _uniform(n: int, lo: float, hi: float, gen: torch.Generator) -> torch.Tensor
     return lo + (hi - lo) * torch.rand(n, generator=gen)
 
 
+def jitter_matrices(
+    f_b: torch.Tensor, f_c: torch.Tensor, f_s: torch.Tensor, h: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Brightness, contrast, saturation and hue of each sequence as one affine map.
+
+    Each is linear in the pixel (contrast up to the image's mean grey ``m``), and saturation
+    and hue leave grey pixels alone, so the four compose to
+    ``x' = f_c f_b (H S) x + (1 - f_c) f_b m``. Returns ``(f_c f_b H S [b, 3, 3], (1 - f_c) f_b [b])``.
+    """
+    b = len(f_b)
+    eye = torch.eye(3).expand(b, 3, 3)
+    sat = f_s.view(b, 1, 1) * eye + (1 - f_s).view(b, 1, 1) * _GRAY.view(1, 1, 3).expand(b, 3, 3)
+    cos, sin = torch.cos(2 * math.pi * h), torch.sin(2 * math.pi * h)
+    rot = torch.zeros(b, 3, 3)
+    rot[:, 0, 0] = 1
+    rot[:, 1, 1], rot[:, 1, 2], rot[:, 2, 1], rot[:, 2, 2] = cos, -sin, sin, cos
+    hue = _YIQ2RGB @ rot @ _RGB2YIQ
+    return (f_c * f_b).view(b, 1, 1) * (hue @ sat), (1 - f_c) * f_b
+
+
 def augment_sequences(x: torch.Tensor, cfg: EncoderConfig, gen: torch.Generator) -> torch.Tensor:
-    """Augment float sequences ``[B, L, 3, resize, resize]`` in [0, 1] -> ``[B, L, 3, crop, crop]`` in [-1, 1]."""
+    """Augment float sequences ``[B, L, 3, resize, resize]`` in [0, 1] -> ``[B, L, 3, crop, crop]`` in [-1, 1].
+
+    The colour jitter is one fused affine map per sequence (``jitter_matrices``) clamped once
+    at the end, and the blur runs only on the sequences that draw it.
+    """
     b, length, _, size, _ = x.shape
     # Random crop: one offset per sequence.
     span = size - cfg.crop + 1
@@ -85,32 +112,27 @@ def augment_sequences(x: torch.Tensor, cfg: EncoderConfig, gen: torch.Generator)
     f_c = 1 + apply * (_uniform(b, 1 - con, 1 + con, gen) - 1)
     f_s = 1 + apply * (_uniform(b, 1 - sat, 1 + sat, gen) - 1)
     h = apply * _uniform(b, -hue, hue, gen)
-    x = (x * per_seq(f_b)).clamp(0, 1)
-    mean = _gray(x).mean(dim=(-1, -2, -3), keepdim=True)
-    x = (mean + per_seq(f_c) * (x - mean)).clamp(0, 1)
-    g = _gray(x)
-    x = (g + per_seq(f_s) * (x - g)).clamp(0, 1)
-    # Hue: rotate I/Q.
-    cos, sin = torch.cos(2 * math.pi * h), torch.sin(2 * math.pi * h)
-    rot = torch.zeros(b, 3, 3)
-    rot[:, 0, 0] = 1
-    rot[:, 1, 1], rot[:, 1, 2], rot[:, 2, 1], rot[:, 2, 2] = cos, -sin, sin, cos
-    m = _YIQ2RGB @ rot @ _RGB2YIQ  # [b, 3, 3]
-    x = torch.matmul(m.view(b, 1, 3, 3), x.flatten(-2)).view_as(x).clamp(0, 1)
+    m, offset = jitter_matrices(f_b, f_c, f_s, h)
+    mean = _gray(x).mean(dim=(-1, -2, -3), keepdim=True)  # [b, L, 1, 1, 1]
+    x = torch.matmul(m.view(b, 1, 3, 3), x.flatten(-2)).view_as(x) + per_seq(offset) * mean
+    x = x.clamp(0, 1)
     # Grayscale.
     gray = per_seq((torch.rand(b, generator=gen) < cfg.grayscale_p).float())
     x = gray * _gray(x) + (1 - gray) * x
-    # Gaussian blur (5x5 separable, sigma ~ U[0.1, 1.5]); sequences that do not draw it get a delta kernel.
-    blur = (torch.rand(b, generator=gen) < cfg.blur_p).float()
-    sigma = _uniform(b, 0.1, 1.5, gen)
-    r = torch.arange(-2, 3, dtype=torch.float32)
-    k1 = torch.exp(-(r[None] ** 2) / (2 * sigma[:, None] ** 2))
-    k1 = k1 / k1.sum(1, keepdim=True)
-    delta = (r == 0).float()[None]
-    k1 = blur[:, None] * k1 + (1 - blur[:, None]) * delta  # [b, 5]
-    channels = length * 3
-    kernels = k1.repeat_interleave(channels, dim=0)  # [b * L * 3, 5]
-    flat = F.pad(x.reshape(1, b * channels, cfg.crop, cfg.crop), (2, 2, 2, 2), mode="reflect")
-    flat = F.conv2d(flat, kernels.view(-1, 1, 1, 5), groups=b * channels)
-    flat = F.conv2d(flat, kernels.view(-1, 1, 5, 1), groups=b * channels)
-    return normalise_pixels(flat.view_as(x))
+    # Gaussian blur (5x5 separable, sigma ~ U[blur_sigma]), only on the sequences that draw it.
+    blur = torch.rand(b, generator=gen) < cfg.blur_p
+    sigma = _uniform(b, *cfg.blur_sigma, gen)
+    picked = blur.nonzero().flatten()
+    if len(picked):
+        r = torch.arange(-2, 3, dtype=torch.float32)
+        k1 = torch.exp(-(r[None] ** 2) / (2 * sigma[picked, None] ** 2))
+        k1 = k1 / k1.sum(1, keepdim=True)  # [p, 5]
+        channels = length * 3
+        kernels = k1.repeat_interleave(channels, dim=0)  # [p * L * 3, 5]
+        n = len(picked) * channels
+        flat = F.pad(x[picked].reshape(1, n, cfg.crop, cfg.crop), (2, 2, 2, 2), mode="reflect")
+        flat = F.conv2d(flat, kernels.view(-1, 1, 1, 5), groups=n)
+        flat = F.conv2d(flat, kernels.view(-1, 1, 5, 1), groups=n)
+        x = x.clone()
+        x[picked] = flat.view(len(picked), length, 3, cfg.crop, cfg.crop)
+    return normalise_pixels(x)

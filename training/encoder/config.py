@@ -64,10 +64,11 @@ class EncoderConfig:
     task_ot_reg: float = 0.05
     task_ot_iters: int = 20
     # --- augmentation -------------------------------------------------------------------
-    jitter: tuple[float, float, float, float] = (0.4, 0.4, 0.4, 0.1)  # brightness, contrast, saturation, hue
+    jitter: tuple[float, float, float, float] = (0.4, 0.4, 0.1, 0.1)  # brightness, contrast, saturation, hue
     jitter_p: float = 0.8
     grayscale_p: float = 0.2
-    blur_p: float = 0.5
+    blur_p: float = 0.2
+    blur_sigma: tuple[float, float] = (0.5, 1.0)  # the reference's 1-2 px at 112 px, at our 56 px crops
     # --- optimisation -------------------------------------------------------------------
     batch_episodes: int = 8  # sequences per step, half robot and half demonstrator
     frames_per_episode: int = 32  # anchor frames per sequence
@@ -75,6 +76,9 @@ class EncoderConfig:
     # partners); "spread": frames_per_episode sorted random frames over the whole video, each
     # with its t + slide partner (the reference's sampling; twice the images per anchor).
     sampling: str = "windows"
+    # "sequence": one augmentation draw per sequence; "window": one per (anchor, partner)
+    # window, as the reference does (spread sampling only).
+    augment_per: str = "sequence"
     lr: float = 3e-4
     weight_decay: float = 1e-6
     steps: int = 3000
@@ -93,6 +97,10 @@ class EncoderConfig:
             )
         if self.sampling not in SAMPLINGS:
             raise ValueError(f"unknown sampling {self.sampling!r}; choose one of {list(SAMPLINGS)}")
+        if self.augment_per not in ("sequence", "window"):
+            raise ValueError(f"unknown augment_per {self.augment_per!r}; choose sequence or window")
+        if self.augment_per == "window" and self.sampling != "spread":
+            raise ValueError("augment_per='window' needs sampling='spread' (windows share frames otherwise)")
         if self.tcn_space not in TCN_SPACES:
             raise ValueError(f"unknown tcn_space {self.tcn_space!r}; choose one of {list(TCN_SPACES)}")
 

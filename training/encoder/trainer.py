@@ -160,7 +160,19 @@ class EncoderTrainer:
                 ]
             )
         x = to_float(seqs, cfg.resize)
-        views = torch.cat([augment_sequences(x, cfg, self.gen) for _ in range(2)])
+        if cfg.sampling == "spread" and cfg.augment_per == "window":
+            # Each (anchor, partner) window its own draw, as the reference augments every window.
+            b = x.shape[0]
+            pairs = torch.stack([x[:, :frames], x[:, frames:]], dim=2).flatten(0, 1)  # [b F, 2, ...]
+
+            def per_window() -> torch.Tensor:
+                out = augment_sequences(pairs, cfg, self.gen)
+                out = out.view(b, frames, 2, *out.shape[-3:])
+                return torch.cat([out[:, :, 0], out[:, :, 1]], dim=1)
+
+            views = torch.cat([per_window() for _ in range(2)])
+        else:
+            views = torch.cat([augment_sequences(x, cfg, self.gen) for _ in range(2)])
         # One CNN pass over both views.
         if cfg.sampling == "spread":
             b = views.shape[0]

@@ -20,6 +20,8 @@ from training.policy.diffusion import SAMPLERS
 
 MODES = ("xskill", "rhyme-ot", "rhyme-tcc", "oracle")
 HEADS = ("chunk", "diffusion")
+HEAD_FEATURES = ("all", "robot")
+ROBOT_DIMS = 9  # the first 9 observation dims are the robot's joints (D4RL layout)
 # Checkpoints of this layout (standardised features, a head choice); older ones cannot load.
 POLICY_FORMAT = 2
 
@@ -52,6 +54,9 @@ class PolicyConfig:
     predicted_skill_share: float = 0.0
     skill_noise: float = 0.0
     noisy_episodes: bool = True  # train on the DART-noisy robot episodes too (docs/DATASETS.md)
+    # What of the observation the head reads: "all" (robot and objects) or "robot" (the 9 robot
+    # joints and their velocity only; the objects then reach it only through the skill z).
+    head_features: str = "all"
     # --- chunk head -----------------------------------------------------------------------
     mlp_width: int = 512
     mlp_layers: int = 3
@@ -86,6 +91,10 @@ class PolicyConfig:
             raise ValueError(f"unknown mode {self.mode!r}; modes are {list(MODES)}")
         if self.head not in HEADS:
             raise ValueError(f"unknown head {self.head!r}; heads are {list(HEADS)}")
+        if self.head_features not in HEAD_FEATURES:
+            raise ValueError(
+                f"unknown head_features {self.head_features!r}; choose one of {list(HEAD_FEATURES)}"
+            )
         if not 0.0 <= self.predicted_skill_share <= 1.0:
             raise ValueError(f"predicted_skill_share must be within [0, 1], got {self.predicted_skill_share}")
         if self.skill_noise < 0:

@@ -47,6 +47,10 @@ class ObservationFeatures(nn.Module):
             self.velocity.fit(state_differences(states))
         return self
 
+    def robot_columns(self, robot_dims: int) -> list[int]:
+        """Columns of the feature vector that describe the robot (its joints in every block)."""
+        return [block * self.obs_dim + i for block in range(self.obs_horizon) for i in range(robot_dims)]
+
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """``obs [B, obs_horizon, obs_dim]`` (oldest first) -> features ``[B, obs_horizon * obs_dim]``."""
         parts = [self.state.normalize(obs[:, -1])]

@@ -28,7 +28,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from training.policy.alignment import SkillAlignmentTransformer
-from training.policy.config import PolicyConfig
+from training.policy.config import ROBOT_DIMS, PolicyConfig
 from training.policy.features import ObservationFeatures
 from training.policy.heads import make_head
 from training.policy.normalizer import StandardNormalizer
@@ -56,7 +56,16 @@ class PromptPolicy(nn.Module):
             cfg.sat_heads,
             cfg.sat_dropout,
         )
-        self.head = make_head(cfg, self.features.dim + cfg.emb_dim)
+        columns = self.features.robot_columns(ROBOT_DIMS) if cfg.head_features == "robot" else None
+        self.register_buffer("head_columns", torch.tensor(columns or [], dtype=torch.long), persistent=False)
+        head_in = len(columns) if columns else self.features.dim
+        self.head = make_head(cfg, head_in + cfg.emb_dim)
+
+    def head_input(self, feats: torch.Tensor, skill: torch.Tensor) -> torch.Tensor:
+        """The head's condition: its share of the features, then the skill."""
+        if len(self.head_columns):
+            feats = feats[:, self.head_columns]
+        return torch.cat([feats, skill], dim=-1)
 
     def predict_skill(self, obs: torch.Tensor, snapshot: torch.Tensor) -> torch.Tensor:
         return self.sat(self.features(obs), snapshot)
@@ -74,9 +83,7 @@ class PromptPolicy(nn.Module):
         skill_loss = F.mse_loss(z_hat, skill[:n], reduction="none").sum(-1).mean()
         k = cfg.predicted_rows
         cond_skill = torch.cat([z_hat[:k].detach(), perturb_skill(skill[k:], cfg.skill_noise)])
-        head_loss = self.head.loss(
-            torch.cat([feats, cond_skill], dim=-1), self.action_norm.normalize(actions)
-        )
+        head_loss = self.head.loss(self.head_input(feats, cond_skill), self.action_norm.normalize(actions))
         total = head_loss + cfg.skill_weight * skill_loss
         return {"loss": total, "head": head_loss, "skill": skill_loss}
 
@@ -88,7 +95,7 @@ class PromptPolicy(nn.Module):
         inference_steps: int | None,
     ) -> torch.Tensor:
         clip = (self.action_norm.lo, self.action_norm.hi)
-        x = self.head.sample(torch.cat([feats, skill], dim=-1), generator, inference_steps, clip)
+        x = self.head.sample(self.head_input(feats, skill), generator, inference_steps, clip)
         return self.action_norm.unnormalize(x)
 
     @torch.no_grad()
