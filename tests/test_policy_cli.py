@@ -136,7 +136,7 @@ def test_a_checkpoint_of_the_old_layout_is_refused_clearly(tiny_policies, tmp_pa
 
 
 def test_skill_oracle_returns_the_reference_skill_at_the_nearest_state():
-    from training.evaluation.true_skill import SkillOracle, single_task_references
+    from training.evaluation.true_skill import SkillOracle
 
     states = np.zeros((40, 30))
     states[:, :9] = np.linspace(0, 1, 40)[:, None]  # the arm sweeps one way
@@ -149,11 +149,3 @@ def test_skill_oracle_returns_the_reference_skill_at_the_nearest_state():
     np.testing.assert_allclose(oracle.skill(states[11:13], "microwave"), z[20])
     with pytest.raises(ValueError, match="never do 'light switch'"):
         oracle.skill(states[:2], "light switch")
-    # Single-task references: the first segment of episodes that start with the task ...
-    other = (states, z, [("microwave", 0, 40)])
-    refs = single_task_references([(states, z, segments), other], "microwave")
-    assert [r[2] for r in refs] == [[("microwave", 0, 40)]]
-    # ... or, when none does, every segment of the task.
-    assert [r[2] for r in single_task_references([(states, z, segments)], "microwave")] == [
-        [("microwave", 20, 40)]
-    ]

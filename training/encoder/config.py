@@ -27,7 +27,10 @@ class EncoderConfig:
     crop: int = 56  # ... then randomly cropped (centre-cropped when embedding)
     slide: int = 8  # frame t is encoded from frames t and t + slide (window of slide + 1)
     # --- model --------------------------------------------------------------------------
-    cnn_channels: tuple[int, int, int] = (32, 64, 64)  # conv 8x8/4 -> 4x4/2 -> 3x3/1
+    cnn_channels: tuple[int, int, int] = (32, 64, 64)
+    # (kernel, stride) per conv: the reference's 8x8/4 -> 4x4/2 -> 3x3/1 leaves a 10x10 map of
+    # its 112 px crops but only 3x3 of our 56 px ones, where a knob's turn is lost.
+    cnn_kernels: tuple[tuple[int, int], ...] = ((8, 4), (4, 2), (3, 1))
     width: int = 128  # transformer width
     layers: int = 2
     heads: int = 4

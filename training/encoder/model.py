@@ -22,11 +22,11 @@ from torch import nn
 from training.encoder.config import EncoderConfig
 
 # ImageNet-style channel statistics are meaningless here; frames are scaled to [-1, 1].
-_KERNELS = ((8, 4), (4, 2), (3, 1))
+REFERENCE_KERNELS = ((8, 4), (4, 2), (3, 1))  # (kernel, stride) per conv, for 112 px crops
 
 
-def conv_output_size(size: int) -> int:
-    for kernel, stride in _KERNELS:
+def conv_output_size(size: int, kernels=REFERENCE_KERNELS) -> int:
+    for kernel, stride in kernels:
         size = (size - kernel) // stride + 1
     return size
 
@@ -34,15 +34,17 @@ def conv_output_size(size: int) -> int:
 class FrameCNN(nn.Module):
     """Per-frame features ``[N, 3, H, W]`` (float in [-1, 1]) -> ``[N, width]``."""
 
-    def __init__(self, image_size: int, channels: tuple[int, int, int], width: int) -> None:
+    def __init__(
+        self, image_size: int, channels: tuple[int, int, int], width: int, kernels=REFERENCE_KERNELS
+    ) -> None:
         super().__init__()
         layers: list[nn.Module] = []
         c_in = 3
-        for c_out, (kernel, stride) in zip(channels, _KERNELS, strict=True):
+        for c_out, (kernel, stride) in zip(channels, kernels, strict=True):
             layers += [nn.Conv2d(c_in, c_out, kernel, stride), nn.ReLU(inplace=True)]
             c_in = c_out
         self.conv = nn.Sequential(*layers)
-        side = conv_output_size(image_size)
+        side = conv_output_size(image_size, kernels)
         if side < 1:
             raise ValueError(f"image size {image_size} is too small for the CNN")
         self.proj = nn.Linear(c_in * side * side, width)
@@ -57,7 +59,8 @@ class Encoder(nn.Module):
     def __init__(self, cfg: EncoderConfig) -> None:
         super().__init__()
         self.cfg = cfg
-        self.cnn = FrameCNN(cfg.crop, tuple(cfg.cnn_channels), cfg.width)
+        kernels = tuple(tuple(k) for k in cfg.cnn_kernels)
+        self.cnn = FrameCNN(cfg.crop, tuple(cfg.cnn_channels), cfg.width, kernels)
         self.cls = nn.Parameter(torch.zeros(1, 1, cfg.width))
         self.pos = nn.Parameter(torch.randn(1, 3, cfg.width) * 0.02)
         layer = nn.TransformerEncoderLayer(

@@ -9,11 +9,9 @@ For each policy run (one per head) it measures, on a dataset and the encoder tha
   the SAT's prediction from the video as its prompt; ``hold_rad`` repeating the current
   joints, the floor any useful head must beat. Windows every ``stride`` steps.
 * ``single_task``: success of each of the 7 tasks alone from the standard start, the skill
-  given by ``true_skill.SkillOracle`` over the training episodes that start with the task
-  (``seeds`` starts x the last ``checkpoints``).
+  given by ``true_skill.SkillOracle`` (``seeds`` starts x the last ``checkpoints``).
 * ``four_task_true_skill_recall``: Task Recall on the held-out compositions (those of the
-  robot eval prompts, one start per prompt), the skill given by the oracle over the
-  prompt video itself.
+  robot eval prompts, one start per prompt), the skill given by the oracle.
 * ``robot_prompt_recall``: Task Recall with the held-out robot videos as prompts, through the
   SAT (the reproduction's sanity row: ``rhyme eval --demonstrator robot``).
 * ``train_minutes``, ``seconds_per_step`` (from the last checkpoint), ``act_ms_per_chunk``
@@ -87,42 +85,32 @@ class SkillTrial:
     tasks: tuple[str, ...]
     seed: int
     max_steps: int
-    reference: tuple | None = None  # (states, z, segments) of the prompt video; None: single task
 
 
-_WORKER: dict = {}  # per process: single-task oracles, and the runner of the checkpoint in use
+_WORKER: dict = {}  # per process: the oracle, and the runner of the checkpoint in use
 
 
 def robot_references(data_dir: str | Path, encoder_run: str | Path) -> list:
     """``(states, z, segments)`` of every robot training episode (embedded by ``encoder_run``)."""
     emb = load_embeddings(encoder_run, data_dir, "robot")
-    return [
-        (ep["states"], emb[ep.path], ep.segments)
-        for ep in KitchenDataset(data_dir).episodes("robot")
-        if ep.path in emb and not ep.group.attrs.get("precomplete")
-    ]
+    return [(ep["states"], emb[ep.path], ep.segments) for ep in KitchenDataset(data_dir).episodes("robot")]
 
 
 def _init_worker(data_dir: str, encoder_run: str) -> None:
-    from training.evaluation.true_skill import single_task_references
+    from training.evaluation.true_skill import SkillOracle
 
     torch.set_num_threads(1)
-    episodes = robot_references(data_dir, encoder_run)
-    _WORKER["single"] = {task: single_task_references(episodes, task) for task in TASK_NAMES}
+    _WORKER["oracle"] = SkillOracle.from_references(robot_references(data_dir, encoder_run))
 
 
 def run_skill_trial(job: SkillTrial) -> dict:
-    from training.evaluation.true_skill import ReferenceTracker, StartMatchedTracker, TrueSkillController
+    from training.evaluation.true_skill import TrueSkillController
 
     if _WORKER.get("path") != job.checkpoint:
         _WORKER["runner"] = PolicyRunner.load(Path(job.checkpoint).parent.parent, job.checkpoint)
         _WORKER["path"] = job.checkpoint
     runner = _WORKER["runner"]
-    if job.reference is None:
-        oracle = StartMatchedTracker(_WORKER["single"][job.tasks[0]])
-    else:
-        oracle = ReferenceTracker(job.reference)
-    controller = TrueSkillController(runner, oracle, list(job.tasks), seed=job.seed)
+    controller = TrueSkillController(runner, _WORKER["oracle"], list(job.tasks), seed=job.seed)
     result = rollout(controller, runner.cfg.obs_horizon, job.seed, job.max_steps)
     return {
         "checkpoint_step": runner.step,
@@ -213,10 +201,8 @@ def report_head(
     out["single_task_trials"] = len(single) // len(TASK_NAMES)
 
     prompts = list(KitchenDataset(data_dir).episodes("eval", "robot"))
-    emb = load_embeddings(encoder_run, data_dir, "eval", "robot")
-    refs = [(ep["states"], emb[ep.path], ep.segments) for ep in prompts]
     comp_jobs = [
-        SkillTrial(str(p), tuple(ep.tasks), BASE_SEED + i, DEFAULT_MAX_STEPS, refs[i])
+        SkillTrial(str(p), tuple(ep.tasks), BASE_SEED + i, DEFAULT_MAX_STEPS)
         for p in paths
         for i, ep in enumerate(prompts)
     ]
@@ -231,6 +217,7 @@ def report_head(
     out["robot_prompt"] = {k: robot[k] for k in ("task_recall", "task_imprecision", "trials", "diagnostics")}
     out["trials"] = robot["trials"]
 
+    emb = load_embeddings(encoder_run, data_dir, "eval", "robot")
     out["train_minutes"] = round(float(state["elapsed"]) / 60, 2)
     out["seconds_per_step"] = round(float(state["elapsed"]) / max(1, int(state["step"])), 4)
     out["act_ms_per_chunk"] = round(act_ms_per_chunk(runner, emb[prompts[0].path]), 2)

@@ -47,6 +47,9 @@ class PolicyConfig:
     sat_dropout: float = 0.0
     skill_weight: float = 1.0  # weight of the skill-prediction MSE beside the head's loss
     sat_batch_size: int = 0  # rows of a batch the transformer trains on (0: all of them)
+    # Share of the robot-video prompts taken from *another* robot episode of the same
+    # composition instead of the episode's own video (0: the reference's own-video prompts).
+    peer_prompt_share: float = 0.0
     # --- the head's skill condition -------------------------------------------------------
     # The head trains on the robot's own z_t, but acts on the transformer's prediction. So a
     # share of its rows is conditioned on that (detached) prediction, and the true z_t of the
@@ -97,6 +100,8 @@ class PolicyConfig:
             )
         if not 0.0 <= self.predicted_skill_share <= 1.0:
             raise ValueError(f"predicted_skill_share must be within [0, 1], got {self.predicted_skill_share}")
+        if not 0.0 <= self.peer_prompt_share <= 1.0:
+            raise ValueError(f"peer_prompt_share must be within [0, 1], got {self.peer_prompt_share}")
         if self.skill_noise < 0:
             raise ValueError(f"skill_noise must be >= 0, got {self.skill_noise}")
         if not 0 <= self.sat_batch_size <= self.batch_size:

@@ -28,6 +28,9 @@ class PolicyData:
     actions: list[np.ndarray]  # [T, action_dim]
     skills: list[np.ndarray]  # [T, D] the robot's own embeddings
     prompts: dict[str, list[np.ndarray]]  # source -> per episode [T', D]
+    # Per episode, the other episodes of the same composition (for peer prompts); empty lists
+    # when unknown.
+    peers: list[list[int]] | None = None
 
     @property
     def lengths(self) -> np.ndarray:
@@ -69,6 +72,14 @@ def load_robot_episodes(
     return names, states, actions, skills
 
 
+def composition_peers(tasks: list[tuple[str, ...]]) -> list[list[int]]:
+    """For each episode, the indices of the other episodes with the same task sequence."""
+    by_comp: dict[tuple[str, ...], list[int]] = {}
+    for i, comp in enumerate(tasks):
+        by_comp.setdefault(tuple(comp), []).append(i)
+    return [[j for j in by_comp[tuple(comp)] if j != i] for i, comp in enumerate(tasks)]
+
+
 def snapshot_indices(length: int, size: int, rng: np.random.Generator | None = None) -> np.ndarray:
     """Sorted frame indices of a prompt snapshot: random when ``rng`` is given, else evenly spaced."""
     if rng is None:
@@ -84,9 +95,15 @@ def sample_batch(
     snapshot: int,
     rng: np.random.Generator,
     snapshot_rows: int | None = None,
+    peer_share: float = 0.0,
 ) -> dict[str, torch.Tensor]:
-    """Windows for ``batch`` rows; snapshots (and their ``source``) for the first ``snapshot_rows``."""
+    """Windows for ``batch`` rows; snapshots (and their ``source``) for the first ``snapshot_rows``.
+
+    With ``peer_share``, that share of the rows prompted by the robot's own video are
+    prompted by another robot episode of the same composition instead (``data.peers``).
+    """
     snapshot_rows = batch if snapshot_rows is None else snapshot_rows
+    robot_source = list(data.prompts).index("robot") if "robot" in data.prompts else -1
     lengths = data.lengths
     flat = rng.integers(0, lengths.sum(), size=batch)
     ep_idx = np.searchsorted(np.cumsum(lengths), flat, side="right")
@@ -99,7 +116,11 @@ def sample_batch(
         act.append(data.actions[e][np.clip(np.arange(t, t + pred_horizon), 0, n - 1)])
         skill.append(data.skills[e][t])
         if row < snapshot_rows:
-            prompt = sources[row % len(sources)][e]
+            src = row % len(sources)
+            prompt = sources[src][e]
+            peers = data.peers[e] if data.peers else []
+            if src == robot_source and peers and peer_share > 0 and rng.random() < peer_share:
+                prompt = sources[src][peers[rng.integers(len(peers))]]
             snaps.append(prompt[snapshot_indices(len(prompt), snapshot, rng)])
     return {
         "obs": torch.from_numpy(np.stack(obs)),

@@ -23,10 +23,11 @@ from typing import Any
 import numpy as np
 import torch
 
+from sim.dataset import KitchenDataset
 from training.encoder.embed import load_embeddings
 from training.encoder.plots import plot_losses
 from training.policy.config import PolicyConfig
-from training.policy.data import PolicyData, load_robot_episodes, sample_batch
+from training.policy.data import PolicyData, composition_peers, load_robot_episodes, sample_batch
 from training.policy.model import PromptPolicy
 from training.policy.prompts import mode_prompts
 from training.runs import CONFIG, METRICS, latest_checkpoint, read_metrics, save_checkpoint, seed_everything
@@ -68,7 +69,14 @@ class PolicyTrainer:
         cfg = self.cfg
         self.model.train()
         batch = sample_batch(
-            self.data, cfg.batch_size, cfg.obs_horizon, cfg.pred_horizon, cfg.snapshot, self.rng, cfg.sat_rows
+            self.data,
+            cfg.batch_size,
+            cfg.obs_horizon,
+            cfg.pred_horizon,
+            cfg.snapshot,
+            self.rng,
+            cfg.sat_rows,
+            cfg.peer_prompt_share,
         )
         losses = self.model.losses(batch["obs"], batch["actions"], batch["skill"], batch["snapshot"])
         self.optim.zero_grad(set_to_none=True)
@@ -137,7 +145,11 @@ def prepare_data(
         cfg.imagine_frames,
         progress,
     )
-    return PolicyData(names, states, actions, skills, {k: [v[n] for n in names] for k, v in sources.items()})
+    tasks = {ep.path: tuple(ep.tasks) for ep in KitchenDataset(data_dir).episodes("robot")}
+    peers = composition_peers([tasks[n] for n in names])
+    return PolicyData(
+        names, states, actions, skills, {k: [v[n] for n in names] for k, v in sources.items()}, peers
+    )
 
 
 def train(
