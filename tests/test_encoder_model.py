@@ -86,3 +86,24 @@ def test_fused_jitter_equals_the_four_steps_in_order():
     m, offset = jitter_matrices(f_b, f_c, f_s, h)
     fused = torch.einsum("ij,bjhw->bihw", m[0], x) + offset[0] * gray(x).mean()
     torch.testing.assert_close(fused, y, atol=1e-5, rtol=1e-5)
+
+
+def test_cnn_kernels_set_the_feature_map_and_bad_options_are_refused():
+    import pytest
+
+    from training.encoder.model import conv_output_size
+
+    assert conv_output_size(56) == 3 and conv_output_size(112) == 10  # the reference's kernels
+    fine = ((4, 2), (4, 2), (3, 1))
+    assert conv_output_size(56, fine) == 10  # the reference's 10x10 map at half the pixels
+    cfg = preset("tiny", cnn_kernels=fine)
+    z = Encoder(cfg).embed_sequence(torch.rand(1, 10, 3, cfg.crop, cfg.crop) * 2 - 1)
+    assert z.shape == (1, 10, cfg.dim)
+    for bad, message in (
+        ({"sampling": "dense"}, "sampling"),
+        ({"augment_per": "window"}, "needs sampling='spread'"),
+        ({"tcn_space": "pixels"}, "tcn_space"),
+        ({"no_such_key": 1}, "unknown encoder config keys"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            preset("tiny", **bad)

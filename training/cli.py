@@ -219,7 +219,6 @@ def policy_report_cmd(
 ) -> None:
     """Open-loop error, single-task and 4-task success with the true skill, robot-prompt recall, cost."""
     import shlex
-    import sys
 
     from training.evaluation.policy_report import policy_report
 
@@ -229,7 +228,11 @@ def policy_report_cmd(
         if not sep or not name or not path:
             _fail(f"--run takes NAME=RUN, got {spec!r}")
         runs[name] = path
-    command = "rhyme " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    # Rebuilt from the parsed options: sys.argv belongs to the host process under CliRunner.
+    args = [a for name, path in runs.items() for a in ("--run", f"{name}={path}")]
+    args += ["--encoder", str(encoder), "--data", str(data), "--out", str(out)]
+    args += ["--checkpoints", str(checkpoints), "--seeds", str(seeds), "--workers", str(workers)]
+    command = "rhyme policy report " + " ".join(shlex.quote(a) for a in args)
     try:
         document = policy_report(runs, encoder, data, command, checkpoints, seeds, workers, not quiet)
     except (ValueError, FileNotFoundError) as exc:

@@ -94,6 +94,7 @@ class EncoderConfig:
     threads: int = 2
 
     def __post_init__(self) -> None:
+        self.cnn_kernels = tuple(tuple(int(v) for v in k) for k in self.cnn_kernels)  # JSON gives lists
         if self.swav_balance not in SWAV_BALANCE:
             raise ValueError(
                 f"unknown swav_balance {self.swav_balance!r}; choose one of {list(SWAV_BALANCE)}"
