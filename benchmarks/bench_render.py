@@ -1,4 +1,5 @@
-"""Rendered frames/s of the kitchen: as shipped vs the fast settings the datasets use.
+"""Rendered frames/s of the kitchen: as shipped vs the fast settings the datasets use
+(with the decimated robot meshes, and with the full ones).
 
     MUJOCO_GL=egl .venv/bin/python benchmarks/bench_render.py --frames 60 --out runs/bench_render.json
 
@@ -18,7 +19,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from sim.assets import build_spec, kitchen_xml_path  # noqa: E402
+from sim.assets import build_model, build_spec, kitchen_xml_path  # noqa: E402
 from sim.env import FRAME_SKIP, FrankaKitchenEnv  # noqa: E402
 from sim.render import KitchenRenderer  # noqa: E402
 
@@ -51,14 +52,14 @@ def _render_plain(renderer, model, data, q):
     renderer.render()
 
 
-def fps_fast(qs, size: int, show_robot: bool) -> float:
-    env = FrankaKitchenEnv()
-    renderer = KitchenRenderer(env.model, size, size)
-    data = mujoco.MjData(env.model)
+def fps_fast(qs, size: int, show_robot: bool, decimate_robot: bool = True) -> float:
+    model = build_model(decimate_robot)
+    renderer = KitchenRenderer(model, size, size)
+    data = mujoco.MjData(model)
 
     def one(q):
         data.qpos[:] = q
-        mujoco.mj_forward(env.model, data)
+        mujoco.mj_forward(model, data)
         renderer.render(data, show_robot=show_robot, show_agents=not show_robot)
 
     return _time(one, qs)
@@ -92,19 +93,21 @@ def main() -> None:
     for size in args.sizes:
         shipped = fps_shipped(qs, size)
         robot = fps_fast(qs, size, show_robot=True)
+        full_mesh = fps_fast(qs, size, show_robot=True, decimate_robot=False)
         sphere = fps_fast(qs, size, show_robot=False)
         rows.append(
             {
                 "size": size,
                 "shipped_fps": shipped,
                 "fast_robot_fps": robot,
+                "fast_robot_full_mesh_fps": full_mesh,
                 "fast_sphere_fps": sphere,
                 "speedup_robot": robot / shipped,
             }
         )
         print(
             f"{size:4d}px  shipped {shipped:6.1f} fps | fast, robot {robot:6.1f} fps "
-            f"({robot / shipped:4.1f}x) | fast, spheres {sphere:6.1f} fps",
+            f"({robot / shipped:4.1f}x; full robot meshes {full_mesh:5.1f}) | fast, spheres {sphere:6.1f} fps",
             flush=True,
         )
     ctrl = physics_steps_per_second()

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from typing import Any
 from urllib.parse import quote
 
@@ -62,6 +62,30 @@ def add_clips(clips: Iterable[Mapping[str, Any] | EmbeddingsInput]) -> Call[list
         else:
             body.append(_clip_json(c, None, None, None, None))
     return Call("POST", "/clips/batch", lambda r: list(r.json()["ids"]), json={"clips": body})
+
+
+# Numbers per /clips/batch request: well under the server's default max_json_values (8M),
+# which refuses a body before parsing it.
+MAX_VALUES_PER_BATCH = 2_000_000
+
+
+def clip_batches(
+    clips: Iterable[Mapping[str, Any] | EmbeddingsInput], batch: int, max_values: int = MAX_VALUES_PER_BATCH
+) -> Iterator[list[Mapping[str, Any] | EmbeddingsInput]]:
+    """Consecutive groups of at most ``batch`` clips and ``max_values`` embedding numbers (a clip
+    larger than that goes alone)."""
+    group: list[Mapping[str, Any] | EmbeddingsInput] = []
+    values = 0
+    for c in clips:
+        emb = c["embeddings"] if isinstance(c, Mapping) else c
+        n = int(emb.size) if isinstance(emb, np.ndarray) else sum(len(row) for row in emb)
+        if group and (len(group) >= batch or values + n > max_values):
+            yield group
+            group, values = [], 0
+        group.append(c)
+        values += n
+    if group:
+        yield group
 
 
 def get_clip(clip_id: str, embeddings: bool = True) -> Call[Clip]:

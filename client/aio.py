@@ -87,10 +87,9 @@ class AsyncRhymeClient:
     async def add_clips(
         self, clips: Iterable[Mapping[str, Any] | EmbeddingsInput], batch: int = 1000
     ) -> list[str]:
-        items = list(clips)
         ids: list[str] = []
-        for i in range(0, len(items), batch):
-            ids += await self._run(_calls.add_clips(items[i : i + batch]))
+        for group in _calls.clip_batches(clips, batch):
+            ids += await self._run(_calls.add_clips(group))
         return ids
 
     async def get_clip(self, clip_id: str, embeddings: bool = True) -> Clip:

@@ -89,11 +89,10 @@ class RhymeClient:
         return self._run(_calls.add_clip(embeddings, video, id, task, embodiment, meta))
 
     def add_clips(self, clips: Iterable[Mapping[str, Any] | EmbeddingsInput], batch: int = 1000) -> list[str]:
-        """Store many clips, ``batch`` per request (each request all-or-none); ids in order."""
-        items = list(clips)
+        """Store many clips, ``batch`` (and at most 2M numbers) per request, each all-or-none; ids in order."""
         ids: list[str] = []
-        for i in range(0, len(items), batch):
-            ids += self._run(_calls.add_clips(items[i : i + batch]))
+        for group in _calls.clip_batches(clips, batch):
+            ids += self._run(_calls.add_clips(group))
         return ids
 
     def get_clip(self, clip_id: str, embeddings: bool = True) -> Clip:

@@ -33,3 +33,7 @@ class EmptyStore(RetrievalError):
 
 class ReadOnlyStore(RetrievalError):
     """A write reached a store opened read-only."""
+
+
+class StoreLocked(RetrievalError):
+    """Another process (or another open store in this one) writes to this store directory."""

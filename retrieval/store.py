@@ -11,6 +11,10 @@ that many frames, to not store it twice) and the copy's centroid. On open every
 row's resampled copy is loaded into a ``ClipIndex`` (dense array + exact FAISS
 index over centroids); inserts and deletes update SQLite first, then the index.
 
+One writer per store: opening it for writing takes an exclusive lock on ``DIR/LOCK``
+(``StoreLocked`` if another process, or another open store, holds it); read-only opens
+take none.
+
 One dimension per store: fixed by ``dim`` at creation or by the first clip, kept in
 the ``store_meta`` table, and checked on every write and query.
 
@@ -38,6 +42,7 @@ import numpy as np
 from retrieval.embeddings import as_embedding_sequence
 from retrieval.errors import DimensionMismatch, DuplicateClip, InvalidEmbeddings, ReadOnlyStore, UnknownClip
 from retrieval.index import ClipIndex, ClipInfo
+from retrieval.locks import DirectoryLock
 
 DB_NAME = "clips.sqlite"
 SCHEMA_VERSION = 1
@@ -114,6 +119,17 @@ class ClipStore:
                 raise FileNotFoundError(f"no clip store at {self.directory} ({DB_NAME} missing)")
         else:
             self.directory.mkdir(parents=True, exist_ok=True)
+        # One writer per store: a second would hold an index that misses the first's writes.
+        self._owner = None if read_only else DirectoryLock(self.directory)
+        try:
+            self._open(dim, frames_per_clip, progress)
+        except BaseException:
+            if self._owner is not None:
+                self._owner.release()
+            raise
+
+    def _open(self, dim: int | None, frames_per_clip: int | None, progress: bool) -> None:
+        read_only = self.read_only
         self._write_lock = threading.Lock()
         self._local = threading.local()
         self._read_conns: list[sqlite3.Connection] = []
@@ -172,6 +188,8 @@ class ClipStore:
             self._read_conns.clear()
         with self._write_lock:
             self._conn.close()
+        if self._owner is not None:
+            self._owner.release()
 
     def __enter__(self) -> ClipStore:
         return self

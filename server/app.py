@@ -20,11 +20,11 @@ from retrieval.imagine import RecallMonitor
 from retrieval.search import SearchConfig
 from retrieval.store import ClipStore
 from server import errors
-from server.limits import BodyLimitMiddleware
+from server.limits import Admission, BodyLimitMiddleware
 from server.loading import load_models, resolve_models
 from server.metrics import ServiceMetrics
 from server.middleware import MetricsMiddleware
-from server.rollout_videos import RolloutVideos
+from server.rollout_videos import ACT_VIDEOS, RolloutVideos
 from server.routes import act, clips, health, imagine
 from server.sessions import SessionManager
 from server.settings import Settings
@@ -90,9 +90,15 @@ def create_app(settings: Settings | None = None, store: ClipStore | None = None)
             encoder=encoder,
             policy=policy,
             models=paths,
-            sessions=SessionManager(settings.session_ttl_s, settings.max_sessions),
-            videos=RolloutVideos(None, settings.act_video_ttl_s, settings.max_act_videos),
+            sessions=SessionManager(
+                settings.session_ttl_s, settings.max_sessions, settings.max_sessions_per_client
+            ),
+            videos=RolloutVideos(
+                opened.directory / ACT_VIDEOS, settings.act_video_ttl_s, settings.max_act_videos
+            ),
             rollouts=threading.Semaphore(max(1, settings.max_rollouts)),
+            decodes=Admission("video uploads", settings.max_decodes, settings.max_queued_decodes),
+            searches=Admission("searches", settings.max_searches, settings.max_queued_searches),
         )
         holder["state"] = state
         app.state.rhyme = state
@@ -109,7 +115,8 @@ def create_app(settings: Settings | None = None, store: ClipStore | None = None)
         version="0.1.0",
         description="Play-clip store and Imagine-Demo (certified OT retrieval) for RHyME; with models "
         "loaded, video uploads and /act (robot actions for a demonstrator video). "
-        "Writes need 'Authorization: Bearer <token>' when RHYME_API_TOKEN is set; reads and /imagine do not.",
+        "With RHYME_API_TOKEN set, writes, /imagine and /act need 'Authorization: Bearer <token>' "
+        "(docs/SECURITY.md).",
         lifespan=lifespan,
     )
     errors.install(app)

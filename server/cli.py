@@ -49,7 +49,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Serve /clips, /imagine, /act, /healthz, /metrics (one process: the index lives in memory).
 
-        RHYME_API_TOKEN, when set, protects the write endpoints.
+        RHYME_API_TOKEN, when set, guards writes, /imagine and /act (docs/SECURITY.md).
         """
         import uvicorn
 
@@ -82,4 +82,14 @@ def register(app: typer.Typer) -> None:
             typer.echo("error: --store DIR is needed (no manifest store for the demonstrator)", err=True)
             raise typer.Exit(2)
         settings = replace(settings, store_dir=Path(chosen))
+        # One server per store (the store takes the lock itself; this makes it one clear line).
+        from retrieval.errors import StoreLocked
+        from retrieval.locks import DirectoryLock
+
+        try:
+            settings.store_dir.mkdir(parents=True, exist_ok=True)
+            DirectoryLock(settings.store_dir).release()
+        except StoreLocked as exc:
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(2) from None
         uvicorn.run(create_app(settings), host=host, port=port, log_level=log_level, workers=1)

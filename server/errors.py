@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import logging
+
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from starlette.requests import ClientDisconnect
 
 from retrieval.errors import (
     DuplicateClip,
@@ -15,7 +18,11 @@ from retrieval.errors import (
     RetrievalError,
     UnknownClip,
 )
+from server.limits import ClientGone
 from server.video import VideoError
+
+log = logging.getLogger("rhyme.server")
+CLIENT_CLOSED = 499  # nginx's "client closed request": nobody reads it, the metrics count it
 
 _STATUS: list[tuple[type[RetrievalError], int]] = [
     (UnknownClip, 404),
@@ -39,6 +46,12 @@ def install(app: FastAPI) -> None:
     @app.exception_handler(RetrievalError)
     async def _retrieval_error(_: Request, exc: RetrievalError) -> JSONResponse:
         return JSONResponse(status_code=status_for(exc), content={"detail": str(exc)})
+
+    @app.exception_handler(ClientDisconnect)
+    @app.exception_handler(ClientGone)
+    async def _client_gone(request: Request, exc: Exception) -> JSONResponse:
+        log.info("client went away: %s %s (work skipped)", request.method, request.url.path)
+        return JSONResponse(status_code=CLIENT_CLOSED, content={"detail": "the client closed the request"})
 
     @app.exception_handler(VideoError)
     async def _video_error(_: Request, exc: VideoError) -> JSONResponse:

@@ -1,10 +1,15 @@
-"""Request body size limit (pure ASGI): 413 from Content-Length, or while streaming the body."""
+"""Cost limits: the request body size (pure ASGI: 413 from Content-Length, or while streaming
+the body), admission of costly work (503 + Retry-After when full) and skipping work whose
+client has gone."""
 
 from __future__ import annotations
 
+import asyncio
 import json
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
 
-from fastapi import HTTPException
+from fastapi import HTTPException, Request
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 
@@ -69,3 +74,44 @@ async def _reply(send: Send, status: int, detail: str) -> None:
         }
     )
     await send({"type": "http.response.body", "body": body})
+
+
+class Admission:
+    """At most ``running`` jobs of one kind at once and ``queued`` waiting; beyond, 503 + Retry-After.
+
+    Admission is decided before the request's work (or its upload) is read, so a full
+    service costs a refused caller one small request. Used on the event loop only.
+    """
+
+    def __init__(self, what: str, running: int, queued: int, retry_after_s: int = 1) -> None:
+        self.what = what
+        self.running, self.queued = max(1, int(running)), max(0, int(queued))
+        self.retry_after_s = int(retry_after_s)
+        self.inflight = 0
+        self._slots = asyncio.Semaphore(self.running)
+
+    @asynccontextmanager
+    async def slot(self) -> AsyncIterator[None]:
+        if self.inflight >= self.running + self.queued:
+            raise HTTPException(
+                status_code=503,
+                detail=f"busy: {self.inflight} {self.what} running or queued (the limit is "
+                f"{self.running} + {self.queued} queued); retry shortly",
+                headers={"Retry-After": str(self.retry_after_s)},
+            )
+        self.inflight += 1
+        try:
+            async with self._slots:
+                yield
+        finally:
+            self.inflight -= 1
+
+
+class ClientGone(Exception):
+    """The caller disconnected before its (queued or costly) work started: it is skipped."""
+
+
+async def raise_if_disconnected(request: Request) -> None:
+    """Call only once the body has been read (Starlette's check consumes a message)."""
+    if await request.is_disconnected():
+        raise ClientGone(f"{request.method} {request.url.path}")

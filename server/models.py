@@ -11,12 +11,14 @@ from retrieval.imagine import MAX_FRAMES_PER_SEGMENT, MAX_SEGMENTS
 
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 # NaN/Inf are accepted by the parser here and rejected with a message naming the frame.
+EmbeddingRow = Annotated[list[float], Field(min_length=1)]
 Embeddings = Annotated[
-    list[list[float]],
+    list[EmbeddingRow],
     Field(
         min_length=1,
-        description="Embedding sequence [frames][dim]. Rows are L2-normalised on arrival; zero rows, "
-        "NaN/Inf and ragged rows are rejected with 422.",
+        description="Embedding sequence [frames][dim] of JSON numbers (booleans and strings are "
+        "refused). Rows are L2-normalised on arrival; zero rows, NaN/Inf and ragged rows are "
+        "rejected with 422.",
     ),
 ]
 

@@ -1,11 +1,13 @@
-"""MP4s of ``/act`` rollouts, kept on disk for a while and served at ``/act/videos/{id}``."""
+"""MP4s of ``/act`` rollouts, kept on disk for a while and served at ``/act/videos/{id}``.
+
+They live in the store's own folder (``STORE/act-videos``), which the store's lock gives
+to one server: whatever a crash leaves there is removed on the next start.
+"""
 
 from __future__ import annotations
 
 import re
 import secrets
-import shutil
-import tempfile
 import threading
 import time
 from pathlib import Path
@@ -15,19 +17,26 @@ from fastapi import HTTPException
 
 ID_PATTERN = re.compile(r"^[0-9a-f]{32}$")
 CONTROL_HZ = 12.5
+ACT_VIDEOS = "act-videos"  # the folder under the store
 
 
 class RolloutVideos:
     """A folder of ``<id>.mp4``; the oldest go beyond ``max_count`` or after ``ttl_s``."""
 
-    def __init__(self, folder: Path | None, ttl_s: float, max_count: int) -> None:
-        self._owned = folder is None  # a temporary folder is removed on close
-        self.folder = Path(tempfile.mkdtemp(prefix="rhyme-act-videos-")) if folder is None else Path(folder)
+    def __init__(self, folder: Path, ttl_s: float, max_count: int) -> None:
+        self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
+        self._clear()  # a crashed server's videos: their ids died with it, nobody can fetch them
         self.ttl_s = float(ttl_s)
         self.max_count = int(max_count)
         self._made: dict[str, float] = {}
         self._lock = threading.Lock()
+
+    def _clear(self) -> None:
+        for path in self.folder.glob("*.mp4"):
+            path.unlink(missing_ok=True)
+        for path in self.folder.glob(".*.tmp.mp4"):
+            path.unlink(missing_ok=True)
 
     def _sweep(self) -> None:
         now = time.monotonic()
@@ -62,5 +71,6 @@ class RolloutVideos:
         return path
 
     def close(self) -> None:
-        if self._owned:
-            shutil.rmtree(self.folder, ignore_errors=True)
+        with self._lock:
+            self._made.clear()
+            self._clear()

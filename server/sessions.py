@@ -29,6 +29,7 @@ class Session:
     policy_session: Any
     ttl_s: float
     prompt_frames: int
+    owner: str = ""  # the client that opened it (server.routes.act: its address)
     last_used: float = field(default_factory=time.monotonic)
     steps: int = 0
     lock: threading.Lock = field(default_factory=threading.Lock)
@@ -38,9 +39,16 @@ class Session:
 
 
 class SessionManager:
-    def __init__(self, ttl_s: float, max_sessions: int, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        ttl_s: float,
+        max_sessions: int,
+        max_per_client: int | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         self.ttl_s = float(ttl_s)
         self.max_sessions = int(max_sessions)
+        self.max_per_client = int(max_per_client) if max_per_client is not None else self.max_sessions
         self._clock = clock
         self._sessions: dict[str, Session] = {}
         self._ended: OrderedDict[str, str] = OrderedDict()  # id -> "expired" | "deleted"
@@ -74,9 +82,16 @@ class SessionManager:
             msg = f"no session {session_id!r} (unknown id); create one with POST /act/sessions"
         return HTTPException(status_code=404, detail=msg)
 
-    def create(self, policy_session: Any, prompt_frames: int) -> Session:
+    def create(self, policy_session: Any, prompt_frames: int, owner: str = "") -> Session:
         with self._lock:
             self._sweep()
+            mine = sum(s.owner == owner for s in self._sessions.values())
+            if mine >= self.max_per_client:
+                raise HTTPException(
+                    status_code=429,
+                    detail=f"this client has {mine} sessions open (the per-client limit); DELETE "
+                    f"finished ones or let them expire ({self.ttl_s:g} s idle)",
+                )
             if len(self._sessions) >= self.max_sessions:
                 raise HTTPException(
                     status_code=429,
@@ -84,7 +99,7 @@ class SessionManager:
                     f"or let them expire ({self.ttl_s:g} s idle)",
                 )
             sid = secrets.token_hex(16)
-            s = Session(sid, policy_session, self.ttl_s, prompt_frames, last_used=self._clock())
+            s = Session(sid, policy_session, self.ttl_s, prompt_frames, owner, last_used=self._clock())
             self._sessions[sid] = s
             return s
 

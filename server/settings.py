@@ -52,7 +52,18 @@ class Settings:
     max_video_frames: int = 1500  # frames after resampling (2 min at 12.5 Hz)
     max_video_side: int = 4096  # width or height of a decoded frame
     max_decoded_bytes: int = 512 * MB  # raw frames an .npz/.npy may expand to
+    max_decoded_frames: int = 6000  # frames a container may hold before resampling
+    max_decoded_pixels: int = 1 << 30  # width x height summed over those frames (~500 full-HD)
+    max_decode_cpu_s: float = 5.0  # CPU seconds one upload may spend decoding
     video_fps: float = 12.5  # uploads are resampled to the control rate; 0 keeps every frame
+    max_decodes: int = 2  # uploads decoded and embedded at once
+    max_queued_decodes: int = 4  # uploads waiting beyond those get 503 + Retry-After
+    # --- JSON bodies and searches ----------------------------------------------------------
+    max_json_values: int = 8_000_000  # numbers in one JSON body, counted before it is parsed
+    max_query_frames: int = 10_000  # frames of an /imagine query
+    max_query_points: int = 8192  # segments x frames_per_segment of one /imagine query
+    max_searches: int = 2  # /imagine searches at once
+    max_queued_searches: int = 8  # searches waiting beyond those get 503 + Retry-After
     # --- /act ------------------------------------------------------------------------------
     max_act_steps: int = 1000  # upper bound on max_steps of one rollout
     default_act_steps: int = 400  # the policy evaluation horizon (training.policy.runner.DEFAULT_MAX_STEPS)
@@ -63,6 +74,7 @@ class Settings:
     max_queued_rollouts: int = 4  # /act requests waiting beyond those get 503 + Retry-After
     session_ttl_s: float = 300.0  # an idle closed-loop session expires after this
     max_sessions: int = 32  # open sessions at once; more get 429
+    max_sessions_per_client: int = 8  # open sessions per client address; more get 429
 
     @classmethod
     def from_env(cls, **overrides: object) -> Settings:

@@ -11,6 +11,7 @@ from fastapi import Request
 from retrieval.imagine import RecallMonitor
 from retrieval.search import SearchConfig
 from retrieval.store import ClipStore
+from server.limits import Admission
 from server.metrics import ServiceMetrics
 from server.settings import Settings
 
@@ -35,6 +36,8 @@ class ServiceState:
     # Rollouts are CPU-bound; more at once than cores only makes each one slower.
     rollouts: threading.Semaphore = field(default_factory=lambda: threading.Semaphore(1))
     act_inflight: int = 0  # /act requests admitted (running or waiting); only touched on the event loop
+    decodes: Admission = field(default_factory=lambda: Admission("video uploads", 2, 4))
+    searches: Admission = field(default_factory=lambda: Admission("searches", 2, 8))
 
 
 def get_state(request: Request) -> ServiceState:

@@ -4,12 +4,16 @@ decode the file, embed it with the loaded phi."""
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 from fastapi import HTTPException, Request
+from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import UploadFile
 
+from server.limits import raise_if_disconnected
 from server.loading import LoadedEncoder, LoadedPolicy
 from server.settings import Settings
 from server.state import ServiceState
@@ -17,6 +21,7 @@ from server.video import VideoLimits, decode_video
 
 VIDEO_FIELD = "video"
 MAX_FORM_FIELDS = 32
+T = TypeVar("T")
 
 
 @dataclass
@@ -32,6 +37,7 @@ class EncodedVideo:
     frames: int
     decode_ms: float
     encode_ms: float
+    received_at: float = 0.0  # perf_counter() when the upload had been read
 
 
 def is_multipart(request: Request) -> bool:
@@ -64,6 +70,9 @@ def video_limits(settings: Settings) -> VideoLimits:
         max_frames=settings.max_video_frames,
         max_side=settings.max_video_side,
         max_decoded_bytes=settings.max_decoded_bytes,
+        max_decoded_frames=settings.max_decoded_frames,
+        max_decoded_pixels=settings.max_decoded_pixels,
+        max_decode_cpu_s=settings.max_decode_cpu_s,
         fps=settings.video_fps,
     )
 
@@ -116,3 +125,21 @@ def encode_upload(state: ServiceState, upload: VideoUpload) -> EncodedVideo:
     t2 = time.perf_counter()
     state.metrics.videos_decoded.inc()
     return EncodedVideo(embeddings, len(frames), (t1 - t0) * 1e3, (t2 - t1) * 1e3)
+
+
+async def receive_and_encode(
+    request: Request, route: str, parse_fields: Callable[[dict[str, str]], T]
+) -> tuple[T, EncodedVideo]:
+    """A video route's whole intake: admission (503 when the decoders are busy) before the
+    upload is read, the form, its text fields checked by ``parse_fields`` before any decoding,
+    then decode + embed in a worker thread, unless the client has gone by then."""
+    state: ServiceState = request.app.state.rhyme
+    require_encoder(state)
+    async with state.decodes.slot():
+        upload = await read_video_form(request, route)
+        received = time.perf_counter()
+        fields = parse_fields(upload.fields)
+        await raise_if_disconnected(request)
+        encoded = await run_in_threadpool(encode_upload, state, upload)
+    encoded.received_at = received
+    return fields, encoded

@@ -7,11 +7,19 @@ centre-cropped to a square and resized to ``size`` (frames already that size are
 bit-exact, so dataset frames embed exactly as in training). Containers are resampled to
 ``fps`` by their timestamps (the 12.5 Hz control rate the encoder saw); arrays are taken
 as they are. Every problem raises ``VideoError`` with the HTTP status it maps to.
+
+Cost is bounded before the work, not after it: the container is demuxed first (cheap:
+no decoding) and refused when its packets x frame size exceed ``max_decoded_pixels`` or
+``max_decoded_frames``, whatever the resampling would keep; decoding is single-threaded
+and stops at ``max_decode_cpu_s`` of this thread's CPU time; only the frames the 1/fps
+grid keeps are scaled. So a small file that expands to a huge canvas or thousands of
+frames (a decode bomb) costs a demux pass, not seconds of scaling.
 """
 
 from __future__ import annotations
 
 import io
+import time
 import zipfile
 from dataclasses import dataclass
 
@@ -34,7 +42,10 @@ class VideoLimits:
     max_bytes: int = 32 * 1024 * 1024
     max_frames: int = 1500
     max_side: int = 4096
-    max_decoded_bytes: int = 512 * 1024 * 1024
+    max_decoded_bytes: int = 512 * 1024 * 1024  # raw frames an .npz/.npy may expand to
+    max_decoded_frames: int = 6000  # frames a container may hold, before resampling
+    max_decoded_pixels: int = 1 << 30  # sum of width x height over those frames (~500 full-HD)
+    max_decode_cpu_s: float = 5.0  # CPU seconds of decoding (one thread) per upload
     fps: float = 12.5  # 0 keeps every decoded frame
 
 
@@ -113,6 +124,8 @@ def _check_header(shape: tuple[int, ...], dtype: np.dtype, limits: VideoLimits) 
         raise VideoError(f"'{FRAMES_KEY}' must be uint8 (0-255 RGB), got {dtype}")
     if len(shape) != 4 or shape[-1] != 3:
         raise VideoError(f"'{FRAMES_KEY}' must have shape [T, H, W, 3] (RGB), got {list(shape)}")
+    if any(not isinstance(d, int) or d < 0 for d in shape):
+        raise VideoError(f"'{FRAMES_KEY}' has an invalid shape {list(shape)}")
     t, h, w, _ = shape
     if t == 0:
         raise VideoError("the video has zero frames")
@@ -136,9 +149,11 @@ def _read_npy(fh: io.BufferedIOBase, limits: VideoLimits) -> np.ndarray:
             shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
         else:
             shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh)
-    except ValueError as exc:
+    except Exception as exc:  # numpy's header parser raises several kinds on crafted input
         raise VideoError(f"'{FRAMES_KEY}' is not a readable .npy array: {exc}") from None
-    _check_header(tuple(shape), np.dtype(dtype), limits)
+    if not isinstance(shape, tuple):
+        raise VideoError(f"'{FRAMES_KEY}' has an invalid shape {shape!r}")
+    _check_header(shape, np.dtype(dtype), limits)
     count = int(np.prod(shape))
     raw = fh.read(count)
     if len(raw) != count:
@@ -155,16 +170,18 @@ def _read_array(data: bytes, kind: str, limits: VideoLimits) -> np.ndarray:
     except zipfile.BadZipFile as exc:
         raise VideoError(f"the .npz archive is corrupt: {exc}") from None
     with archive:
-        names = [n.removesuffix(".npy") for n in archive.namelist()]
-        if FRAMES_KEY not in names:
+        members = {n.removesuffix(".npy"): n for n in archive.namelist()}  # numpy adds ".npy"
+        if FRAMES_KEY not in members:
             raise VideoError(
-                f"the .npz has no array '{FRAMES_KEY}' (it holds {sorted(names)[:10]}); "
+                f"the .npz has no array '{FRAMES_KEY}' (it holds {sorted(members)[:10]}); "
                 f"save the video as np.savez(file, {FRAMES_KEY}=uint8 [T, H, W, 3])"
             )
         try:
-            with archive.open(f"{FRAMES_KEY}.npy") as fh:
+            with archive.open(members[FRAMES_KEY]) as fh:
                 return _read_npy(fh, limits)
-        except (zipfile.BadZipFile, OSError, EOFError) as exc:
+        except VideoError:
+            raise
+        except Exception as exc:  # zipfile/zlib raise many kinds on a crafted archive
             raise VideoError(f"the .npz archive is corrupt: {exc}") from None
 
 
@@ -183,14 +200,34 @@ def _fit_av(frame: object, size: int) -> np.ndarray:
     return fit_frame(scaled.to_ndarray(), size)
 
 
+def _prescan(container: object, stream: object, kind: str, limits: VideoLimits) -> None:
+    """Refuse, from the demuxed packets alone, a container whose decoding would exceed the budgets."""
+    w, h = stream.codec_context.width, stream.codec_context.height  # type: ignore[attr-defined]
+    if max(w, h) > limits.max_side:
+        raise VideoError(f"frames are {w} x {h}; the limit is {limits.max_side} pixels a side", status=413)
+    packets = sum(1 for p in container.demux(stream) if p.size)  # type: ignore[attr-defined]
+    if packets > limits.max_decoded_frames:
+        raise VideoError(
+            f"the {kind} file holds {packets} frames before resampling; the limit is "
+            f"{limits.max_decoded_frames}",
+            status=413,
+        )
+    if packets * w * h > limits.max_decoded_pixels:
+        raise VideoError(
+            f"the {kind} file would decode to {packets} frames of {w} x {h} "
+            f"({packets * w * h} pixels); the limit is {limits.max_decoded_pixels} pixels",
+            status=413,
+        )
+
+
 def _decode_container(data: bytes, kind: str, size: int, limits: VideoLimits) -> np.ndarray:
     import av
 
     frames: list[np.ndarray] = []
     period = 1.0 / limits.fps if limits.fps > 0 else 0.0
 
-    def emit(frame: np.ndarray) -> None:
-        frames.append(frame)
+    def emit(frame: object) -> None:
+        frames.append(_fit_av(frame, size))
         if len(frames) > limits.max_frames:
             rate = f" at {limits.fps:g} fps" if period else ""
             raise VideoError(
@@ -199,35 +236,52 @@ def _decode_container(data: bytes, kind: str, size: int, limits: VideoLimits) ->
 
     # Sample-and-hold onto a 1/fps grid: each tick gets the latest frame shown at that time,
     # so 30 fps phone videos are thinned and GIFs with merged (long) frames are filled in.
-    held: np.ndarray | None = None
+    # Only the frames a tick keeps are scaled (the costly step for big frames).
+    held: object | None = None
     start: float | None = None
     ticks = 0
+    decoded_pixels = 0
     try:
-        with av.open(io.BytesIO(data), mode="r") as container:
-            if not container.streams.video:
+        with av.open(io.BytesIO(data), mode="r") as probe:
+            if not probe.streams.video:
                 raise VideoError(f"the {kind} file holds no video stream")
+            _prescan(probe, probe.streams.video[0], kind, limits)
+        with av.open(io.BytesIO(data), mode="r") as container:  # reopened: demuxing consumed it
             stream = container.streams.video[0]
-            stream.thread_type = "AUTO"
+            stream.thread_count = 1  # one thread per upload: the CPU budget below is exact
+            cpu0 = time.thread_time()
             for frame in container.decode(stream):
-                if max(frame.width, frame.height) > limits.max_side:
+                if max(frame.width, frame.height) > limits.max_side:  # the size can change mid-stream
                     raise VideoError(
                         f"frames are {frame.width} x {frame.height}; the limit is {limits.max_side} pixels a side",
                         status=413,
                     )
+                decoded_pixels += frame.width * frame.height
+                if decoded_pixels > limits.max_decoded_pixels:
+                    raise VideoError(
+                        f"the {kind} video decodes to more than {limits.max_decoded_pixels} pixels (the limit)",
+                        status=413,
+                    )
+                if time.thread_time() - cpu0 > limits.max_decode_cpu_s:
+                    raise VideoError(
+                        f"decoding the {kind} video took more than {limits.max_decode_cpu_s:g} CPU seconds "
+                        "(the limit); send it shorter, smaller or at a lower frame rate",
+                        status=413,
+                    )
                 t = frame.time
                 if not period or t is None:
-                    emit(_fit_av(frame, size))
+                    emit(frame)
                     continue
                 start = t if start is None else start
                 while held is not None and ticks * period < t - start - 1e-3:
                     emit(held)
                     ticks += 1
-                held = _fit_av(frame, size)
+                held = frame
             if held is not None:
                 emit(held)
     except VideoError:
         raise
-    except (av.error.FFmpegError, ValueError, IndexError) as exc:
+    except (av.error.FFmpegError, ValueError, IndexError, OverflowError, MemoryError) as exc:
         raise VideoError(f"could not decode the {kind} video: {exc}") from None
     if not frames:
         raise VideoError(f"the {kind} video has zero frames")

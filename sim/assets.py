@@ -7,11 +7,16 @@ with ``mujoco.MjSpec``:
 * two mocap sphere "agents" for the demonstrator embodiments (visual only);
 * the robot's visual geoms moved to their own geom group, so a render can show the
   robot or hide it without changing the model or the state layout;
-* fast offscreen settings (no shadow map, no MSAA): ~20x faster on Mesa llvmpipe.
+* fast offscreen settings (no shadow map, no MSAA): ~20x faster on Mesa llvmpipe;
+* the Franka's visual meshes decimated (134k to ~20k triangles, ``fast-simplification``):
+  at 64 px the images are the same to within a grey level on average, and a frame with
+  the robot renders ~2x faster. Physics never sees them (the robot collides through its
+  own collision meshes, and the visual geoms carry no mass).
 """
 
 from __future__ import annotations
 
+import functools
 import importlib.util
 from pathlib import Path
 
@@ -32,6 +37,9 @@ CAMERAS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]
     "side": ((-0.9, -0.6, 2.9), (-0.35, 0.5, 2.05)),
 }
 DEFAULT_CAMERA = "overview"
+# Share of the triangles each robot visual mesh of at least MIN_DECIMATED_FACES keeps.
+ROBOT_MESH_KEEP = 0.1
+MIN_DECIMATED_FACES = 2000
 
 
 def kitchen_xml_path() -> Path:
@@ -79,13 +87,41 @@ def _robot_body_names(spec: mujoco.MjSpec) -> set[str]:
     return names
 
 
-def build_spec() -> mujoco.MjSpec:
-    spec = mujoco.MjSpec.from_file(str(kitchen_xml_path()))
-    spec.visual.quality.shadowsize = 0
-    spec.visual.quality.offsamples = 0
-    spec.visual.global_.offwidth = 640
-    spec.visual.global_.offheight = 480
+@functools.lru_cache(maxsize=1)
+def _decimated_robot_meshes() -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Robot visual mesh name -> (vertices [V, 3] in the file's frame, faces [F, 3]), once per process.
 
+    The compiled model holds each mesh welded and moved to its inertial frame
+    (``mesh_pos``, ``mesh_quat``); the decimated vertices are moved back, so the geoms
+    that use them keep their placement.
+    """
+    import fast_simplification
+
+    model = _raw_spec().compile()
+    names = {
+        model.mesh(model.geom_dataid[g]).name
+        for g in np.flatnonzero(model.geom_group == GROUP_ROBOT)
+        if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH
+    }
+    out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for name in sorted(names):
+        i = model.mesh(name).id
+        fa, fn = model.mesh_faceadr[i], model.mesh_facenum[i]
+        if fn < MIN_DECIMATED_FACES:
+            continue
+        va, vn = model.mesh_vertadr[i], model.mesh_vertnum[i]
+        verts, faces = fast_simplification.simplify(
+            model.mesh_vert[va : va + vn], model.mesh_face[fa : fa + fn], target_reduction=1 - ROBOT_MESH_KEEP
+        )
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, model.mesh_quat[i])
+        out[name] = (verts @ rot.reshape(3, 3).T + model.mesh_pos[i], faces)
+    return out
+
+
+def _raw_spec() -> mujoco.MjSpec:
+    """The kitchen XML with the robot's visual geoms in ``GROUP_ROBOT``, nothing else changed."""
+    spec = mujoco.MjSpec.from_file(str(kitchen_xml_path()))
     pedestal = spec.worldbody.first_body()
     if not pedestal.name:
         pedestal.name = "robot_pedestal"
@@ -94,6 +130,24 @@ def build_spec() -> mujoco.MjSpec:
         body = geom.parent
         if body.name in robot_bodies and geom.group == 0:
             geom.group = GROUP_ROBOT
+    return spec
+
+
+def build_spec(decimate_robot: bool = True) -> mujoco.MjSpec:
+    """The kitchen as the project renders and simulates it (``decimate_robot=False``: the full meshes)."""
+    spec = _raw_spec()
+    spec.visual.quality.shadowsize = 0
+    spec.visual.quality.offsamples = 0
+    spec.visual.global_.offwidth = 640
+    spec.visual.global_.offheight = 480
+    decimated = _decimated_robot_meshes() if decimate_robot else {}
+    for mesh in spec.meshes:
+        if mesh.name in decimated:
+            verts, faces = decimated[mesh.name]
+            mesh.file = ""  # the vertices below replace the STL (already scaled)
+            mesh.scale = [1.0, 1.0, 1.0]
+            mesh.uservert = verts.ravel().tolist()
+            mesh.userface = faces.astype(np.int32).ravel().tolist()
 
     for name, (pos, target) in CAMERAS.items():
         p = np.asarray(pos, dtype=float)
@@ -115,9 +169,9 @@ def build_spec() -> mujoco.MjSpec:
     return spec
 
 
-def build_model() -> mujoco.MjModel:
-    """A fresh compiled kitchen model (each env owns its own; compilation ~0.1 s)."""
-    return build_spec().compile()
+def build_model(decimate_robot: bool = True) -> mujoco.MjModel:
+    """A fresh compiled kitchen model (each env owns its own; compilation ~0.25 s)."""
+    return build_spec(decimate_robot).compile()
 
 
 def robot_geom_ids(model: mujoco.MjModel) -> np.ndarray:

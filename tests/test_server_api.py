@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
@@ -100,7 +102,10 @@ INF_BODY = b'{"embeddings": [[1.0' + b", Infinity" * (DIM - 1) + b"]]}"
     ("path", "body", "status", "needle"),
     [
         ("/imagine", {"embeddings": []}, 422, "at least 1"),
-        ("/imagine", {"embeddings": [[]]}, 422, "empty"),
+        ("/imagine", {"embeddings": [[]]}, 422, "at least 1 item"),  # refused by the schema itself
+        ("/imagine", {"embeddings": [[True] * DIM] * 8}, 422, "valid number"),
+        ("/clips", {"embeddings": [["1.0"] * DIM]}, 422, "valid number"),
+        ("/imagine", {"embeddings": [[1.0] * DIM] * 8, "segments": True}, 422, "valid integer"),
         ("/imagine", {"embeddings": [[1.0] * 8] * 10}, 422, "dimension 8 but this store holds 16"),
         ("/imagine", {"embeddings": [[1.0] * DIM] * 3}, 422, "fewer than the 4 segments"),
         ("/imagine", {"embeddings": [[1.0] * DIM, [1.0]]}, 422, "rectangular"),
@@ -158,7 +163,7 @@ def test_validation_errors_do_not_echo_huge_input(filled):
     assert len(r.text) < 5000  # capped list, no "input" echo
 
 
-def test_token_protects_writes_only(tmp_path, monkeypatch):
+def test_token_guards_writes_and_costly_routes(tmp_path, monkeypatch):
     monkeypatch.setenv("RHYME_API_TOKEN", "s3cret")
     app = create_app(Settings.from_env(store_dir=tmp_path / "s"))
     emb = {"embeddings": [[1.0] * DIM] * 8}
@@ -169,8 +174,12 @@ def test_token_protects_writes_only(tmp_path, monkeypatch):
         ok = c.post("/clips", json=emb, headers={"Authorization": "Bearer s3cret"})
         assert ok.status_code == 201
         cid = ok.json()["id"]
-        assert c.post("/imagine", json=emb).status_code == 200  # reads need no token
-        assert c.get(f"/clips/{cid}").status_code == 200
+        assert c.post("/imagine", json=emb).status_code == 401  # a search can cost seconds
+        auth = {"Authorization": "Bearer s3cret"}
+        assert c.post("/imagine", json=emb, headers=auth).status_code == 200
+        assert c.post("/act/sessions/x/step", json={"observation": [0.0] * 30}).status_code == 401
+        assert c.get(f"/clips/{cid}").status_code == 200  # cheap reads stay open
+        assert c.get("/healthz").status_code == 200 and c.get("/metrics").status_code == 200
         assert c.delete(f"/clips/{cid}").status_code == 401
         assert c.delete(f"/clips/{cid}", headers={"Authorization": "Bearer s3cret"}).status_code == 200
 
@@ -186,3 +195,59 @@ def test_metrics_and_openapi(filled):
     assert {"/clips", "/clips/batch", "/clips/{clip_id}", "/imagine", "/healthz", "/metrics"} <= set(
         spec["paths"]
     )
+
+
+def test_json_bodies_need_a_json_content_type(filled):
+    client, world, _ = filled
+    body = json.dumps({"embeddings": [[1.0] * DIM] * 8})
+    for ctype in ("text/plain", "application/x-www-form-urlencoded", None):
+        headers = {"content-type": ctype} if ctype else {}
+        r = client.post("/clips", content=body, headers=headers)
+        assert r.status_code == 415 and "application/json" in r.json()["detail"], (ctype, r.text)
+    ok = client.post("/clips", content=body, headers={"content-type": "application/json; charset=utf-8"})
+    assert ok.status_code == 201
+
+
+def test_a_body_of_many_numbers_is_refused_before_parsing(tmp_path):
+    app = create_app(Settings.from_env(store_dir=tmp_path / "s", max_json_values=1000))
+    with TestClient(app) as c:
+        r = c.post("/clips", json={"embeddings": [[1.0] * DIM] * 100})  # 1,600 numbers
+        assert r.status_code == 413 and "the limit is 1000" in r.json()["detail"]
+        assert c.post("/clips", json={"embeddings": [[1.0] * DIM] * 10}).status_code == 201
+
+
+def test_imagine_cost_limits_are_413(tmp_path):
+    app = create_app(Settings.from_env(store_dir=tmp_path / "s", max_query_frames=50, max_query_points=64))
+    with TestClient(app) as c:
+        c.post("/clips", json={"embeddings": [[1.0] * DIM] * 8})
+        r = c.post("/imagine", json={"embeddings": [[1.0] * DIM] * 51})
+        assert r.status_code == 413 and "51 frames" in r.json()["detail"]
+        r = c.post(
+            "/imagine", json={"embeddings": [[1.0] * DIM] * 8, "segments": 4, "frames_per_segment": 30}
+        )
+        assert r.status_code == 413 and "4 x 30 = 120" in r.json()["detail"]
+        ok = c.post(
+            "/imagine", json={"embeddings": [[1.0] * DIM] * 8, "segments": 2, "frames_per_segment": 30}
+        )
+        assert ok.status_code == 200
+
+
+def test_a_second_writer_on_one_store_is_refused(tmp_path):
+    from retrieval.errors import StoreLocked
+    from retrieval.store import ClipStore
+
+    with ClipStore(tmp_path / "s", dim=DIM):
+        with pytest.raises(StoreLocked, match="already open for writing"):
+            ClipStore(tmp_path / "s", dim=DIM)
+        ClipStore(tmp_path / "s", read_only=True).close()  # readers take no lock
+    ClipStore(tmp_path / "s", dim=DIM).close()  # released on close
+
+
+def test_healthz_hides_paths_from_callers_without_the_token(tmp_path, monkeypatch):
+    from server.routes.health import _name_only
+
+    assert _name_only("/srv/runs/enc-a") == "enc-a" and _name_only(None) is None
+    monkeypatch.setenv("RHYME_API_TOKEN", "s3cret")
+    app = create_app(Settings.from_env(store_dir=tmp_path / "s"))
+    with TestClient(app) as c:
+        assert str(tmp_path) not in c.get("/healthz").text

@@ -141,9 +141,10 @@ def test_oversize_bodies_get_413_over_real_http_and_token_guards_writes(tmp_path
                     yield (str(row) + ",").encode()
                 yield (str(row) + "]}").encode()
 
-            r = http.post("/imagine", content=chunks(), headers={"content-type": "application/json"})
+            r = http.post("/imagine", content=chunks(), headers={"content-type": "application/json", **auth})
             assert r.status_code == 413
-            assert http.post("/imagine", json=small).status_code == 200
+            assert http.post("/imagine", json=small).status_code == 401
+            assert http.post("/imagine", json=small, headers=auth).status_code == 200
             assert http.get("/healthz").json()["clips"] == 1
     finally:
         server.stop()

@@ -178,3 +178,81 @@ def test_huge_array_headers_are_refused_before_allocation() -> None:
         zf.writestr("frames.npy", b"\x93NUMPY\x01\x00" + header.getvalue()[8:] + b"\x00" * 64)
     e = _error(buf.getvalue(), limits=VideoLimits(max_frames=200_000, max_side=4096))
     assert e.status == 413 and "expand to" in str(e)
+
+
+# -- hostile uploads: made here, not committed --------------------------------------------
+
+
+def _gif_bomb(side: int = 4096, updates: int = 1000) -> bytes:
+    """A ~20 KB GIF: a ``side`` x ``side`` canvas and ``updates`` one-pixel frames 10 ms apart."""
+    out = bytearray(
+        b"GIF89a" + side.to_bytes(2, "little") * 2 + bytes([0x80, 0, 0]) + b"\x00\x00\x00\xff\xff\xff"
+    )
+    frame = (
+        b"\x21\xf9\x04\x04\x01\x00\x00\x00"  # graphic control: keep the canvas, 10 ms
+        + b"\x2c"
+        + b"\x00\x00" * 2
+        + b"\x01\x00" * 2
+        + b"\x00"  # a 1 x 1 image at the origin
+        + b"\x02\x02\x44\x01\x00"  # LZW: clear, index 0, end
+    )
+    out += frame * updates
+    return bytes(out + b"\x3b")
+
+
+def test_a_gif_bomb_is_refused_from_its_packets_before_any_decoding() -> None:
+    data = _gif_bomb()
+    assert len(data) < 30_000
+    e = _error(data)
+    assert e.status == 413 and "would decode to 1000 frames of 4096 x 4096" in str(e)
+
+
+def test_a_small_canvas_gif_of_many_updates_still_decodes() -> None:
+    out = decode_video(_gif_bomb(side=64, updates=50), 64)
+    assert out.shape[1:] == (64, 64, 3) and 1 <= len(out) <= 50
+
+
+def test_frames_before_resampling_and_decode_cpu_are_budgeted(tmp_path: Path) -> None:
+    fast = write_video(tmp_path / "fast.mp4", _frames(t=120), fps=240).read_bytes()
+    assert len(decode_video(fast, 64)) <= 8  # 0.5 s at 12.5 Hz
+    e = _error(fast, limits=VideoLimits(max_decoded_frames=100))
+    assert e.status == 413 and "120 frames before resampling" in str(e)
+    e = _error(fast, limits=VideoLimits(max_decoded_pixels=100 * 64 * 64))
+    assert e.status == 413 and "pixels" in str(e)
+    e = _error(fast, limits=VideoLimits(max_decode_cpu_s=0.0))
+    assert e.status == 413 and "CPU seconds" in str(e)
+
+
+def _npy_with_header(shape: object, descr: str = "|u1") -> bytes:
+    header = io.BytesIO()
+    d = repr({"descr": descr, "fortran_order": False, "shape": shape}).encode()
+    d += b" " * (-(len(d) + 11) % 64) + b"\n"
+    header.write(b"\x93NUMPY\x01\x00" + len(d).to_bytes(2, "little") + d)
+    return header.getvalue() + b"\x00" * 64
+
+
+@pytest.mark.parametrize(
+    "data",
+    [
+        _npy_with_header((-1, 8, 8, 3)),
+        _npy_with_header((2, -8, 8, 3)),
+        _npy_with_header("not a shape"),
+        b"\x93NUMPY\x01\x00\x10\x00{'descr': |u1}   \n",
+        b"\x93NUMPY\x09\x00garbage",
+    ],
+)
+def test_crafted_npy_headers_are_422_not_500(data: bytes) -> None:
+    assert _error(data).status == 422
+
+
+def test_npz_members_are_found_with_or_without_the_npy_suffix(clip: np.ndarray) -> None:
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        zf.writestr("frames", _npy_with_header(clip.shape)[:-64] + clip.tobytes())
+    assert decode_video(buf.getvalue(), 64).shape == clip.shape
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr("frames.npy", b"\x93NUMPY" + b"\xff" * 200)
+    raw = bytearray(buf.getvalue())
+    raw[60:80] = b"\x00" * 20  # corrupt the deflate stream
+    assert _error(bytes(raw)).status == 422

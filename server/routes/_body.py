@@ -9,9 +9,10 @@ model through ``openapi_extra`` so /docs still shows it.
 from __future__ import annotations
 
 import copy
+from functools import partial
 from typing import Any, TypeVar
 
-from fastapi import Request
+from fastapi import HTTPException, Request
 from fastapi.exceptions import RequestValidationError
 from pydantic import BaseModel, ValidationError
 from starlette.concurrency import run_in_threadpool
@@ -66,10 +67,35 @@ def validate_fields(model: type[M], fields: dict[str, Any]) -> M:
         raise RequestValidationError(errors) from None
 
 
+def is_json(content_type: str) -> bool:
+    media = content_type.split(";", 1)[0].strip().lower()
+    return media == "application/json" or (media.startswith("application/") and media.endswith("+json"))
+
+
 async def parse_body(request: Request, model: type[M]) -> M:
+    """The body as ``model``: 415 unless it is declared JSON, 413 before parsing when it holds
+    more numbers than the limit (parsed, each costs ~40x its text), 422 naming bad fields.
+
+    Parsing is strict (JSON types as declared: ``true`` or ``"1.0"`` is not a number).
+    """
+    content_type = request.headers.get("content-type", "")
+    if not is_json(content_type):
+        raise HTTPException(
+            status_code=415,
+            detail=f"{request.method} {request.url.path} takes application/json "
+            f"(got content-type {content_type or 'none'!r})",
+        )
     raw = await request.body()
+    limit = request.app.state.rhyme.settings.max_json_values
+    values = raw.count(b",") + 1  # an upper bound on the numbers in the body, in one fast pass
+    if values > limit:
+        raise HTTPException(
+            status_code=413,
+            detail=f"the JSON body holds up to {values} values; the limit is {limit} "
+            "(split it into several requests)",
+        )
     try:
-        return await run_in_threadpool(model.model_validate_json, raw)
+        return await run_in_threadpool(partial(model.model_validate_json, raw, strict=True))
     except ValidationError as exc:
         errors = [{**e, "loc": ("body", *e.get("loc", ()))} for e in exc.errors(include_url=False)]
         raise RequestValidationError(errors) from None

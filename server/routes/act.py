@@ -14,26 +14,21 @@ import time
 from typing import Any
 
 import numpy as np
-from fastapi import APIRouter, HTTPException, Request
+from fastapi import APIRouter, Depends, HTTPException, Request
 from fastapi.responses import FileResponse
 from pydantic import BaseModel
 from starlette.concurrency import run_in_threadpool
 
 from retrieval.errors import InvalidRequest
+from server.auth import require_token
 from server.models import ActOptions, ActOut, SessionCreated, SessionDeleted, StepIn, StepOut
 from server.routes._body import body_doc, parse_body, validate_fields
 from server.sessions import SessionManager
 from server.state import ServiceState, get_state
-from server.uploads import (
-    EncodedVideo,
-    VideoUpload,
-    encode_upload,
-    read_video_form,
-    require_encoder,
-    require_policy,
-)
+from server.uploads import EncodedVideo, receive_and_encode, require_encoder, require_policy
 
 router = APIRouter(tags=["act"])
+GUARDED = [Depends(require_token)]  # when a token is set (server.auth)
 
 
 def _video_form_doc(options: type[BaseModel] | None = None) -> dict[str, Any]:
@@ -47,12 +42,17 @@ def _video_form_doc(options: type[BaseModel] | None = None) -> dict[str, Any]:
     return {"requestBody": {"required": True, "content": {"multipart/form-data": {"schema": schema}}}}
 
 
+def _client(request: Request) -> str:
+    """Who a session belongs to, for the per-client cap: the peer address."""
+    return request.client.host if request.client is not None else "unknown"
+
+
 def _sessions(state: ServiceState) -> SessionManager:
     assert state.sessions is not None  # created with the app
     return state.sessions
 
 
-@router.post("/act", response_model=ActOut, openapi_extra=_video_form_doc(ActOptions))
+@router.post("/act", response_model=ActOut, dependencies=GUARDED, openapi_extra=_video_form_doc(ActOptions))
 async def act(request: Request) -> ActOut:
     """Encode the prompt video with phi and roll the policy out in the sim from the standard start.
 
@@ -71,15 +71,20 @@ async def act(request: Request) -> ActOut:
             headers={"Retry-After": "2"},
         )
     state.act_inflight += 1
-    try:
-        upload = await read_video_form(request, "POST /act")
-        options = validate_fields(ActOptions, upload.fields)
+
+    def options_of(fields: dict[str, str]) -> ActOptions:
+        options = validate_fields(ActOptions, fields)
         max_steps = options.max_steps or settings.default_act_steps
         if max_steps > settings.max_act_steps:
             raise InvalidRequest(
                 f"max_steps is {max_steps}; this server allows at most {settings.max_act_steps}"
             )
-        result, timings = await run_in_threadpool(_rollout, state, upload, options, max_steps)
+        return options
+
+    try:
+        options, encoded = await receive_and_encode(request, "POST /act", options_of)
+        max_steps = options.max_steps or settings.default_act_steps
+        result, timings = await run_in_threadpool(_rollout, state, encoded, options, max_steps)
     finally:
         state.act_inflight -= 1
     url = None
@@ -103,11 +108,10 @@ async def act(request: Request) -> ActOut:
 
 
 def _rollout(
-    state: ServiceState, upload: VideoUpload, options: ActOptions, max_steps: int
+    state: ServiceState, encoded: EncodedVideo, options: ActOptions, max_steps: int
 ) -> tuple[Any, dict[str, float]]:
     policy = require_policy(state)
-    started = time.perf_counter()
-    encoded: EncodedVideo = encode_upload(state, upload)
+    started = encoded.received_at
     first: list[float] = []
 
     def on_chunk(index: int, actions: np.ndarray) -> None:
@@ -141,24 +145,31 @@ def act_video(video_id: str, request: Request) -> FileResponse:
     return FileResponse(videos.path(video_id), media_type="video/mp4", filename=f"rollout-{video_id[:8]}.mp4")
 
 
-@router.post("/act/sessions", status_code=201, response_model=SessionCreated, openapi_extra=_video_form_doc())
+@router.post(
+    "/act/sessions",
+    status_code=201,
+    response_model=SessionCreated,
+    dependencies=GUARDED,
+    openapi_extra=_video_form_doc(),
+)
 async def create_session(request: Request) -> SessionCreated:
     """Open a closed-loop session: the ``video`` prompt is encoded once; then step it with observations."""
     state = get_state(request)
     policy = require_policy(state)
-    require_encoder(state)
-    upload = await read_video_form(request, "POST /act/sessions")
-    if upload.fields:
-        raise InvalidRequest(
-            f"POST /act/sessions takes only the 'video' file; unexpected fields {sorted(upload.fields)}"
-        )
-    encoded = await run_in_threadpool(encode_upload, state, upload)
+
+    def no_fields(fields: dict[str, str]) -> None:
+        if fields:
+            raise InvalidRequest(
+                f"POST /act/sessions takes only the 'video' file; unexpected fields {sorted(fields)}"
+            )
+
+    _, encoded = await receive_and_encode(request, "POST /act/sessions", no_fields)
     try:
         policy_session = policy.runner.new_session(encoded.embeddings)
     except ValueError as exc:
         raise InvalidRequest(f"the policy cannot take this prompt: {exc}") from None
     sessions = _sessions(state)
-    s = sessions.create(policy_session, encoded.frames)
+    s = sessions.create(policy_session, encoded.frames, owner=_client(request))
     return SessionCreated(
         session_id=s.session_id,
         expires_at=sessions.expires_at(s),
@@ -171,7 +182,12 @@ async def create_session(request: Request) -> SessionCreated:
     )
 
 
-@router.post("/act/sessions/{session_id}/step", response_model=StepOut, openapi_extra=body_doc(StepIn))
+@router.post(
+    "/act/sessions/{session_id}/step",
+    response_model=StepOut,
+    dependencies=GUARDED,
+    openapi_extra=body_doc(StepIn),
+)
 async def step_session(session_id: str, request: Request) -> StepOut:
     """The next action chunk for the robot's current ``observation`` (30 floats, D4RL qpos layout)."""
     state = get_state(request)
@@ -209,7 +225,7 @@ def _step(state: ServiceState, session_id: str, obs: np.ndarray) -> StepOut:
     )
 
 
-@router.delete("/act/sessions/{session_id}", response_model=SessionDeleted)
+@router.delete("/act/sessions/{session_id}", response_model=SessionDeleted, dependencies=GUARDED)
 def delete_session(session_id: str, request: Request) -> SessionDeleted:
     s = _sessions(get_state(request)).delete(session_id)
     return SessionDeleted(session_id=session_id, steps=s.steps)

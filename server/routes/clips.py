@@ -9,7 +9,7 @@ from starlette.concurrency import run_in_threadpool
 
 from retrieval.errors import InvalidRequest
 from retrieval.store import NewClip
-from server.auth import require_write_token
+from server.auth import require_token
 from server.models import (
     ClipBatchIn,
     ClipBatchOut,
@@ -22,7 +22,7 @@ from server.models import (
 )
 from server.routes._body import body_and_video_doc, body_doc, parse_body, validate_fields
 from server.state import get_state
-from server.uploads import encode_upload, is_multipart, read_video_form, require_encoder
+from server.uploads import is_multipart, receive_and_encode
 
 router = APIRouter(tags=["clips"])
 
@@ -35,7 +35,7 @@ def _new_clip(body: ClipIn) -> NewClip:
     "/clips",
     status_code=201,
     response_model=ClipFromVideo | ClipCreated,
-    dependencies=[Depends(require_write_token)],
+    dependencies=[Depends(require_token)],
     openapi_extra=body_and_video_doc(ClipIn, ClipVideoFields),
 )
 async def add_clip(request: Request) -> ClipFromVideo | ClipCreated:
@@ -51,10 +51,9 @@ async def add_clip(request: Request) -> ClipFromVideo | ClipCreated:
         clip_id = (await run_in_threadpool(state.store.add_many, [_new_clip(body)]))[0]
         state.metrics.clips_written.inc()
         return ClipCreated(id=clip_id)
-    require_encoder(state)
-    upload = await read_video_form(request, "POST /clips")
-    fields = validate_fields(ClipVideoFields, upload.fields)
-    encoded = await run_in_threadpool(encode_upload, state, upload)
+    fields, encoded = await receive_and_encode(
+        request, "POST /clips", lambda f: validate_fields(ClipVideoFields, f)
+    )
     clip = NewClip(encoded.embeddings, fields.id, fields.task, fields.embodiment, fields.meta or {})
     t0 = time.perf_counter()
     clip_id = (await run_in_threadpool(state.store.add_many, [clip]))[0]
@@ -75,7 +74,7 @@ async def add_clip(request: Request) -> ClipFromVideo | ClipCreated:
     "/clips/batch",
     status_code=201,
     response_model=ClipBatchOut,
-    dependencies=[Depends(require_write_token)],
+    dependencies=[Depends(require_token)],
     openapi_extra=body_doc(ClipBatchIn),
 )
 async def add_clips(request: Request) -> ClipBatchOut:
@@ -109,7 +108,7 @@ def get_clip(
     )
 
 
-@router.delete("/clips/{clip_id}", response_model=ClipDeleted, dependencies=[Depends(require_write_token)])
+@router.delete("/clips/{clip_id}", response_model=ClipDeleted, dependencies=[Depends(require_token)])
 def delete_clip(clip_id: str, request: Request) -> ClipDeleted:
     state = get_state(request)
     state.store.delete(clip_id)

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from fastapi import APIRouter, Request
 from fastapi.responses import PlainTextResponse
 
+from server.auth import is_authorized
 from server.models import EncoderInfo, Health, PolicyInfo
 from server.state import get_state
 
@@ -13,18 +16,31 @@ router = APIRouter(tags=["service"])
 
 @router.get("/healthz", response_model=Health)
 def healthz(request: Request) -> Health:
-    """Liveness plus what is loaded: the encoder and policy runs, their steps, demonstrator and mode."""
+    """Liveness plus what is loaded: the encoder and policy runs, their steps, demonstrator and mode.
+
+    With a token configured, a caller without it sees the runs' folder names, not their paths.
+    """
     state = get_state(request)
+    shown = _full_path if is_authorized(request) else _name_only
     manifest = state.models.manifest if state.models is not None else None
-    return Health(
-        status="ok",
-        clips=len(state.store),
-        dim=state.store.dim,
-        encoder=None if state.encoder is None else EncoderInfo(**state.encoder.describe()),
-        policy=None
-        if state.policy is None
-        else PolicyInfo(**state.policy.describe(), manifest=None if manifest is None else str(manifest)),
-    )
+    encoder = None
+    if state.encoder is not None:
+        info = state.encoder.describe()
+        encoder = EncoderInfo(**{**info, "path": shown(info["path"])})
+    policy = None
+    if state.policy is not None:
+        info = state.policy.describe()
+        info.update(path=shown(info["path"]), trained_with_encoder=shown(info.get("trained_with_encoder")))
+        policy = PolicyInfo(**info, manifest=shown(None if manifest is None else str(manifest)))
+    return Health(status="ok", clips=len(state.store), dim=state.store.dim, encoder=encoder, policy=policy)
+
+
+def _full_path(path: str | None) -> str | None:
+    return path
+
+
+def _name_only(path: str | None) -> str | None:
+    return None if path is None else Path(path).name
 
 
 @router.get("/metrics", response_class=PlainTextResponse)

@@ -4,25 +4,31 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter, Depends, HTTPException, Request
 from starlette.concurrency import run_in_threadpool
 
 from retrieval.imagine import imagine_demo
+from server.auth import require_token
+from server.limits import raise_if_disconnected
 from server.models import ImagineIn, ImagineOptions, ImagineOut
 from server.routes._body import body_and_video_doc, parse_body, validate_fields
+from server.settings import Settings
 from server.state import ServiceState, get_state
-from server.uploads import encode_upload, is_multipart, read_video_form, require_encoder
+from server.uploads import is_multipart, receive_and_encode
 
 router = APIRouter(tags=["imagine"])
 
 
 @router.post(
-    "/imagine", response_model=ImagineOut, openapi_extra=body_and_video_doc(ImagineIn, ImagineOptions)
+    "/imagine",
+    response_model=ImagineOut,
+    dependencies=[Depends(require_token)],
+    openapi_extra=body_and_video_doc(ImagineIn, ImagineOptions),
 )
 async def imagine(request: Request) -> ImagineOut:
     """Retrieve the best play clip for each chunk of the robot embedding sequence.
 
-    No token needed (reads only). ``distance`` is the OT transport cost ``<P, C>`` at
+    Needs the token when one is set (a search can cost seconds). ``distance`` is the OT transport cost ``<P, C>`` at
     ``reg`` (or the TCC distance); ``certified`` says the answer equals the exhaustive one.
     Multipart (needs a loaded encoder): a ``video`` file embedded with phi, the options as
     form fields; ``timings_ms`` then also has ``decode`` and ``encode``.
@@ -30,14 +36,42 @@ async def imagine(request: Request) -> ImagineOut:
     state = get_state(request)
     if not is_multipart(request):
         body = await parse_body(request, ImagineIn)
-        return await run_in_threadpool(_answer, state, body.embeddings, body)
-    require_encoder(state)
-    upload = await read_video_form(request, "POST /imagine")
-    options = validate_fields(ImagineOptions, upload.fields)
-    encoded = await run_in_threadpool(encode_upload, state, upload)
-    out = await run_in_threadpool(_answer, state, encoded.embeddings, options)
+        _check_cost(state.settings, len(body.embeddings), body)
+        return await _search(request, state, body.embeddings, body)
+
+    def options_of(fields: dict[str, str]) -> ImagineOptions:
+        options = validate_fields(ImagineOptions, fields)
+        _check_cost(state.settings, None, options)
+        return options
+
+    options, encoded = await receive_and_encode(request, "POST /imagine", options_of)
+    out = await _search(request, state, encoded.embeddings, options)
     out.timings_ms.update(decode=encoded.decode_ms, encode=encoded.encode_ms)
     return out
+
+
+def _check_cost(settings: Settings, frames: int | None, options: ImagineOptions) -> None:
+    """413 for a query beyond the limits that bound one search's CPU time and memory."""
+    if frames is not None and frames > settings.max_query_frames:
+        raise HTTPException(
+            status_code=413,
+            detail=f"the query has {frames} frames; the limit is {settings.max_query_frames}",
+        )
+    points = options.segments * options.frames_per_segment
+    if points > settings.max_query_points:
+        raise HTTPException(
+            status_code=413,
+            detail=f"segments x frames_per_segment is {options.segments} x {options.frames_per_segment} "
+            f"= {points}; the limit is {settings.max_query_points}",
+        )
+
+
+async def _search(
+    request: Request, state: ServiceState, embeddings: Any, options: ImagineOptions
+) -> ImagineOut:
+    async with state.searches.slot():
+        await raise_if_disconnected(request)  # queued behind others, and the caller has gone
+        return await run_in_threadpool(_answer, state, embeddings, options)
 
 
 def _answer(state: ServiceState, embeddings: Any, body: ImagineOptions) -> ImagineOut:
