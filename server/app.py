@@ -19,7 +19,7 @@ from retrieval.errors import DimensionMismatch
 from retrieval.imagine import RecallMonitor
 from retrieval.search import SearchConfig
 from retrieval.store import ClipStore
-from server import errors
+from server import errors, openapi
 from server.limits import Admission, BodyLimitMiddleware
 from server.loading import load_models, resolve_models
 from server.metrics import ServiceMetrics
@@ -120,6 +120,7 @@ def create_app(settings: Settings | None = None, store: ClipStore | None = None)
         lifespan=lifespan,
     )
     errors.install(app)
+    openapi.install(app, lambda: holder["state"].store.dim if "state" in holder else None)
     app.include_router(clips.router)
     app.include_router(imagine.router)
     app.include_router(act.router)

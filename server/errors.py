@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import logging
+import re
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.requests import ClientDisconnect
 
 from retrieval.errors import (
@@ -47,6 +49,13 @@ def install(app: FastAPI) -> None:
     async def _retrieval_error(_: Request, exc: RetrievalError) -> JSONResponse:
         return JSONResponse(status_code=status_for(exc), content={"detail": str(exc)})
 
+    @app.exception_handler(StarletteHTTPException)
+    async def _http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        headers = dict(exc.headers or {})
+        if exc.status_code == 405:  # say which methods the path does take (RFC 9110 15.5.6)
+            headers["Allow"] = ", ".join(allowed_methods(request))
+        return JSONResponse(status_code=exc.status_code, content={"detail": exc.detail}, headers=headers)
+
     @app.exception_handler(ClientDisconnect)
     @app.exception_handler(ClientGone)
     async def _client_gone(request: Request, exc: Exception) -> JSONResponse:
@@ -70,3 +79,21 @@ def install(app: FastAPI) -> None:
                 {"loc": [], "msg": f"... and {len(errors) - MAX_LISTED_ERRORS} more errors", "type": "more"}
             )
         return JSONResponse(status_code=422, content={"detail": listed})
+
+
+def allowed_methods(request: Request) -> list[str]:
+    """Every method the OpenAPI document lists for a path template this request's path fits."""
+    path = request.url.path
+    paths = request.app.openapi().get("paths", {})
+    if path in paths:  # OpenAPI: a concrete path is matched before the templated ones
+        matched = [paths[path]]
+    else:
+        matched = [
+            ops
+            for template, ops in paths.items()
+            if re.fullmatch(re.sub(r"\\\{[^/]+?\\\}", "[^/]+", re.escape(template)), path)
+        ]
+    return sorted({m.upper() for ops in matched for m in ops if m.lower() in HTTP_METHODS})
+
+
+HTTP_METHODS = {"get", "put", "post", "delete", "options", "head", "patch", "trace"}

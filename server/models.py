@@ -213,3 +213,51 @@ class SessionDeleted(BaseModel):
     session_id: str
     deleted: bool = True
     steps: int
+
+
+# -- errors ---------------------------------------------------------------------------------
+
+
+class ValidationIssue(BaseModel):
+    loc: list[str | int] = Field(description="Where: ['body', field, index...] or a parameter.")
+    msg: str
+    type: str
+
+
+class ErrorOut(BaseModel):
+    """Every 4xx/5xx body: ``detail`` is one sentence saying what was wrong, or, for a body
+    that does not match its schema, one entry per offending field (at most 20, then a count)."""
+
+    detail: str | list[ValidationIssue]
+
+
+ERROR_MEANINGS: dict[int, str] = {
+    400: "Malformed request (e.g. an invalid Content-Length header)",
+    401: "A token is configured and the request has none (Authorization: Bearer <token>)",
+    403: "Wrong token, or a write to a read-only store",
+    404: "Unknown id (clip, session or rollout video), or expired",
+    409: "Conflict with the service's state: duplicate id, empty store, no model loaded for this route",
+    413: "Over a size or cost limit (body, upload, frames, decoded pixels, decode time, query size)",
+    415: "Wrong content type (JSON routes take application/json; uploads multipart/form-data), "
+    "or an upload that is not a video",
+    422: "Well-formed but invalid: a field out of range, wrong embedding width, zero or non-finite rows",
+    429: "Too many open sessions (in all, or for this client)",
+    503: "Busy: the decoders, searches or rollouts are full; retry after Retry-After seconds",
+}
+
+
+def error_responses(*codes: int) -> dict[int | str, dict[str, Any]]:
+    """``responses=`` for a route: each status it can answer besides success, with ``ErrorOut``."""
+    out: dict[int | str, dict[str, Any]] = {}
+    for code in codes:
+        doc: dict[str, Any] = {"model": ErrorOut, "description": ERROR_MEANINGS[code]}
+        if code == 503:
+            doc["headers"] = {"Retry-After": {"schema": {"type": "integer"}, "description": "Seconds"}}
+        if code == 401:
+            doc["headers"] = {"WWW-Authenticate": {"schema": {"type": "string"}}}
+        out[code] = doc
+    return out
+
+
+BODY_ERRORS = (400, 413, 415, 422)  # any route that reads a body
+GUARDED_ERRORS = (401, 403)  # any route that needs the token when one is set

@@ -251,3 +251,15 @@ def test_healthz_hides_paths_from_callers_without_the_token(tmp_path, monkeypatc
     app = create_app(Settings.from_env(store_dir=tmp_path / "s"))
     with TestClient(app) as c:
         assert str(tmp_path) not in c.get("/healthz").text
+
+
+def test_a_tcc_query_whose_work_is_quadratic_is_bounded(tmp_path):
+    app = create_app(Settings.from_env(store_dir=tmp_path / "s", max_tcc_work=50_000))
+    with TestClient(app) as c:
+        for _ in range(3):
+            c.post("/clips", json={"embeddings": [[1.0] * DIM] * 8})
+        q = {"embeddings": [[1.0] * DIM] * 8, "metric": "tcc", "segments": 2}
+        r = c.post("/imagine", json={**q, "frames_per_segment": 100})  # 200 x 100 x 3 clips
+        assert r.status_code == 413 and "(60000 units" in r.json()["detail"]
+        assert c.post("/imagine", json={**q, "frames_per_segment": 30}).status_code == 200  # 60 x 30 x 3
+        assert c.post("/imagine", json={**q, "frames_per_segment": 100, "metric": "ot"}).status_code == 200

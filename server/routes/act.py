@@ -21,7 +21,17 @@ from starlette.concurrency import run_in_threadpool
 
 from retrieval.errors import InvalidRequest
 from server.auth import require_token
-from server.models import ActOptions, ActOut, SessionCreated, SessionDeleted, StepIn, StepOut
+from server.models import (
+    BODY_ERRORS,
+    GUARDED_ERRORS,
+    ActOptions,
+    ActOut,
+    SessionCreated,
+    SessionDeleted,
+    StepIn,
+    StepOut,
+    error_responses,
+)
 from server.routes._body import body_doc, parse_body, validate_fields
 from server.sessions import SessionManager
 from server.state import ServiceState, get_state
@@ -52,7 +62,13 @@ def _sessions(state: ServiceState) -> SessionManager:
     return state.sessions
 
 
-@router.post("/act", response_model=ActOut, dependencies=GUARDED, openapi_extra=_video_form_doc(ActOptions))
+@router.post(
+    "/act",
+    response_model=ActOut,
+    dependencies=GUARDED,
+    responses=error_responses(*BODY_ERRORS, *GUARDED_ERRORS, 409, 503),
+    openapi_extra=_video_form_doc(ActOptions),
+)
 async def act(request: Request) -> ActOut:
     """Encode the prompt video with phi and roll the policy out in the sim from the standard start.
 
@@ -137,7 +153,12 @@ def _rollout(
     return result, timings
 
 
-@router.get("/act/videos/{video_id}", name="act_video", response_class=FileResponse)
+@router.get(
+    "/act/videos/{video_id}",
+    name="act_video",
+    response_class=FileResponse,
+    responses={200: {"content": {"video/mp4": {}}}, **error_responses(404, 422)},
+)
 def act_video(video_id: str, request: Request) -> FileResponse:
     """The MP4 of a rollout made with ``return_video=true`` (kept for a while, then deleted)."""
     videos = get_state(request).videos
@@ -150,6 +171,7 @@ def act_video(video_id: str, request: Request) -> FileResponse:
     status_code=201,
     response_model=SessionCreated,
     dependencies=GUARDED,
+    responses=error_responses(*BODY_ERRORS, *GUARDED_ERRORS, 409, 429, 503),
     openapi_extra=_video_form_doc(),
 )
 async def create_session(request: Request) -> SessionCreated:
@@ -186,6 +208,7 @@ async def create_session(request: Request) -> SessionCreated:
     "/act/sessions/{session_id}/step",
     response_model=StepOut,
     dependencies=GUARDED,
+    responses=error_responses(*BODY_ERRORS, *GUARDED_ERRORS, 404, 409),
     openapi_extra=body_doc(StepIn),
 )
 async def step_session(session_id: str, request: Request) -> StepOut:
@@ -225,7 +248,12 @@ def _step(state: ServiceState, session_id: str, obs: np.ndarray) -> StepOut:
     )
 
 
-@router.delete("/act/sessions/{session_id}", response_model=SessionDeleted, dependencies=GUARDED)
+@router.delete(
+    "/act/sessions/{session_id}",
+    response_model=SessionDeleted,
+    dependencies=GUARDED,
+    responses=error_responses(*GUARDED_ERRORS, 404, 422),
+)
 def delete_session(session_id: str, request: Request) -> SessionDeleted:
     s = _sessions(get_state(request)).delete(session_id)
     return SessionDeleted(session_id=session_id, steps=s.steps)

@@ -11,6 +11,8 @@ from retrieval.errors import InvalidRequest
 from retrieval.store import NewClip
 from server.auth import require_token
 from server.models import (
+    BODY_ERRORS,
+    GUARDED_ERRORS,
     ClipBatchIn,
     ClipBatchOut,
     ClipCreated,
@@ -19,6 +21,7 @@ from server.models import (
     ClipIn,
     ClipOut,
     ClipVideoFields,
+    error_responses,
 )
 from server.routes._body import body_and_video_doc, body_doc, parse_body, validate_fields
 from server.state import get_state
@@ -27,8 +30,17 @@ from server.uploads import is_multipart, receive_and_encode
 router = APIRouter(tags=["clips"])
 
 
+RESERVED_IDS = {"batch"}  # /clips/batch is a route of its own (OpenAPI matches it first)
+
+
+def _checked_id(clip_id: str | None) -> str | None:
+    if clip_id in RESERVED_IDS:
+        raise InvalidRequest(f"clip id {clip_id!r} is reserved (POST /clips/{clip_id} is another route)")
+    return clip_id
+
+
 def _new_clip(body: ClipIn) -> NewClip:
-    return NewClip(body.embeddings, body.id, body.task, body.embodiment, body.meta or {})
+    return NewClip(body.embeddings, _checked_id(body.id), body.task, body.embodiment, body.meta or {})
 
 
 @router.post(
@@ -36,6 +48,7 @@ def _new_clip(body: ClipIn) -> NewClip:
     status_code=201,
     response_model=ClipFromVideo | ClipCreated,
     dependencies=[Depends(require_token)],
+    responses=error_responses(*BODY_ERRORS, *GUARDED_ERRORS, 409, 503),
     openapi_extra=body_and_video_doc(ClipIn, ClipVideoFields),
 )
 async def add_clip(request: Request) -> ClipFromVideo | ClipCreated:
@@ -54,7 +67,9 @@ async def add_clip(request: Request) -> ClipFromVideo | ClipCreated:
     fields, encoded = await receive_and_encode(
         request, "POST /clips", lambda f: validate_fields(ClipVideoFields, f)
     )
-    clip = NewClip(encoded.embeddings, fields.id, fields.task, fields.embodiment, fields.meta or {})
+    clip = NewClip(
+        encoded.embeddings, _checked_id(fields.id), fields.task, fields.embodiment, fields.meta or {}
+    )
     t0 = time.perf_counter()
     clip_id = (await run_in_threadpool(state.store.add_many, [clip]))[0]
     state.metrics.clips_written.inc()
@@ -75,6 +90,7 @@ async def add_clip(request: Request) -> ClipFromVideo | ClipCreated:
     status_code=201,
     response_model=ClipBatchOut,
     dependencies=[Depends(require_token)],
+    responses=error_responses(*BODY_ERRORS, *GUARDED_ERRORS, 409),
     openapi_extra=body_doc(ClipBatchIn),
 )
 async def add_clips(request: Request) -> ClipBatchOut:
@@ -89,7 +105,7 @@ async def add_clips(request: Request) -> ClipBatchOut:
     return ClipBatchOut(ids=ids)
 
 
-@router.get("/clips/{clip_id}", response_model=ClipOut)
+@router.get("/clips/{clip_id}", response_model=ClipOut, responses=error_responses(404, 422))
 def get_clip(
     clip_id: str,
     request: Request,
@@ -108,7 +124,12 @@ def get_clip(
     )
 
 
-@router.delete("/clips/{clip_id}", response_model=ClipDeleted, dependencies=[Depends(require_token)])
+@router.delete(
+    "/clips/{clip_id}",
+    response_model=ClipDeleted,
+    dependencies=[Depends(require_token)],
+    responses=error_responses(*GUARDED_ERRORS, 403, 404, 422),
+)
 def delete_clip(clip_id: str, request: Request) -> ClipDeleted:
     state = get_state(request)
     state.store.delete(clip_id)

@@ -10,7 +10,7 @@ from starlette.concurrency import run_in_threadpool
 from retrieval.imagine import imagine_demo
 from server.auth import require_token
 from server.limits import raise_if_disconnected
-from server.models import ImagineIn, ImagineOptions, ImagineOut
+from server.models import BODY_ERRORS, GUARDED_ERRORS, ImagineIn, ImagineOptions, ImagineOut, error_responses
 from server.routes._body import body_and_video_doc, parse_body, validate_fields
 from server.settings import Settings
 from server.state import ServiceState, get_state
@@ -23,6 +23,7 @@ router = APIRouter(tags=["imagine"])
     "/imagine",
     response_model=ImagineOut,
     dependencies=[Depends(require_token)],
+    responses=error_responses(*BODY_ERRORS, *GUARDED_ERRORS, 409, 503),
     openapi_extra=body_and_video_doc(ImagineIn, ImagineOptions),
 )
 async def imagine(request: Request) -> ImagineOut:
@@ -36,12 +37,12 @@ async def imagine(request: Request) -> ImagineOut:
     state = get_state(request)
     if not is_multipart(request):
         body = await parse_body(request, ImagineIn)
-        _check_cost(state.settings, len(body.embeddings), body)
+        _check_cost(state.settings, len(body.embeddings), body, len(state.store), state.store.frames_per_clip)
         return await _search(request, state, body.embeddings, body)
 
     def options_of(fields: dict[str, str]) -> ImagineOptions:
         options = validate_fields(ImagineOptions, fields)
-        _check_cost(state.settings, None, options)
+        _check_cost(state.settings, None, options, len(state.store), state.store.frames_per_clip)
         return options
 
     options, encoded = await receive_and_encode(request, "POST /imagine", options_of)
@@ -50,7 +51,9 @@ async def imagine(request: Request) -> ImagineOut:
     return out
 
 
-def _check_cost(settings: Settings, frames: int | None, options: ImagineOptions) -> None:
+def _check_cost(
+    settings: Settings, frames: int | None, options: ImagineOptions, clips: int, frames_per_clip: int
+) -> None:
     """413 for a query beyond the limits that bound one search's CPU time and memory."""
     if frames is not None and frames > settings.max_query_frames:
         raise HTTPException(
@@ -64,6 +67,17 @@ def _check_cost(settings: Settings, frames: int | None, options: ImagineOptions)
             detail=f"segments x frames_per_segment is {options.segments} x {options.frames_per_segment} "
             f"= {points}; the limit is {settings.max_query_points}",
         )
+    if options.metric == "tcc":
+        # TCC has no certified pruning and costs ~frames^2 per clip pair: bound the product.
+        scored = clips if options.exact else min(clips, options.candidates or settings.approx_candidates)
+        work = points * max(options.frames_per_segment, frames_per_clip) * scored
+        if work > settings.max_tcc_work:
+            raise HTTPException(
+                status_code=413,
+                detail=f"this TCC query would score {scored} clips at {options.segments} x "
+                f"{options.frames_per_segment} frames ({work} units; the limit is {settings.max_tcc_work}): "
+                "use fewer frames per segment, exact=false, or metric 'ot'",
+            )
 
 
 async def _search(
