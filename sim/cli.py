@@ -47,10 +47,11 @@ def expert_cmd(
 ) -> None:
     """Run the scripted expert over seeds and report per-task and sequence success."""
     from sim.evaluate_expert import evaluate_expert
+    from sim.expert import check_order
     from sim.tasks import parse_tasks
 
     try:
-        task_list = parse_tasks(tasks)
+        task_list = check_order(parse_tasks(tasks))
         seed_list = parse_seeds(seeds)
     except ValueError as exc:
         _fail(str(exc))

@@ -33,6 +33,10 @@ GRIP_OPEN = 0.04
 GRIP_CLOSED = 0.0
 # Below this height (m) a transit first rises: the kettle and the stove sit under it.
 COUNTER_CLEAR_Z = 1.95
+KNOB_PANEL_TOP = 2.35  # m: the stove's knobs are below this
+KETTLE_BACK_OFF = np.array([0.0, -0.15, 0.0])  # m after putting the kettle down
+HINGE_BACK_OFF = 0.12  # m toward the robot after the hinge door (past its handle edge)
+HINGE_SIDESTEP = 0.2  # m to -x, clear of the open door's edge
 # Grasp point: the finger pads' centre lies this far in front of the end_effector site.
 PAD_OFFSET = 0.02
 
@@ -404,6 +408,37 @@ class ScriptedExpert:
         yield from self._move(goal, R_KETTLE, GRIP_CLOSED, tol=0.02, max_wait=4)
         yield from self._grip(GRIP_OPEN, steps=4)
         yield from self._retreat(approach, GRIP_OPEN)
+        # Back toward the robot before anything rises: straight up from the burner, the arm
+        # would brush the stove's knobs (a burner turned on earlier would be turned back).
+        yield from self._move(self._cmd.pos + KETTLE_BACK_OFF, R_KETTLE, GRIP_OPEN, tol=0.04, max_wait=3)
+
+    def _hinge_cabinet(self) -> Generator[Target, None, None]:
+        """Open the right door to its stop, then leave by its free edge.
+
+        The open door stands out toward the robot, its handle edge just left of where the
+        hand lets go, and every other task but the slide cabinet lies further left: going
+        straight there drags the edge shut. So: open it fully (the success band is
+        1.45 +/- 0.3, the stop is 1.57), back off toward the robot, then sideways past the
+        edge, and only then on to the next task. Coming from below the stove's knobs (after
+        the kettle), rise straight up first: the joint-space transit would sweep the hand
+        through the knob panel and turn a burner back."""
+        here = self._cmd.pos
+        if here[2] < KNOB_PANEL_TOP:  # straight up first: a joint-space path bulges into the knobs
+            yield from self._move(
+                np.array([here[0], here[1], KNOB_PANEL_TOP + 0.1]),
+                self._cmd.rot,
+                GRIP_OPEN,
+                tol=0.04,
+                max_wait=3,
+            )
+        yield from self._door(
+            "hinge_site2", "hingerightdoor", 21, goal=1.57, stop=1.52, yaw=0.0, rate=0.04, lead=0.08
+        )
+        back = self._cmd.pos + np.array([0.0, -HINGE_BACK_OFF, 0.0])
+        yield from self._move(back, self._cmd.rot, GRIP_OPEN, tol=0.04, max_wait=3)
+        yield from self._move(
+            back + np.array([-HINGE_SIDESTEP, 0.0, 0.0]), self._cmd.rot, GRIP_OPEN, tol=0.04, max_wait=3
+        )
 
     def _script(self, task: str) -> Generator[Target, None, None]:
         if task == "bottom burner":
@@ -437,9 +472,7 @@ class ScriptedExpert:
                 "microhandle_site", "microdoorroot", 22, goal=-0.9, stop=-0.7, yaw=0.3, rate=0.05, lead=0.1
             )
         if task == "hinge cabinet":
-            return self._door(
-                "hinge_site2", "hingerightdoor", 21, goal=1.55, stop=1.35, yaw=0.0, rate=0.04, lead=0.08
-            )
+            return self._hinge_cabinet()
         if task == "kettle":
             return self._kettle()
         raise ValueError(f"unknown task {task!r}")
@@ -456,7 +489,7 @@ class ScriptedExpert:
 
         With ``noise`` the env executes ``action + noise(step)`` while the episode records the
         clean ``action`` (and the offset in ``ep.noise``)."""
-        tasks = parse_tasks(tasks)
+        tasks = check_order(parse_tasks(tasks))
         ep = ExpertEpisode(tasks=list(tasks))
         pos, rot = self.ee_pose()
         self._cmd = Target(pos, R_FORWARD.copy(), GRIP_OPEN)
@@ -485,6 +518,27 @@ class ScriptedExpert:
             ep.segments.append(Segment(task, start, step, is_complete(self.data.qpos, task)))
         ep.observations.append(obs)
         return ep
+
+
+# (earlier, later): orders the expert refuses, and why. Every other order of distinct tasks
+# is solved (docs/BENCHMARKS.md, "Scripted expert": every ordered pair, and 4-task orders).
+BLOCKED_ORDERS: dict[tuple[str, str], str] = {
+    ("hinge cabinet", "slide cabinet"): "the open hinge-cabinet door stands in front of the slide "
+    "cabinet's handle",
+}
+
+
+def check_order(tasks: list[str]) -> list[str]:
+    """``tasks`` if the expert can do them in this order; else a ValueError saying why."""
+    for i, earlier in enumerate(tasks):
+        for later in tasks[i + 1 :]:
+            why = BLOCKED_ORDERS.get((earlier, later))
+            if why:
+                raise ValueError(
+                    f"the scripted expert cannot do the {later} after the {earlier}: {why}; "
+                    f"put the {later} first"
+                )
+    return tasks
 
 
 def run_expert(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import time
 
 import httpx
 import numpy as np
@@ -146,5 +147,57 @@ def test_oversize_bodies_get_413_over_real_http_and_token_guards_writes(tmp_path
             assert http.post("/imagine", json=small).status_code == 401
             assert http.post("/imagine", json=small, headers=auth).status_code == 200
             assert http.get("/healthz").json()["clips"] == 1
+    finally:
+        server.stop()
+
+
+def _insert_until_stopped(
+    url: str, prefix: str, seed: int, stop: threading.Event, acknowledged: list
+) -> None:
+    rng = np.random.default_rng(seed)
+    with httpx.Client(base_url=url, timeout=10) as http:
+        k = 0
+        while not stop.is_set():
+            cid = f"{prefix}-{k}"
+            body = {"embeddings": rng.standard_normal((6, DIM)).tolist(), "id": cid}
+            try:
+                if http.post("/clips", json=body).status_code == 201:
+                    acknowledged.append(cid)  # only what the server said is durable
+            except httpx.HTTPError:
+                return  # the server died under us: this one was never acknowledged
+            k += 1
+
+
+def test_kill_9_during_concurrent_inserts_loses_no_acknowledged_clip(tmp_path):
+    store_dir = tmp_path / "store"
+    acknowledged: list[str] = []
+    for round_ in range(3):
+        server = ServerProcess(store_dir, ("--dim", str(DIM)))
+        stop = threading.Event()
+        threads = [
+            threading.Thread(
+                target=_insert_until_stopped,
+                args=(server.url, f"r{round_}-w{w}", 10 * round_ + w, stop, acknowledged),
+            )
+            for w in range(4)
+        ]
+        for t in threads:
+            t.start()
+        time.sleep(1.5)
+        server.kill_hard()  # mid-flight: some requests are half done
+        stop.set()
+        for t in threads:
+            t.join()
+    server = ServerProcess(store_dir)
+    try:
+        with httpx.Client(base_url=server.url, timeout=30) as http:
+            assert len(acknowledged) > 20
+            missing = [
+                c
+                for c in acknowledged
+                if http.get(f"/clips/{c}", params={"embeddings": "false"}).status_code != 200
+            ]
+            assert missing == []
+            assert http.get("/healthz").json()["clips"] >= len(acknowledged)
     finally:
         server.stop()

@@ -17,38 +17,57 @@ from pathlib import Path
 import pytest
 from retrieval_fixtures import REPO, ServerProcess
 
+pytest_plugins = ["act_fixtures"]
 ST = shutil.which("st", path=str(Path(sys.executable).parent))
+
+
+def _schemathesis(url: str, max_examples: int, token: str) -> tuple[int, str]:
+    run = subprocess.run(
+        [
+            str(ST),
+            "--config-file",
+            str(REPO / "tests" / "schemathesis.toml"),
+            "run",
+            f"{url}/openapi.json",
+            "--checks",
+            "all",
+            "--max-examples",
+            str(max_examples),
+            "--seed",
+            "1",
+            "--header",
+            f"Authorization: Bearer {token}",
+            "--no-color",
+        ],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    return run.returncode, run.stdout + run.stderr
 
 
 @pytest.mark.skipif(ST is None, reason="schemathesis is a dev dependency (pip install -e '.[dev]')")
 def test_schemathesis_all_checks_pass_over_a_thousand_requests(tmp_path: Path) -> None:
     server = ServerProcess(tmp_path / "store", ("--dim", "16"), env={"RHYME_API_TOKEN": "fuzz"})
     try:
-        run = subprocess.run(
-            [
-                str(ST),
-                "--config-file",
-                str(REPO / "tests" / "schemathesis.toml"),
-                "run",
-                f"{server.url}/openapi.json",
-                "--checks",
-                "all",
-                "--max-examples",
-                "40",
-                "--seed",
-                "1",
-                "--header",
-                "Authorization: Bearer fuzz",
-                "--no-color",
-            ],
-            cwd=REPO,
-            capture_output=True,
-            text=True,
-            timeout=900,
-        )
+        code, report = _schemathesis(server.url, 40, "fuzz")
     finally:
         server.stop()
-    report = run.stdout + run.stderr
     generated = re.search(r"(\d+) generated", report)
-    assert run.returncode == 0, report[-6000:]
+    assert code == 0, report[-6000:]
     assert generated is not None and int(generated.group(1)) >= 1000, report[-2000:]
+
+
+@pytest.mark.skipif(ST is None, reason="schemathesis is a dev dependency (pip install -e '.[dev]')")
+def test_schemathesis_with_models_loaded(
+    tmp_path: Path, tiny_encoder_run: Path, tiny_policy_run: Path
+) -> None:
+    """The video and /act routes past their "no model loaded" 409: forms, uploads, sessions."""
+    args = ("--encoder", str(tiny_encoder_run), "--policy", str(tiny_policy_run))
+    server = ServerProcess(tmp_path / "store", args, env={"RHYME_API_TOKEN": "fuzz"})
+    try:
+        code, report = _schemathesis(server.url, 10, "fuzz")
+    finally:
+        server.stop()
+    assert code == 0, report[-6000:]

@@ -36,6 +36,7 @@ def test_expert_json():
     [
         (["sim", "expert", "--tasks", "kettle,toaster"], "unknown task"),
         (["sim", "expert", "--tasks", "kettle", "--seeds", "9-3"], "bad --seeds"),
+        (["sim", "expert", "--tasks", "hinge cabinet,kettle,slide cabinet"], "put the slide cabinet first"),
         (["data", "generate", "--preset", "huge", "--out", "x"], "unknown preset"),
         (["data", "generate", "--out", "x", "--workers", "0"], "--workers"),
         (["data", "generate", "--out", "x", "--holdout", "kettle,kettle"], "distinct"),

@@ -81,3 +81,15 @@ def test_noisy_expert_records_its_clean_command():
     assert not np.allclose(np.asarray(ep.observations[1:20]), np.asarray(clean.observations[1:20]))
     assert len(clean.noise) == len(clean.actions) and not np.any(clean.noise)
     env.close()
+
+
+def test_a_task_after_the_hinge_cabinet_leaves_its_door_open():
+    # The hand used to drag the open door's edge shut on its way to the next task.
+    tasks = ["hinge cabinet", "top burner", "kettle"]
+    ep, final = run_expert(tasks, 9101)
+    assert all(s.success for s in ep.segments) and set(tasks) <= set(final)
+
+
+def test_an_order_the_expert_cannot_do_is_refused_with_the_reason():
+    with pytest.raises(ValueError, match="open hinge-cabinet door stands in front of the slide"):
+        run_expert(["hinge cabinet", "microwave", "slide cabinet"], 0)
