@@ -1,10 +1,11 @@
-"""The scripted expert on 4-task orders it accepts, drawn at random from all of them.
+"""The scripted expert on the task orders it accepts, drawn at random from all of them.
 
-Every ordered 4-task composition of distinct tasks that ``sim.expert.check_order`` accepts
-is a candidate; ``--orders`` of them (seeded draw) run on ``--seeds`` unseen seeds each.
-Reports the per-order sequence success and the worst per-task success.
+Every ordered composition of ``--length`` distinct tasks that ``sim.expert.check_order``
+accepts is a candidate; ``--orders`` of them (a seeded draw; 0: all) run on ``--seeds``
+unseen seeds each. Reports the per-order sequence success and the worst per-task success.
 
     python benchmarks/bench_expert_orders.py --orders 40 --seeds 3000-3004 --out runs/bench_expert_orders.json
+    python benchmarks/bench_expert_orders.py --length 2 --orders 0 --seeds 2000-2002 --out runs/bench_expert_pairs.json
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import argparse
 import contextlib
 import itertools
 import json
+import math
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -33,20 +35,20 @@ def main() -> None:
     from sim.tasks import TASK_NAMES
 
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--orders", type=int, default=40)
+    ap.add_argument("--length", type=int, default=4, help="tasks per order")
+    ap.add_argument("--orders", type=int, default=40, help="orders to draw (0: every accepted one)")
     ap.add_argument("--seeds", default="3000-3004", help="a range A-B")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", type=Path, default=Path("runs/bench_expert_orders.json"))
     args = ap.parse_args()
     lo, hi = (int(v) for v in args.seeds.split("-"))
     accepted = []
-    for order in itertools.permutations(TASK_NAMES, 4):
+    for order in itertools.permutations(TASK_NAMES, args.length):
         with contextlib.suppress(ValueError):  # refused orders are not run
             accepted.append(tuple(check_order(list(order))))
     rng = np.random.default_rng(0)
-    picked = [
-        accepted[i] for i in rng.choice(len(accepted), size=min(args.orders, len(accepted)), replace=False)
-    ]
+    n = len(accepted) if args.orders <= 0 else min(args.orders, len(accepted))
+    picked = [accepted[i] for i in rng.choice(len(accepted), size=n, replace=False)]
     jobs = [(o, s) for o in picked for s in range(lo, hi + 1)]
     results: dict[tuple[str, ...], list[list[bool]]] = {}
     with ProcessPoolExecutor(args.workers) as pool:
@@ -64,7 +66,7 @@ def main() -> None:
         )
     doc = {
         "accepted_orders": len(accepted),
-        "refused_orders": 840 - len(accepted),
+        "refused_orders": math.perm(len(TASK_NAMES), args.length) - len(accepted),
         "orders_run": len(rows),
         "seeds": args.seeds,
         "episodes": len(jobs),
