@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 
@@ -171,7 +172,8 @@ def _insert_until_stopped(
 def test_kill_9_during_concurrent_inserts_loses_no_acknowledged_clip(tmp_path):
     store_dir = tmp_path / "store"
     acknowledged: list[str] = []
-    for round_ in range(3):
+    # 3 rounds in the suite; RHYME_CRASH_ROUNDS=20 for the long run (docs/SECURITY.md).
+    for round_ in range(int(os.environ.get("RHYME_CRASH_ROUNDS", "3"))):
         server = ServerProcess(store_dir, ("--dim", str(DIM)))
         stop = threading.Event()
         threads = [
@@ -197,6 +199,7 @@ def test_kill_9_during_concurrent_inserts_loses_no_acknowledged_clip(tmp_path):
                 for c in acknowledged
                 if http.get(f"/clips/{c}", params={"embeddings": "false"}).status_code != 200
             ]
+            print(f"\n{len(acknowledged)} acknowledged clips over the rounds, {len(missing)} missing")
             assert missing == []
             assert http.get("/healthz").json()["clips"] >= len(acknowledged)
     finally:
