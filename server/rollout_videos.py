@@ -45,13 +45,13 @@ class RolloutVideos:
                 self._made.pop(vid)
                 (self.folder / f"{vid}.mp4").unlink(missing_ok=True)
 
-    def add(self, frames: np.ndarray) -> str:
+    def add(self, frames: np.ndarray, fps: float = CONTROL_HZ) -> str:
         from sim.video import write_video
 
         vid = secrets.token_hex(16)
         path = self.folder / f"{vid}.mp4"
         tmp = self.folder / f".{vid}.tmp.mp4"
-        write_video(tmp, frames, fps=CONTROL_HZ)
+        write_video(tmp, frames, fps=fps)
         tmp.replace(path)
         with self._lock:
             self._made[vid] = time.monotonic()

@@ -66,9 +66,10 @@ class Settings:
     max_searches: int = 2  # /imagine searches at once
     max_queued_searches: int = 8  # searches waiting beyond those get 503 + Retry-After
     # --- /act ------------------------------------------------------------------------------
-    max_act_steps: int = 1000  # upper bound on max_steps of one rollout
+    max_act_steps: int = 600  # upper bound on max_steps of one rollout (4-task episodes need <= 400)
     default_act_steps: int = 400  # the policy evaluation horizon (training.policy.runner.DEFAULT_MAX_STEPS)
     act_render_size: int = 128  # rollout video size (pixels) when return_video is asked for
+    max_act_video_frames: int = 100  # longer rollouts render every n-th step (a frame costs ~8 steps)
     act_video_ttl_s: float = 600.0  # rollout videos are deleted this long after they are made
     max_act_videos: int = 32  # oldest rollout videos are deleted beyond this count
     max_rollouts: int = 1  # concurrent /act rollouts (each one is CPU-bound)

@@ -35,7 +35,9 @@ STORE = "data.zarr"
 SPLITS = ("robot", "play", "paired", "eval")
 GROUP_PREFIX = {"robot": "ep", "play": "clip", "paired": "ep", "eval": "prompt"}
 FRAME_CHUNK = 32
-GENERATOR_VERSION = "3"  # 2: DART-noisy robot episodes; 3: decimated robot meshes, expert leaves the hinge door open
+GENERATOR_VERSION = (
+    "3"  # 2: DART-noisy robot episodes; 3: decimated robot meshes, expert leaves the hinge door open
+)
 
 
 def group_path(split: str, index: int, demonstrator: str | None = None) -> str:

@@ -161,7 +161,7 @@ def test_bad_requests_get_4xx_with_a_clear_detail(server: ActServer, prompt_vide
         assert r.status_code == 415 and "multipart/form-data" in r.json()["detail"]
         video = {"video": ("prompt.npz", prompt_video.npz.read_bytes())}
         r = act(video, {"max_steps": "100000"})
-        assert r.status_code == 422 and "at most 1000" in r.json()["detail"]
+        assert r.status_code == 422 and "at most 600" in r.json()["detail"]
         r = act(video, {"max_steps": "-1"})
         assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "max_steps"]
         r = act(video, {"speed": "fast"})
@@ -215,7 +215,7 @@ def test_limits_expiry_and_busy_retries(strict_server: ActServer, prompt_video: 
 
     def first() -> None:
         with RhymeClient(strict_server.url) as c:
-            long_run["result"] = c.act(prompt_video.mp4, max_steps=1000)
+            long_run["result"] = c.act(prompt_video.mp4, max_steps=600)
 
     t = threading.Thread(target=first)
     t.start()
@@ -230,7 +230,7 @@ def test_limits_expiry_and_busy_retries(strict_server: ActServer, prompt_video: 
         second = c.act(prompt_video.mp4, max_steps=8)
     t.join()
     assert busy.status_code == 503 and "busy" in busy.json()["detail"] and busy.headers["retry-after"]
-    assert second.actions.shape == (8, 9) and long_run["result"].steps == 1000
+    assert second.actions.shape == (8, 9) and long_run["result"].steps == 600
 
 
 def test_rhyme_client_act_command(server: ActServer, prompt_video: PromptVideo, tmp_path: Path) -> None:

@@ -103,3 +103,11 @@ def test_a_second_server_on_one_store_exits_with_a_clear_error(tmp_path) -> None
         assert "already open for writing" in second.stderr and f"pid {server.proc.pid}" in second.stderr
     finally:
         server.stop()
+
+
+def test_long_rollout_videos_are_rendered_at_a_stride() -> None:
+    from server.routes.act import video_stride
+
+    assert video_stride(16, 100) == 1  # short rollouts keep every step
+    assert video_stride(400, 100) == 4 and video_stride(600, 100) == 6
+    assert video_stride(401, 100) == 5  # never more than max_frames (+ the start frame)

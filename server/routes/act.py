@@ -32,6 +32,7 @@ from server.models import (
     StepOut,
     error_responses,
 )
+from server.rollout_videos import CONTROL_HZ
 from server.routes._body import body_doc, parse_body, validate_fields
 from server.sessions import SessionManager
 from server.state import ServiceState, get_state
@@ -50,6 +51,11 @@ def _video_form_doc(options: type[BaseModel] | None = None) -> dict[str, Any]:
         properties.update(options.model_json_schema()["properties"])
     schema = {"type": "object", "required": ["video"], "properties": properties}
     return {"requestBody": {"required": True, "content": {"multipart/form-data": {"schema": schema}}}}
+
+
+def video_stride(max_steps: int, max_frames: int) -> int:
+    """Render every n-th step so that a rollout's video has at most ``max_frames`` + 1 frames."""
+    return max(1, -(-int(max_steps) // max(1, int(max_frames))))
 
 
 def _client(request: Request) -> str:
@@ -107,7 +113,8 @@ async def act(request: Request) -> ActOut:
     if result.frames is not None:
         assert state.videos is not None
         t0 = time.perf_counter()
-        vid = await run_in_threadpool(state.videos.add, result.frames)
+        fps = CONTROL_HZ / video_stride(max_steps, settings.max_act_video_frames)
+        vid = await run_in_threadpool(state.videos.add, result.frames, fps)
         timings["video"] = (time.perf_counter() - t0) * 1e3
         url = str(request.url_for("act_video", video_id=vid))
     state.metrics.act_steps.inc(int(result.steps), route="/act")
@@ -135,10 +142,16 @@ def _rollout(
             first.append(time.perf_counter())
 
     render = (options.video_size or state.settings.act_render_size) if options.return_video else None
+    every = video_stride(max_steps, state.settings.max_act_video_frames)
     with state.rollouts:
         t0 = time.perf_counter()
         result = policy.runner.rollout(
-            encoded.embeddings, seed=options.seed, max_steps=max_steps, render_size=render, on_chunk=on_chunk
+            encoded.embeddings,
+            seed=options.seed,
+            max_steps=max_steps,
+            render_size=render,
+            on_chunk=on_chunk,
+            render_every=every,
         )
         t1 = time.perf_counter()
     state.metrics.rollout_time.observe(t1 - t0)

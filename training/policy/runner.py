@@ -135,10 +135,13 @@ class PolicyRunner:
         render_size: int | None = None,
         on_chunk: Callable[[int, np.ndarray], None] | None = None,
         camera: str | None = None,
+        render_every: int = 1,
     ) -> RolloutResult:
         """Run the policy in the kitchen from the standard start (seeded noise) for ``max_steps``."""
         session = self.new_session(prompt, seed)
-        return rollout(session.step, self.cfg.obs_horizon, seed, max_steps, render_size, on_chunk, camera)
+        return rollout(
+            session.step, self.cfg.obs_horizon, seed, max_steps, render_size, on_chunk, camera, render_every
+        )
 
 
 def rollout(
@@ -149,8 +152,12 @@ def rollout(
     render_size: int | None = None,
     on_chunk: Callable[[int, np.ndarray], None] | None = None,
     camera: str | None = None,
+    render_every: int = 1,
 ) -> RolloutResult:
     """Drive the kitchen with any chunked controller: ``next_chunk(obs_history [k, 30]) -> [n, 9]``.
+
+    With ``render_size`` the start and every ``render_every``-th step are rendered (rendering
+    costs ~8x the physics of a step, so long rollouts keep their video affordable).
 
     Starts from the standard start with ``seed``'s noise; every action of a chunk is
     executed (up to ``max_steps``) before the next chunk is asked for. Tasks complete at
@@ -197,7 +204,7 @@ def rollout(
                     t for t in info["completed_tasks"] if t not in done_at_start and t not in completed
                 ]
                 attempted |= set(moved_tasks(obs, start_q))
-                if frames is not None:
+                if frames is not None and len(actions) % render_every == 0:
                     t0 = time.perf_counter()
                     frames.append(env.render())
                     timings["render"] += time.perf_counter() - t0
