@@ -79,8 +79,10 @@ async def _reply(send: Send, status: int, detail: str) -> None:
 class Admission:
     """At most ``running`` jobs of one kind at once and ``queued`` waiting; beyond, 503 + Retry-After.
 
-    Admission is decided before the request's work (or its upload) is read, so a full
-    service costs a refused caller one small request. Used on the event loop only.
+    Two steps: ``slot()`` admits a request (or refuses it) before its upload is read, so a
+    full service costs a refused caller one small request; ``turn()``, inside it, waits for
+    one of the ``running`` places for the costly part only, so a slow upload holds a place
+    in the queue, not a worker. Used on the event loop only.
     """
 
     def __init__(self, what: str, running: int, queued: int, retry_after_s: int = 1) -> None:
@@ -101,10 +103,14 @@ class Admission:
             )
         self.inflight += 1
         try:
-            async with self._slots:
-                yield
+            yield
         finally:
             self.inflight -= 1
+
+    @asynccontextmanager
+    async def turn(self) -> AsyncIterator[None]:
+        async with self._slots:
+            yield
 
 
 class ClientGone(Exception):

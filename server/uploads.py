@@ -139,7 +139,8 @@ async def receive_and_encode(
         upload = await read_video_form(request, route)
         received = time.perf_counter()
         fields = parse_fields(upload.fields)
-        await raise_if_disconnected(request)
-        encoded = await run_in_threadpool(encode_upload, state, upload)
+        async with state.decodes.turn():
+            await raise_if_disconnected(request)
+            encoded = await run_in_threadpool(encode_upload, state, upload)
     encoded.received_at = received
     return fields, encoded

@@ -23,7 +23,7 @@ def test_admission_runs_some_queues_some_and_refuses_the_rest_with_retry_after()
         order: list[int] = []
 
         async def job(i: int) -> None:
-            async with gate.slot():
+            async with gate.slot(), gate.turn():
                 order.append(i)
                 await release.wait()
 
@@ -111,3 +111,13 @@ def test_long_rollout_videos_are_rendered_at_a_stride() -> None:
     assert video_stride(16, 100) == 1  # short rollouts keep every step
     assert video_stride(400, 100) == 4 and video_stride(600, 100) == 6
     assert video_stride(401, 100) == 5  # never more than max_frames (+ the start frame)
+
+
+def test_an_admitted_request_still_reading_its_upload_holds_no_worker() -> None:
+    async def scenario() -> bool:
+        gate = Admission("video uploads", running=1, queued=1)
+        # A slow upload (admitted, still arriving) and another that decodes meanwhile.
+        async with gate.slot(), gate.slot(), gate.turn():
+            return gate.inflight == 2
+
+    assert asyncio.run(scenario())

@@ -83,7 +83,7 @@ def _check_cost(
 async def _search(
     request: Request, state: ServiceState, embeddings: Any, options: ImagineOptions
 ) -> ImagineOut:
-    async with state.searches.slot():
+    async with state.searches.slot(), state.searches.turn():
         await raise_if_disconnected(request)  # queued behind others, and the caller has gone
         return await run_in_threadpool(_answer, state, embeddings, options)
 
