@@ -8,7 +8,14 @@ Two parts, both against the code the service runs:
   process (a served upload is decoded by exactly this call), on files made here: a GIF
   bomb (a 4096 x 4096 canvas, 1,000 one-pixel frames), a 240 fps MP4, a 4096 x 4096 MP4.
 
-    python benchmarks/bench_hostile.py --out runs/bench_hostile.json
+* /act (with ``--encoder`` and ``--policy``): a real ``rhyme serve`` with those models; the
+  longest prompts the limits allow (1,500 frames after resampling, at 64 px and at 640 x
+  480) and the longest rollout (600 steps) with its video, the server's CPU and peak RSS.
+  The cost is the models' architecture, not their training: a run of a few steps costs
+  what a trained one does.
+
+    python benchmarks/bench_hostile.py --out runs/bench_hostile.json \
+        [--encoder runs/enc --policy runs/pol]
 """
 
 from __future__ import annotations
@@ -139,12 +146,68 @@ def upload_probes() -> dict[str, dict]:
     return out
 
 
+def act_probes(port: int, encoder: Path, policy: Path) -> dict[str, dict]:
+    import httpx
+
+    from sim.video import write_video
+
+    tmp = Path(tempfile.mkdtemp(prefix="rhyme-hostile-"))
+    rng = np.random.default_rng(0)
+
+    def prompt(name: str, frames: int, h: int, w: int) -> bytes:
+        video = rng.integers(0, 255, size=(frames, h // 8, w // 8, 3), dtype=np.uint8)
+        video = np.repeat(np.repeat(video, 8, axis=1), 8, axis=2)  # blocks: a codec's worst case is noise
+        return write_video(tmp / name, video, fps=12.5).read_bytes()
+
+    prompts = {
+        "120 s prompt, 64 px": prompt("p64.mp4", 1500, 64, 64),
+        "120 s prompt, 640 x 480": prompt("p480.mp4", 1500, 480, 640),
+        "10 s prompt, 64 px": prompt("p10.mp4", 125, 64, 64),
+    }
+    cases = [
+        ("120 s prompt, 64 px", {"max_steps": "600", "return_video": "true"}),
+        ("120 s prompt, 640 x 480", {"max_steps": "600", "return_video": "true"}),
+        ("10 s prompt, 64 px", {"max_steps": "600", "return_video": "true"}),
+        ("10 s prompt, 64 px", {"max_steps": "600"}),
+    ]
+    store = tmp / "store"
+    args = ["--store", str(store), "--encoder", str(encoder), "--policy", str(policy)]
+    proc = start_server(args, port, {**os.environ, "RHYME_THREADS": "2"})
+    server = psutil.Process(proc.pid)
+    out = {}
+    try:
+        with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=300) as http:
+            for prompt_name, fields in cases:
+                name = f"act: {prompt_name}, {fields['max_steps']} steps" + (
+                    " + video" if "return_video" in fields else ""
+                )
+                data = prompts[prompt_name]
+                with Peak(server) as p:
+                    r = http.post("/act", files={"video": ("p.mp4", data)}, data=fields)
+                row = {**p.row(r.status_code), "file_kb": round(len(data) / 1024)}
+                if r.status_code == 200:
+                    row["server_ms"] = {k: round(v) for k, v in r.json()["timings_ms"].items()}
+                out[name] = row
+                print(f"{name:48s} {row}", flush=True)
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--port", type=int, default=8792)
     ap.add_argument("--out", type=Path, default=Path("runs/bench_hostile.json"))
+    ap.add_argument("--encoder", type=Path, help="An encoder run: adds the /act probes (with --policy).")
+    ap.add_argument("--policy", type=Path, help="A policy run trained with that encoder.")
+    ap.add_argument("--only-act", action="store_true", help="Run the /act probes alone.")
     args = ap.parse_args()
-    doc = {"http": http_probes(args.port), "uploads": upload_probes()}
+    doc: dict[str, dict] = {}
+    if not args.only_act:
+        doc = {"http": http_probes(args.port), "uploads": upload_probes()}
+    if args.encoder and args.policy:
+        doc["act"] = act_probes(args.port + 1, args.encoder, args.policy)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(doc, indent=2) + "\n")
 

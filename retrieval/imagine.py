@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from retrieval.cancel import checkpoint
 from retrieval.embeddings import as_embedding_sequence
 from retrieval.errors import EmptyStore, InvalidRequest
 from retrieval.index import ClipIndex
@@ -245,6 +246,7 @@ def _approximate_tcc(index: ClipIndex, queries: np.ndarray, config: SearchConfig
     _, slots_all = index.nearest_centroids(centroids, k)
     hits = []
     for query, slots in zip(queries, slots_all, strict=True):
+        checkpoint()
         dist = tcc_distances(query, index.embeddings[slots], config.temperature, config.cycle_error)
         keys = index.slot_keys(slots)
         i = int(np.lexsort((keys, dist))[0])

@@ -14,6 +14,8 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from typing import TypeVar
 
+from retrieval.cancel import checkpoint, current_check, stop_when
+
 T = TypeVar("T")
 
 _pool: ThreadPoolExecutor | None = None
@@ -72,20 +74,40 @@ def chunk_ranges(total: int, chunk: int) -> list[tuple[int, int]]:
     return [(start, min(start + chunk, total)) for start in range(0, total, chunk)]
 
 
+def _cancellable(fn: Callable[..., T]) -> Callable[..., T]:
+    """``fn`` preceded by a cancellation checkpoint, under the caller's stop check in any thread."""
+    check = current_check()
+
+    def task(*args: int) -> T:
+        if check is None:
+            return fn(*args)
+        with stop_when(check):  # pool threads do not inherit the caller's context
+            checkpoint()
+            return fn(*args)
+
+    return task
+
+
 def run_chunks(fn: Callable[[int, int], T], total: int, chunk: int, min_parallel: int = 2) -> list[T]:
-    """``[fn(start, stop) for each chunk]``, on the pool when there are several chunks."""
+    """``[fn(start, stop) for each chunk]``, on the pool when there are several chunks.
+
+    Each chunk starts with a ``retrieval.cancel`` checkpoint (the first ``Cancelled`` is raised here).
+    """
     ranges = chunk_ranges(total, chunk)
+    task = _cancellable(fn)
     if len(ranges) < min_parallel or worker_count() == 1:
-        return [fn(start, stop) for start, stop in ranges]
+        return [task(start, stop) for start, stop in ranges]
     pool = _get_pool()
-    return list(pool.map(lambda r: fn(*r), ranges))
+    return list(pool.map(lambda r: task(*r), ranges))
 
 
 def parallel_map(fn: Callable[[int], T], count: int) -> list[T]:
-    """``[fn(i) for i in range(count)]`` on the pool (for GIL-free work such as FAISS searches)."""
+    """``[fn(i) for i in range(count)]`` on the pool (for GIL-free work such as FAISS searches),
+    each call after a cancellation checkpoint."""
+    task = _cancellable(fn)
     if count < 2 or worker_count() == 1:
-        return [fn(i) for i in range(count)]
-    return list(_get_pool().map(fn, range(count)))
+        return [task(i) for i in range(count)]
+    return list(_get_pool().map(task, range(count)))
 
 
 def split_even(total: int, parts: int, minimum: int) -> Sequence[tuple[int, int]]:

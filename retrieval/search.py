@@ -31,6 +31,7 @@ from typing import Literal
 
 import numpy as np
 
+from retrieval.cancel import checkpoint
 from retrieval.distances import _kernels
 from retrieval.distances.bounds import certified, certified_bound
 from retrieval.distances.ot import DEFAULT_MAX_ITER, DEFAULT_REG, DEFAULT_TOL, check_reg, solve_sims
@@ -188,6 +189,7 @@ def _certified_segment(
         cand, bounds = cand[order], bounds[order]
         pos = 0
         while pos < len(cand) and bounds[pos] <= best_d:
+            checkpoint()  # a round can score thousands of clips: stop between rounds if asked
             take = cand[pos : pos + batch]
             take = take[bounds[pos : pos + batch] <= best_d]
             pos += batch

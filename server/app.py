@@ -125,7 +125,9 @@ def create_app(settings: Settings | None = None, store: ClipStore | None = None)
     app.include_router(imagine.router)
     app.include_router(act.router)
     app.include_router(health.router)
-    app.add_middleware(BodyLimitMiddleware, max_body_bytes=settings.max_body_bytes)
+    app.add_middleware(
+        BodyLimitMiddleware, max_body_bytes=settings.max_body_bytes, body_timeout_s=settings.body_timeout_s
+    )
     app.add_middleware(MetricsMiddleware, metrics=metrics)
     return app
 

@@ -92,4 +92,13 @@ def register(app: typer.Typer) -> None:
         except StoreLocked as exc:
             typer.echo(f"error: {exc}", err=True)
             raise typer.Exit(2) from None
-        uvicorn.run(create_app(settings), host=host, port=port, log_level=log_level, workers=1)
+        from server.protocol import with_header_timeout
+
+        uvicorn.run(
+            create_app(settings),
+            host=host,
+            port=port,
+            log_level=log_level,
+            workers=1,
+            http=with_header_timeout(settings.header_timeout_s),
+        )

@@ -21,6 +21,7 @@ from retrieval.errors import (
     UnknownClip,
 )
 from server.limits import ClientGone
+from server.state import get_state
 from server.video import VideoError
 
 log = logging.getLogger("rhyme.server")
@@ -59,7 +60,11 @@ def install(app: FastAPI) -> None:
     @app.exception_handler(ClientDisconnect)
     @app.exception_handler(ClientGone)
     async def _client_gone(request: Request, exc: Exception) -> JSONResponse:
-        log.info("client went away: %s %s (work skipped)", request.method, request.url.path)
+        if isinstance(exc, ClientGone):
+            log.info("client went away: %s", exc)
+            get_state(request).metrics.stopped.inc(route=exc.route, when=exc.when)
+        else:  # the body was still arriving
+            log.info("client went away: %s %s (while sending its request)", request.method, request.url.path)
         return JSONResponse(status_code=CLIENT_CLOSED, content={"detail": "the client closed the request"})
 
     @app.exception_handler(VideoError)

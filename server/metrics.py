@@ -139,6 +139,12 @@ class ServiceMetrics:
         self.videos_decoded = r.add(Counter("rhyme_videos_decoded_total", "Uploaded videos decoded."))
         self.act_steps = r.add(Counter("rhyme_act_steps_total", "Policy action chunks, by route."))
         self.rollout_time = r.add(Histogram("rhyme_act_rollout_seconds", "Sim rollout time per /act."))
+        self.stopped = r.add(
+            Counter(
+                "rhyme_work_stopped_total",
+                "Requests whose client left: queued work skipped or running work stopped, by route and when.",
+            )
+        )
         self.step_time = r.add(Histogram("rhyme_act_session_step_seconds", "Policy time per session step."))
         r.add(Gauge("rhyme_clips", "Clips in the store.", clip_count))
         r.add(Gauge("rhyme_approx_recall", "Audited top-1 recall of approximate mode.", recall))

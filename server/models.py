@@ -236,6 +236,8 @@ ERROR_MEANINGS: dict[int, str] = {
     401: "A token is configured and the request has none (Authorization: Bearer <token>)",
     403: "Wrong token, or a write to a read-only store",
     404: "Unknown id (clip, session or rollout video), or expired",
+    408: "The request body did not arrive within the body timeout (header timeouts close the "
+    "connection with 408 before any route is chosen)",
     409: "Conflict with the service's state: duplicate id, empty store, no model loaded for this route",
     413: "Over a size or cost limit (body, upload, frames, decoded pixels, decode time, query size)",
     415: "Wrong content type (JSON routes take application/json; uploads multipart/form-data), "
@@ -259,5 +261,5 @@ def error_responses(*codes: int) -> dict[int | str, dict[str, Any]]:
     return out
 
 
-BODY_ERRORS = (400, 413, 415, 422)  # any route that reads a body
+BODY_ERRORS = (400, 408, 413, 415, 422)  # any route that reads a body
 GUARDED_ERRORS = (401, 403)  # any route that needs the token when one is set

@@ -31,6 +31,8 @@ class Settings:
     dim: int | None = None  # fixed at store creation; None = set by the first clip
     frames_per_clip: int = 30  # resampled length clips are scored at (a store property)
     max_body_bytes: int = 64 * MB  # larger request bodies get 413
+    header_timeout_s: float = 10.0  # a request's headers must be complete this soon (else 408, closed)
+    body_timeout_s: float = 60.0  # a body must arrive this soon after it is first read (else 408)
     max_batch_clips: int = 10_000  # clips per POST /clips/batch
     api_token: str | None = field(default=None, repr=False)  # writes need "Authorization: Bearer <token>"
     reg: float = 0.05  # default Sinkhorn regularisation (a request may override it)

@@ -233,6 +233,27 @@ def test_limits_expiry_and_busy_retries(strict_server: ActServer, prompt_video: 
     assert second.actions.shape == (8, 9) and long_run["result"].steps == 600
 
 
+def test_a_rollout_whose_client_leaves_is_stopped(server: ActServer, prompt_video: PromptVideo) -> None:
+    stopped = 'rhyme_work_stopped_total{route="/act",when="running"} 1'
+    with httpx.Client(base_url=server.url, timeout=60) as http:
+        assert stopped not in http.get("/metrics").text
+        try:  # a 600-step rollout with video takes seconds; the client gives up after a fraction
+            http.post(
+                "/act",
+                files={"video": ("p.mp4", prompt_video.mp4.read_bytes())},
+                data={"max_steps": "600", "return_video": "true"},
+                timeout=httpx.Timeout(60, read=0.5),
+            )
+            pytest.fail("the rollout answered within half a second")
+        except httpx.ReadTimeout:
+            pass
+        deadline = time.monotonic() + 60
+        while stopped not in (metrics := http.get("/metrics").text):
+            assert time.monotonic() < deadline, metrics
+            time.sleep(0.1)
+        assert "rhyme_act_inflight 0" in metrics
+
+
 def test_rhyme_client_act_command(server: ActServer, prompt_video: PromptVideo, tmp_path: Path) -> None:
     actions = tmp_path / "actions.npy"
     video = tmp_path / "rollout.mp4"

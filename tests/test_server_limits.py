@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import asyncio
+import json
+import socket
 import subprocess
 import sys
+import time
 
+import httpx
 import numpy as np
 import pytest
 from fastapi import HTTPException
@@ -121,3 +125,79 @@ def test_an_admitted_request_still_reading_its_upload_holds_no_worker() -> None:
             return gate.inflight == 2
 
     assert asyncio.run(scenario())
+
+
+def _read_until_closed(sock: socket.socket, timeout: float) -> bytes:
+    sock.settimeout(timeout)
+    chunks = []
+    try:
+        while chunk := sock.recv(65536):
+            chunks.append(chunk)
+    except TimeoutError:
+        chunks.append(b"<still open>")
+    return b"".join(chunks)
+
+
+def test_slow_headers_and_slow_bodies_get_408_and_the_connection_closed(tmp_path) -> None:
+    """Slowloris: headers trickled, a body that never completes, an idle kept-alive connection."""
+    env = {"RHYME_HEADER_TIMEOUT_S": "1", "RHYME_BODY_TIMEOUT_S": "1"}
+    server = ServerProcess(tmp_path / "store", ("--dim", "4"), env=env)
+    try:
+        address = ("127.0.0.1", server.port)
+        with socket.create_connection(address) as partial:  # headers never finished
+            partial.sendall(b"POST /clips HTTP/1.1\r\nHost: x\r\n")
+            reply = _read_until_closed(partial, 5)
+        assert reply.startswith(b"HTTP/1.1 408") and b"headers" in reply, reply
+        with socket.create_connection(address) as idle:  # connected, never sent a byte
+            assert _read_until_closed(idle, 5).startswith(b"HTTP/1.1 408")
+
+        with socket.create_connection(address) as slow_body:
+            slow_body.sendall(
+                b"POST /clips HTTP/1.1\r\nHost: x\r\ncontent-type: application/json\r\n"
+                b'content-length: 1000\r\n\r\n{"embeddings": ['
+            )
+            reply = _read_until_closed(slow_body, 5)
+        assert reply.startswith(b"HTTP/1.1 408") and b"request body not complete" in reply, reply
+
+        with socket.create_connection(address) as kept:  # one good request, then a stalled one
+            kept.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
+            kept.settimeout(5)
+            assert kept.recv(65536).startswith(b"HTTP/1.1 200")
+            kept.sendall(b"GET /healthz HTTP/1.1\r\n")
+            assert b"408 Request Timeout" in _read_until_closed(kept, 5)
+        assert httpx.get(server.url + "/healthz").status_code == 200  # the server is unharmed
+    finally:
+        server.stop()
+
+
+def test_a_search_whose_client_leaves_is_stopped_part_way(tmp_path) -> None:
+    """A search of tens of seconds is stopped when its client disconnects, not run to the end."""
+    server = ServerProcess(tmp_path / "store", ("--dim", "8"), env={"RHYME_MAX_TCC_WORK": str(10**12)})
+    try:
+        rng = np.random.default_rng(0)
+        clips = [{"embeddings": rng.standard_normal((10, 8)).round(3).tolist()} for _ in range(6000)]
+        assert httpx.post(server.url + "/clips/batch", json={"clips": clips}, timeout=120).status_code == 201
+        query = {
+            "embeddings": rng.standard_normal((960, 8)).round(3).tolist(),
+            "segments": 32,
+            "frames_per_segment": 30,
+            "metric": "tcc",
+            "exact": True,
+        }
+        body = json.dumps(query).encode()
+        with socket.create_connection(("127.0.0.1", server.port)) as client:
+            client.sendall(
+                b"POST /imagine HTTP/1.1\r\nHost: x\r\ncontent-type: application/json\r\n"
+                + b"content-length: %d\r\n\r\n" % len(body)
+                + body
+            )
+            time.sleep(1.5)  # the search is under way; the client gives up
+        stopped = 'rhyme_work_stopped_total{route="/imagine",when="running"} 1'
+        deadline = time.monotonic() + 60
+        while stopped not in (metrics := httpx.get(server.url + "/metrics").text):
+            assert time.monotonic() < deadline, metrics
+            time.sleep(0.2)
+        small = {"embeddings": rng.standard_normal((40, 8)).tolist(), "segments": 2}
+        assert httpx.post(server.url + "/imagine", json=small, timeout=30).status_code == 200
+    finally:
+        server.stop()

@@ -10,6 +10,7 @@ Decoding, phi and the rollout are CPU-bound and run in worker threads, never on 
 
 from __future__ import annotations
 
+import threading
 import time
 from typing import Any
 
@@ -19,8 +20,10 @@ from fastapi.responses import FileResponse
 from pydantic import BaseModel
 from starlette.concurrency import run_in_threadpool
 
+from retrieval.cancel import Cancelled
 from retrieval.errors import InvalidRequest
 from server.auth import require_token
+from server.limits import ClientGone, stop_on_disconnect
 from server.models import (
     BODY_ERRORS,
     GUARDED_ERRORS,
@@ -106,7 +109,10 @@ async def act(request: Request) -> ActOut:
     try:
         options, encoded = await receive_and_encode(request, "POST /act", options_of)
         max_steps = options.max_steps or settings.default_act_steps
-        result, timings = await run_in_threadpool(_rollout, state, encoded, options, max_steps)
+        async with stop_on_disconnect(request) as gone:
+            result, timings = await run_in_threadpool(_rollout, state, encoded, options, max_steps, gone)
+    except Cancelled:  # the caller left mid-rollout: the rest of it was not run
+        raise ClientGone(request, "running") from None
     finally:
         state.act_inflight -= 1
     url = None
@@ -131,13 +137,15 @@ async def act(request: Request) -> ActOut:
 
 
 def _rollout(
-    state: ServiceState, encoded: EncodedVideo, options: ActOptions, max_steps: int
+    state: ServiceState, encoded: EncodedVideo, options: ActOptions, max_steps: int, gone: threading.Event
 ) -> tuple[Any, dict[str, float]]:
     policy = require_policy(state)
     started = encoded.received_at
     first: list[float] = []
 
     def on_chunk(index: int, actions: np.ndarray) -> None:
+        if gone.is_set():
+            raise Cancelled("stopped: the client of this rollout disconnected")
         if not first:
             first.append(time.perf_counter())
 

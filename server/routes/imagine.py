@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 from fastapi import APIRouter, Depends, HTTPException, Request
 from starlette.concurrency import run_in_threadpool
 
+from retrieval.cancel import Cancelled, stop_when
 from retrieval.imagine import imagine_demo
 from server.auth import require_token
-from server.limits import raise_if_disconnected
+from server.limits import ClientGone, raise_if_disconnected, stop_on_disconnect
 from server.models import BODY_ERRORS, GUARDED_ERRORS, ImagineIn, ImagineOptions, ImagineOut, error_responses
 from server.routes._body import body_and_video_doc, parse_body, validate_fields
 from server.settings import Settings
@@ -85,23 +87,30 @@ async def _search(
 ) -> ImagineOut:
     async with state.searches.slot(), state.searches.turn():
         await raise_if_disconnected(request)  # queued behind others, and the caller has gone
-        return await run_in_threadpool(_answer, state, embeddings, options)
+        async with stop_on_disconnect(request) as gone:
+            try:
+                return await run_in_threadpool(_answer, state, embeddings, options, gone.is_set)
+            except Cancelled:  # the caller left mid-search: the rest of it was not run
+                raise ClientGone(request, "running") from None
 
 
-def _answer(state: ServiceState, embeddings: Any, body: ImagineOptions) -> ImagineOut:
+def _answer(
+    state: ServiceState, embeddings: Any, body: ImagineOptions, stop: Callable[[], bool]
+) -> ImagineOut:
     overrides = {"reg": body.reg, "approx_candidates": body.candidates}
-    result = imagine_demo(
-        state.store,
-        embeddings,
-        segments=body.segments,
-        frames_per_segment=body.frames_per_segment,
-        metric=body.metric,
-        exact=body.exact,
-        include_embeddings=body.include_embeddings,
-        config=state.search,
-        recall_monitor=state.recall,
-        **overrides,
-    )
+    with stop_when(stop):
+        result = imagine_demo(
+            state.store,
+            embeddings,
+            segments=body.segments,
+            frames_per_segment=body.frames_per_segment,
+            metric=body.metric,
+            exact=body.exact,
+            include_embeddings=body.include_embeddings,
+            config=state.search,
+            recall_monitor=state.recall,
+            **overrides,
+        )
     mode = "exact" if body.exact else "approx"
     m = state.metrics
     m.segments.inc(len(result.segments), metric=body.metric, mode=mode)
