@@ -8,6 +8,9 @@ Two parts, both against the code the service runs:
   process (a served upload is decoded by exactly this call), on files made here: a GIF
   bomb (a 4096 x 4096 canvas, 1,000 one-pixel frames), a 240 fps MP4, a 4096 x 4096 MP4.
 
+* searches: ``imagine_demo`` in this process under the service's default OT work budget
+  (``Settings.max_ot_work``), over 20,000 random clips with random queries, where the
+  certified bounds can rule out almost nothing; the 4-segment query also without the budget;
 * /act (with ``--encoder`` and ``--policy``): a real ``rhyme serve`` with those models; the
   longest prompts the limits allow (1,500 frames after resampling, at 64 px and at 640 x
   480) and the longest rollout (600 steps) with its video, the server's CPU and peak RSS.
@@ -146,6 +149,38 @@ def upload_probes() -> dict[str, dict]:
     return out
 
 
+def search_probes(clips: int = 20_000, dim: int = 16) -> dict[str, dict]:
+    from retrieval.cancel import SearchGuard, guarded
+    from retrieval.errors import WorkLimitExceeded
+    from retrieval.imagine import imagine_demo
+    from retrieval.index import ClipIndex
+    from server.settings import Settings
+
+    rng = np.random.default_rng(0)
+    x = rng.standard_normal((clips, 30, dim)).astype(np.float32)
+    index = ClipIndex.from_arrays(x / np.linalg.norm(x, axis=-1, keepdims=True))
+    budget = Settings().max_ot_work
+    cases = [(4, 30, True, None), (4, 30, True, budget), (256, 32, True, budget), (256, 32, False, budget)]
+    me = psutil.Process()
+    out = {}
+    for segments, frames, exact, limit in cases:
+        query = rng.standard_normal((segments * frames, dim)).astype(np.float32)
+        guard = SearchGuard(max_ot_work=limit)
+        name = f"{segments} x {frames}, {'exact' if exact else 'approximate'}, " + (
+            f"budget {limit:,}" if limit else "no budget"
+        )
+        with Peak(me) as p:
+            try:
+                with guarded(guard):
+                    imagine_demo(index, query, segments=segments, frames_per_segment=frames, exact=exact)
+                status: object = "ok"
+            except WorkLimitExceeded:
+                status = 413
+        out[name] = {**p.row(status), "ot_work": guard.ot_work}
+        print(f"{name:48s} {out[name]}", flush=True)
+    return out
+
+
 def act_probes(port: int, encoder: Path, policy: Path) -> dict[str, dict]:
     import httpx
 
@@ -205,7 +240,7 @@ def main() -> None:
     args = ap.parse_args()
     doc: dict[str, dict] = {}
     if not args.only_act:
-        doc = {"http": http_probes(args.port), "uploads": upload_probes()}
+        doc = {"http": http_probes(args.port), "uploads": upload_probes(), "searches": search_probes()}
     if args.encoder and args.policy:
         doc["act"] = act_probes(args.port + 1, args.encoder, args.policy)
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -37,3 +37,7 @@ class ReadOnlyStore(RetrievalError):
 
 class StoreLocked(RetrievalError):
     """Another process (or another open store in this one) writes to this store directory."""
+
+
+class WorkLimitExceeded(RetrievalError):
+    """A query would cost more than the work budget its caller set (``retrieval.cancel``)."""

@@ -29,7 +29,7 @@ import numpy as np
 
 from retrieval.cancel import checkpoint
 from retrieval.embeddings import as_embedding_sequence
-from retrieval.errors import EmptyStore, InvalidRequest
+from retrieval.errors import EmptyStore, InvalidRequest, WorkLimitExceeded
 from retrieval.index import ClipIndex
 from retrieval.resample import resample_frames, segment_bounds
 from retrieval.search import Metric, SearchConfig, SegmentHit, approximate_ot, certified_ot, scan
@@ -184,10 +184,14 @@ def imagine_demo(
         recall = None
         if recall_monitor is not None and metric == "ot" and not exact:
             if recall_monitor.should_audit():
-                truth = certified_ot(index, queries, config)
-                recall_monitor.record(
-                    sum(h.slot == t.slot for h, t in zip(hits, truth, strict=True)), len(hits)
-                )
+                try:
+                    truth = certified_ot(index, queries, config)
+                except WorkLimitExceeded:  # the audit is the service's cost, never the caller's error
+                    truth = None
+                if truth is not None:
+                    recall_monitor.record(
+                        sum(h.slot == t.slot for h, t in zip(hits, truth, strict=True)), len(hits)
+                    )
             recall = recall_monitor.recall
         infos = [index.info(h.slot) for h in hits]
         clip_embeddings = None

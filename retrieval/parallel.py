@@ -14,7 +14,7 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from typing import TypeVar
 
-from retrieval.cancel import checkpoint, current_check, stop_when
+from retrieval.cancel import checkpoint, current_guard, guarded
 
 T = TypeVar("T")
 
@@ -75,13 +75,13 @@ def chunk_ranges(total: int, chunk: int) -> list[tuple[int, int]]:
 
 
 def _cancellable(fn: Callable[..., T]) -> Callable[..., T]:
-    """``fn`` preceded by a cancellation checkpoint, under the caller's stop check in any thread."""
-    check = current_check()
+    """``fn`` preceded by a cancellation checkpoint, under the caller's guard in any thread."""
+    guard = current_guard()
 
     def task(*args: int) -> T:
-        if check is None:
+        if guard is None:
             return fn(*args)
-        with stop_when(check):  # pool threads do not inherit the caller's context
+        with guarded(guard):  # pool threads do not inherit the caller's context
             checkpoint()
             return fn(*args)
 

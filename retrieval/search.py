@@ -31,7 +31,7 @@ from typing import Literal
 
 import numpy as np
 
-from retrieval.cancel import checkpoint
+from retrieval.cancel import charge_ot_work, checkpoint
 from retrieval.distances import _kernels
 from retrieval.distances.bounds import certified, certified_bound
 from retrieval.distances.ot import DEFAULT_MAX_ITER, DEFAULT_REG, DEFAULT_TOL, check_reg, solve_sims
@@ -98,6 +98,7 @@ def ot_scores(
 
     Runs in the calling thread: searches parallelise over segments instead.
     """
+    charge_ot_work(len(slots) * index.frames_per_clip * len(query))
     cands = index.embeddings[slots]  # [B, F, D] copy
     n_pairs, frames, dim = cands.shape
     sims = (cands.reshape(n_pairs * frames, dim) @ query.T).reshape(n_pairs, frames, len(query))

@@ -19,6 +19,7 @@ from retrieval.errors import (
     ReadOnlyStore,
     RetrievalError,
     UnknownClip,
+    WorkLimitExceeded,
 )
 from server.limits import ClientGone
 from server.state import get_state
@@ -34,6 +35,7 @@ _STATUS: list[tuple[type[RetrievalError], int]] = [
     (ReadOnlyStore, 403),
     (InvalidEmbeddings, 422),
     (InvalidRequest, 422),
+    (WorkLimitExceeded, 413),
 ]
 MAX_LISTED_ERRORS = 20
 

@@ -64,6 +64,9 @@ class Settings:
     max_json_values: int = 8_000_000  # numbers in one JSON body, counted before it is parsed
     max_query_frames: int = 10_000  # frames of an /imagine query
     max_query_points: int = 8192  # segments x frames_per_segment of one /imagine query
+    # OT: cost-matrix entries solved per query (pairs x frames x clip frames), ~4-5 CPU-s here.
+    # A query near some clips needs far less; one far from all of them defeats the pruning.
+    max_ot_work: int = 40_000_000
     max_tcc_work: int = 20_000_000  # TCC: points x max(frames, clip frames) x clips scored (~3 s here)
     max_searches: int = 2  # /imagine searches at once
     max_queued_searches: int = 8  # searches waiting beyond those get 503 + Retry-After

@@ -8,7 +8,8 @@ import threading
 import pytest
 from retrieval_fixtures import small_clips, small_episodes
 
-from retrieval.cancel import Cancelled, checkpoint, stop_when
+from retrieval.cancel import Cancelled, SearchGuard, checkpoint, guarded, stop_when
+from retrieval.errors import WorkLimitExceeded
 from retrieval.imagine import imagine_demo
 from retrieval.index import ClipIndex
 from retrieval.parallel import run_chunks
@@ -54,3 +55,16 @@ def test_the_check_reaches_pool_threads_and_is_scoped_to_its_block() -> None:
     assert len(ran) < 10  # later chunks were not run
     checkpoint()  # outside the block there is no check
     assert sum(run_chunks(lambda a, b: b - a, 100, 10)) == 100
+
+
+def test_the_work_budget_counts_cost_entries_and_refuses_past_it(world_index) -> None:
+    index, episode = world_index
+    guard = SearchGuard(max_ot_work=10**12)
+    with guarded(guard):  # approximate: exactly segments x candidates x frames x clip frames
+        imagine_demo(index, episode, segments=4, frames_per_segment=20, exact=False, approx_candidates=16)
+    assert guard.ot_work == 4 * 16 * 20 * index.frames_per_clip
+    with (
+        guarded(SearchGuard(max_ot_work=guard.ot_work - 1)),
+        pytest.raises(WorkLimitExceeded, match="budget"),
+    ):
+        imagine_demo(index, episode, segments=4, frames_per_segment=20, exact=False, approx_candidates=16)

@@ -263,3 +263,22 @@ def test_a_tcc_query_whose_work_is_quadratic_is_bounded(tmp_path):
         assert r.status_code == 413 and "(60000 units" in r.json()["detail"]
         assert c.post("/imagine", json={**q, "frames_per_segment": 30}).status_code == 200  # 60 x 30 x 3
         assert c.post("/imagine", json={**q, "frames_per_segment": 100, "metric": "ot"}).status_code == 200
+
+
+def test_an_ot_search_that_the_bounds_cannot_prune_stops_at_its_budget(tmp_path):
+    """Random clips and a random query: the certified search would score nearly every clip."""
+    rng = np.random.default_rng(0)
+    clips = [{"embeddings": rng.standard_normal((30, DIM)).tolist()} for _ in range(200)]
+    query = {"embeddings": rng.standard_normal((120, DIM)).tolist(), "segments": 4}
+    budget = 4 * 60 * 30 * 30  # 60 of the 200 clips per segment, 30 x 30 frames each
+    app = create_app(Settings.from_env(store_dir=tmp_path / "s", max_ot_work=budget))
+    with TestClient(app) as c:
+        assert c.post("/clips/batch", json={"clips": clips}).status_code == 201
+        r = c.post("/imagine", json=query)
+        assert r.status_code == 413 and "search budget" in r.json()["detail"], r.text
+        approx = c.post("/imagine", json={**query, "exact": False, "candidates": 32})  # 4 x 32 pairs
+        assert approx.status_code == 200
+    app = create_app(Settings.from_env(store_dir=tmp_path / "s", max_ot_work=10**12))
+    with TestClient(app) as c:
+        exact = c.post("/imagine", json=query).json()
+    assert exact["segments"][0]["candidates_scored"] > 60  # it did need more than the budget

@@ -8,7 +8,7 @@ from typing import Any
 from fastapi import APIRouter, Depends, HTTPException, Request
 from starlette.concurrency import run_in_threadpool
 
-from retrieval.cancel import Cancelled, stop_when
+from retrieval.cancel import Cancelled, SearchGuard, guarded
 from retrieval.imagine import imagine_demo
 from server.auth import require_token
 from server.limits import ClientGone, raise_if_disconnected, stop_on_disconnect
@@ -98,7 +98,7 @@ def _answer(
     state: ServiceState, embeddings: Any, body: ImagineOptions, stop: Callable[[], bool]
 ) -> ImagineOut:
     overrides = {"reg": body.reg, "approx_candidates": body.candidates}
-    with stop_when(stop):
+    with guarded(SearchGuard(stop=stop, max_ot_work=state.settings.max_ot_work)):
         result = imagine_demo(
             state.store,
             embeddings,
