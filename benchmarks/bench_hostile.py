@@ -93,6 +93,9 @@ def http_probes(port: int) -> dict[str, dict]:
             '{"embeddings": [' + ",".join([f"[{row16}]"] * 490_000) + "]}"
         ).encode(),
         "clips: 1M frames x 16": ('{"embeddings": [' + ",".join([f"[{row16}]"] * 1_000_000) + "]}").encode(),
+        "clips/batch: 10,000 x 49 x 16 (valid)": (
+            '{"clips": [' + ",".join(['{"embeddings": [' + ",".join([f"[{row16}]"] * 49) + "]}"] * 10_000) + "]}"
+        ).encode(),
         "imagine: 1M frames x 16": (
             '{"embeddings": [' + ",".join([f"[{row16}]"] * 1_000_000) + "]}"
         ).encode(),
@@ -108,7 +111,7 @@ def http_probes(port: int) -> dict[str, dict]:
     try:
         with httpx.Client(base_url=url, timeout=120) as http:
             for name, body in bodies.items():
-                path = "/clips" if name.startswith("clips") else "/imagine"
+                path = "/" + name.split(":")[0]  # the route is the name's prefix
                 ctype = "text/plain" if "text/plain" in name else "application/json"
                 with Peak(server) as p:
                     r = http.post(path, content=body, headers={"content-type": ctype})
