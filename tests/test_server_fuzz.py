@@ -51,7 +51,7 @@ def _schemathesis(url: str, max_examples: int, token: str) -> tuple[int, str]:
 def test_schemathesis_all_checks_pass_over_a_thousand_requests(tmp_path: Path) -> None:
     server = ServerProcess(tmp_path / "store", ("--dim", "16"), env={"RHYME_API_TOKEN": "fuzz"})
     try:
-        code, report = _schemathesis(server.url, 40, "fuzz")
+        code, report = _schemathesis(server.url, 48, "fuzz")
     finally:
         server.stop()
     generated = re.search(r"(\d+) generated", report)
