@@ -77,3 +77,16 @@ def test_render_rgb():
     assert img.shape == (40, 48, 3) and img.dtype == np.uint8
     assert img.std() > 10  # a real image, not a blank buffer
     env.close()
+
+
+def test_a_fresh_interpreter_makes_the_env_by_module_and_id() -> None:
+    """Gymnasium's "module:id" form imports ``sim`` itself: no import needed before ``gym.make``."""
+    import subprocess
+    import sys
+
+    code = (
+        "import gymnasium as gym; env = gym.make('sim:rhyme/FrankaKitchen-v0', tasks=['kettle']);"
+        "obs, _ = env.reset(seed=0); print(obs.shape, env.spec.max_episode_steps)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout.split() == ["(30,)", str(sim.MAX_EPISODE_STEPS)]
