@@ -14,6 +14,7 @@ from contextlib import asynccontextmanager
 
 import numpy as np
 from fastapi import FastAPI
+from fastapi_offline import FastAPIOffline
 
 from retrieval.errors import DimensionMismatch
 from retrieval.imagine import RecallMonitor
@@ -110,7 +111,9 @@ def create_app(settings: Settings | None = None, store: ClipStore | None = None)
             if store is None:
                 opened.close()
 
-    app = FastAPI(
+    # FastAPIOffline serves Swagger UI and ReDoc from the installed package, not a CDN: /docs
+    # works on a robot's network without internet access.
+    app = FastAPIOffline(
         title="RHyME service",
         version="0.1.0",
         description="Play-clip store and Imagine-Demo (certified OT retrieval) for RHyME; with models "

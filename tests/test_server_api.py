@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -282,3 +283,18 @@ def test_an_ot_search_that_the_bounds_cannot_prune_stops_at_its_budget(tmp_path)
     with TestClient(app) as c:
         exact = c.post("/imagine", json=query).json()
     assert exact["segments"][0]["candidates_scored"] > 60  # it did need more than the budget
+
+
+def test_the_docs_pages_load_their_assets_from_the_service_not_a_cdn(tmp_path):
+    app = create_app(Settings.from_env(store_dir=tmp_path / "s"))
+    with TestClient(app) as c:
+        for page in ("/docs", "/redoc"):
+            html = c.get(page)
+            assert html.status_code == 200 and not re.findall(r"https?://", html.text)
+            assets = re.findall(r'(?:src|href)="([^"]+\.(?:js|css|png))"', html.text)
+            assert assets, html.text
+            for asset in assets:  # every script and stylesheet the page needs, from the app itself
+                assert asset.startswith("/"), asset
+                r = c.get(asset)
+                assert r.status_code == 200 and len(r.content) > 1000, asset
+        assert c.get("/openapi.json").status_code == 200

@@ -88,5 +88,7 @@ def test_a_fresh_interpreter_makes_the_env_by_module_and_id() -> None:
         "import gymnasium as gym; env = gym.make('sim:rhyme/FrankaKitchen-v0', tasks=['kettle']);"
         "obs, _ = env.reset(seed=0); print(obs.shape, env.spec.max_episode_steps)"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True
+    )
     assert out.stdout.split() == ["(30,)", str(sim.MAX_EPISODE_STEPS)]
