@@ -25,6 +25,8 @@ from client.cli import app as client_app
 from server.video import decode_video
 from sim.tasks import TASK_NAMES
 
+pytestmark = pytest.mark.slow  # a real server process or the whole pipeline (fast lane: -m 'not slow')
+
 if TYPE_CHECKING:
     from act_fixtures import ActServer, PromptVideo
 

@@ -18,6 +18,8 @@ from typer.testing import CliRunner
 from client import AsyncRhymeClient, Retry, RhymeAPIError, RhymeClient, RhymeConnectionError
 from client.cli import app as client_app
 
+pytestmark = pytest.mark.slow  # a real server process or the whole pipeline (fast lane: -m 'not slow')
+
 if TYPE_CHECKING:
     from act_fixtures import ActServer, PromptVideo
 

@@ -8,8 +8,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from training.policy.config import MODES
 from training.reproduce import DEMONSTRATORS
+
+pytestmark = pytest.mark.slow  # a real server process or the whole pipeline (fast lane: -m 'not slow')
 
 
 def test_tiny_pipeline_writes_results_manifest_and_report(tiny_reproduction):

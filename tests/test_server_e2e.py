@@ -14,6 +14,8 @@ from retrieval_fixtures import ServerProcess, small_clips, small_episodes
 from retrieval.imagine import imagine_demo
 from retrieval.store import ClipStore
 
+pytestmark = pytest.mark.slow  # a real server process or the whole pipeline (fast lane: -m 'not slow')
+
 DIM = 16
 
 

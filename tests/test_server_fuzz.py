@@ -17,6 +17,8 @@ from pathlib import Path
 import pytest
 from retrieval_fixtures import REPO, ServerProcess
 
+pytestmark = pytest.mark.slow  # a real server process or the whole pipeline (fast lane: -m 'not slow')
+
 pytest_plugins = ["act_fixtures"]
 ST = shutil.which("st", path=str(Path(sys.executable).parent))
 

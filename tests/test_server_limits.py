@@ -84,6 +84,7 @@ def test_rollout_videos_a_crash_left_behind_are_removed_on_start(tmp_path) -> No
     assert not list(folder.iterdir())
 
 
+@pytest.mark.slow
 def test_a_second_server_on_one_store_exits_with_a_clear_error(tmp_path) -> None:
     server = ServerProcess(tmp_path / "store")
     try:
@@ -138,6 +139,7 @@ def _read_until_closed(sock: socket.socket, timeout: float) -> bytes:
     return b"".join(chunks)
 
 
+@pytest.mark.slow
 def test_slow_headers_and_slow_bodies_get_408_and_the_connection_closed(tmp_path) -> None:
     """Slowloris: headers trickled, a body that never completes, an idle kept-alive connection."""
     env = {"RHYME_HEADER_TIMEOUT_S": "1", "RHYME_BODY_TIMEOUT_S": "1"}
@@ -170,6 +172,7 @@ def test_slow_headers_and_slow_bodies_get_408_and_the_connection_closed(tmp_path
         server.stop()
 
 
+@pytest.mark.slow
 def test_a_search_whose_client_leaves_is_stopped_part_way(tmp_path) -> None:
     """A search of tens of seconds is stopped when its client disconnects, not run to the end."""
     server = ServerProcess(tmp_path / "store", ("--dim", "8"), env={"RHYME_MAX_TCC_WORK": str(10**12)})
