@@ -64,7 +64,7 @@ def install(app: FastAPI) -> None:
     async def _client_gone(request: Request, exc: Exception) -> JSONResponse:
         if isinstance(exc, ClientGone):
             log.info("client went away: %s", exc)
-            get_state(request).metrics.stopped.inc(route=exc.route, when=exc.when)
+            get_state(request).metrics.stopped.labels(route=exc.route, when=exc.when).inc()
         else:  # the body was still arriving
             log.info("client went away: %s %s (while sending its request)", request.method, request.url.path)
         return JSONResponse(status_code=CLIENT_CLOSED, content={"detail": "the client closed the request"})

@@ -1,109 +1,56 @@
-"""Small hand-written Prometheus metrics (counters, gauges, histograms) and their text exposition."""
+"""The service's Prometheus metrics, on ``prometheus_client``, in a registry of their own.
+
+One registry per app (not the library's global one), so several apps in one process (the
+tests) keep their counts apart. It also holds the library's process and platform
+collectors (``process_cpu_seconds_total``, ``process_resident_memory_bytes``...). Gauges
+of live state are read at scrape time and left out while they have no value (the
+approximate recall before any audit, for one). Durations are in seconds.
+"""
 
 from __future__ import annotations
 
-import bisect
-import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+
+from prometheus_client import (
+    CollectorRegistry,
+    Counter,
+    Histogram,
+    PlatformCollector,
+    ProcessCollector,
+    disable_created_metrics,
+    generate_latest,
+)
+from prometheus_client.core import GaugeMetricFamily
+from prometheus_client.exposition import CONTENT_TYPE_PLAIN_0_0_4
+from prometheus_client.registry import Collector
 
 LATENCY_BUCKETS = (0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0)
+# generate_latest writes the classic text format (0.0.4), which every Prometheus version reads.
+CONTENT_TYPE = CONTENT_TYPE_PLAIN_0_0_4
 
-LabelKey = tuple[tuple[str, str], ...]
-
-
-def _labels(key: LabelKey, extra: tuple[tuple[str, str], ...] = ()) -> str:
-    items = key + extra
-    if not items:
-        return ""
-    body = ",".join(f'{k}="{_escape(v)}"' for k, v in items)
-    return "{" + body + "}"
+# The *_created series say when a counter was first made; for a service restarted with its
+# store they mean nothing a dashboard needs, and they double the exposition.
+disable_created_metrics()
 
 
-def _escape(value: str) -> str:
-    return value.replace("\\", "\\\\").replace("\n", "\\n").replace('"', '\\"')
+class LiveGauges(Collector):
+    """Gauges read from callbacks at scrape time; a callback returning None exports nothing."""
 
+    def __init__(self, gauges: list[tuple[str, str, Callable[[], float | None]]]) -> None:
+        self.gauges = gauges
 
-class Counter:
-    def __init__(self, name: str, help_text: str) -> None:
-        self.name, self.help, self.kind = name, help_text, "counter"
-        self._values: dict[LabelKey, float] = {}
-        self._lock = threading.Lock()
+    def collect(self) -> Iterator[GaugeMetricFamily]:
+        for name, help_text, read in self.gauges:
+            value = read()
+            if value is not None:
+                yield GaugeMetricFamily(name, help_text, value=float(value))
 
-    def inc(self, amount: float = 1.0, **labels: str) -> None:
-        key = tuple(sorted(labels.items()))
-        with self._lock:
-            self._values[key] = self._values.get(key, 0.0) + amount
-
-    def value(self, **labels: str) -> float:
-        return self._values.get(tuple(sorted(labels.items())), 0.0)
-
-    def samples(self) -> list[str]:
-        with self._lock:
-            return [f"{self.name}{_labels(k)} {v:g}" for k, v in sorted(self._values.items())]
-
-
-class Gauge:
-    """A gauge read from a callback at scrape time (None = not exported)."""
-
-    def __init__(self, name: str, help_text: str, read: Callable[[], float | None]) -> None:
-        self.name, self.help, self.kind = name, help_text, "gauge"
-        self._read = read
-
-    def samples(self) -> list[str]:
-        value = self._read()
-        return [] if value is None else [f"{self.name} {value:g}"]
-
-
-class Histogram:
-    def __init__(self, name: str, help_text: str, buckets: tuple[float, ...] = LATENCY_BUCKETS) -> None:
-        self.name, self.help, self.kind = name, help_text, "histogram"
-        self.buckets = buckets
-        self._series: dict[LabelKey, list[float]] = {}  # bucket counts..., sum, count
-        self._lock = threading.Lock()
-
-    def observe(self, value: float, **labels: str) -> None:
-        key = tuple(sorted(labels.items()))
-        with self._lock:
-            series = self._series.setdefault(key, [0.0] * (len(self.buckets) + 2))
-            slot = bisect.bisect_left(self.buckets, value)
-            if slot < len(self.buckets):  # above the last bound only +Inf (the count) sees it
-                series[slot] += 1
-            series[-2] += value
-            series[-1] += 1
-
-    def samples(self) -> list[str]:
-        out = []
-        with self._lock:
-            for key, series in sorted(self._series.items()):
-                running = 0.0
-                for bound, count in zip(self.buckets, series, strict=False):
-                    running += count
-                    out.append(f"{self.name}_bucket{_labels(key, (('le', f'{bound:g}'),))} {running:g}")
-                out.append(f"{self.name}_bucket{_labels(key, (('le', '+Inf'),))} {series[-1]:g}")
-                out.append(f"{self.name}_sum{_labels(key)} {series[-2]:g}")
-                out.append(f"{self.name}_count{_labels(key)} {series[-1]:g}")
-        return out
-
-
-class Registry:
-    def __init__(self) -> None:
-        self._metrics: list[Counter | Gauge | Histogram] = []
-
-    def add(self, metric: Counter | Gauge | Histogram) -> Counter | Gauge | Histogram:
-        self._metrics.append(metric)
-        return metric
-
-    def render(self) -> str:
-        lines = []
-        for m in self._metrics:
-            lines.append(f"# HELP {m.name} {m.help}")
-            lines.append(f"# TYPE {m.name} {m.kind}")
-            lines.extend(m.samples())
-        return "\n".join(lines) + "\n"
+    def describe(self) -> list:
+        return []  # names are checked at scrape time; describing would call the callbacks early
 
 
 class ServiceMetrics:
-    """The service's metrics; gauges read live state through callbacks."""
+    """The service's metrics; ``render()`` is the text exposition of ``GET /metrics``."""
 
     def __init__(
         self,
@@ -112,41 +59,76 @@ class ServiceMetrics:
         act_inflight: Callable[[], float | None] = lambda: None,
         sessions: Callable[[], float | None] = lambda: None,
     ) -> None:
-        self.registry = Registry()
-        r = self.registry
-        self.requests = r.add(
-            Counter("rhyme_http_requests_total", "HTTP requests by method, route and status.")
+        self.registry = r = CollectorRegistry()
+        ProcessCollector(registry=r)
+        PlatformCollector(registry=r)
+        self.requests = Counter(
+            "rhyme_http_requests",
+            "HTTP requests by method, route and status.",
+            ("method", "route", "status"),
+            registry=r,
         )
-        self.latency = r.add(
-            Histogram("rhyme_http_request_duration_seconds", "HTTP request latency by route.")
+        self.latency = Histogram(
+            "rhyme_http_request_duration_seconds",
+            "HTTP request latency by route.",
+            ("route",),
+            buckets=LATENCY_BUCKETS,
+            registry=r,
         )
-        self.segments = r.add(
-            Counter("rhyme_imagine_segments_total", "Query segments answered, by metric and mode.")
+        self.segments = Counter(
+            "rhyme_imagine_segments",
+            "Query segments answered, by metric and mode.",
+            ("metric", "mode"),
+            registry=r,
         )
-        self.scored = r.add(
-            Counter(
-                "rhyme_imagine_candidates_scored_total", "Candidate clips scored exactly, by metric and mode."
+        self.scored = Counter(
+            "rhyme_imagine_candidates_scored",
+            "Candidate clips scored exactly, by metric and mode.",
+            ("metric", "mode"),
+            registry=r,
+        )
+        self.search_time = Histogram(
+            "rhyme_imagine_search_seconds",
+            "Search time per /imagine request, by metric and mode.",
+            ("metric", "mode"),
+            buckets=LATENCY_BUCKETS,
+            registry=r,
+        )
+        self.unconverged = Counter(
+            "rhyme_imagine_unconverged_pairs", "Sinkhorn pairs that stopped at max_iter.", registry=r
+        )
+        self.clips_written = Counter("rhyme_clips_written", "Clips inserted (acknowledged).", registry=r)
+        self.clips_deleted = Counter("rhyme_clips_deleted", "Clips deleted.", registry=r)
+        self.videos_decoded = Counter("rhyme_videos_decoded", "Uploaded videos decoded.", registry=r)
+        self.act_steps = Counter("rhyme_act_steps", "Control steps simulated by /act rollouts.", registry=r)
+        self.session_chunks = Counter(
+            "rhyme_act_session_chunks", "Action chunks returned by /act/sessions steps.", registry=r
+        )
+        self.rollout_time = Histogram(
+            "rhyme_act_rollout_seconds", "Sim rollout time per /act.", buckets=LATENCY_BUCKETS, registry=r
+        )
+        self.step_time = Histogram(
+            "rhyme_act_session_step_seconds",
+            "Policy time per session step.",
+            buckets=LATENCY_BUCKETS,
+            registry=r,
+        )
+        self.stopped = Counter(
+            "rhyme_work_stopped",
+            "Requests whose client left: queued work skipped or running work stopped, by route and when.",
+            ("route", "when"),
+            registry=r,
+        )
+        r.register(
+            LiveGauges(
+                [
+                    ("rhyme_clips", "Clips in the store.", clip_count),
+                    ("rhyme_approx_recall", "Audited top-1 recall of approximate mode.", recall),
+                    ("rhyme_act_inflight", "/act requests admitted (running or queued).", act_inflight),
+                    ("rhyme_act_sessions", "Open closed-loop sessions.", sessions),
+                ]
             )
         )
-        self.search_time = r.add(
-            Histogram("rhyme_imagine_search_seconds", "Search time per /imagine request.")
-        )
-        self.unconverged = r.add(
-            Counter("rhyme_imagine_unconverged_pairs_total", "Sinkhorn pairs that stopped at max_iter.")
-        )
-        self.clips_written = r.add(Counter("rhyme_clips_written_total", "Clips inserted (acknowledged)."))
-        self.clips_deleted = r.add(Counter("rhyme_clips_deleted_total", "Clips deleted."))
-        self.videos_decoded = r.add(Counter("rhyme_videos_decoded_total", "Uploaded videos decoded."))
-        self.act_steps = r.add(Counter("rhyme_act_steps_total", "Policy action chunks, by route."))
-        self.rollout_time = r.add(Histogram("rhyme_act_rollout_seconds", "Sim rollout time per /act."))
-        self.stopped = r.add(
-            Counter(
-                "rhyme_work_stopped_total",
-                "Requests whose client left: queued work skipped or running work stopped, by route and when.",
-            )
-        )
-        self.step_time = r.add(Histogram("rhyme_act_session_step_seconds", "Policy time per session step."))
-        r.add(Gauge("rhyme_clips", "Clips in the store.", clip_count))
-        r.add(Gauge("rhyme_approx_recall", "Audited top-1 recall of approximate mode.", recall))
-        r.add(Gauge("rhyme_act_inflight", "/act requests admitted (running or queued).", act_inflight))
-        r.add(Gauge("rhyme_act_sessions", "Open closed-loop sessions.", sessions))
+
+    def render(self) -> bytes:
+        return generate_latest(self.registry)

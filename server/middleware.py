@@ -32,5 +32,5 @@ class MetricsMiddleware:
         finally:
             route = scope.get("route")
             template = getattr(route, "path", None) or "unmatched"
-            self.metrics.requests.inc(method=scope["method"], route=template, status=str(status))
-            self.metrics.latency.observe(time.perf_counter() - started, route=template)
+            self.metrics.requests.labels(method=scope["method"], route=template, status=str(status)).inc()
+            self.metrics.latency.labels(route=template).observe(time.perf_counter() - started)

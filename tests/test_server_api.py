@@ -192,6 +192,17 @@ def test_metrics_and_openapi(filled):
     assert 'rhyme_http_requests_total{method="POST",route="/imagine",status="200"} 1' in text
     assert "rhyme_clips 40" in text
     assert 'rhyme_imagine_segments_total{metric="ot",mode="exact"} 4' in text
+    from prometheus_client.parser import text_string_to_metric_families
+
+    families = {f.name: f for f in text_string_to_metric_families(text)}  # the format parses
+    assert {
+        "process_cpu_seconds",
+        "process_resident_memory_bytes",
+        "rhyme_http_request_duration_seconds",
+    } <= set(families)
+    assert families["rhyme_http_request_duration_seconds"].type == "histogram"
+    client.get("/docs")
+    assert 'route="/docs"' in client.get("/metrics").text  # the docs pages are routes, not "unmatched"
     spec = client.get("/openapi.json").json()
     assert {"/clips", "/clips/batch", "/clips/{clip_id}", "/imagine", "/healthz", "/metrics"} <= set(
         spec["paths"]

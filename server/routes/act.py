@@ -123,7 +123,7 @@ async def act(request: Request) -> ActOut:
         vid = await run_in_threadpool(state.videos.add, result.frames, fps)
         timings["video"] = (time.perf_counter() - t0) * 1e3
         url = str(request.url_for("act_video", video_id=vid))
-    state.metrics.act_steps.inc(int(result.steps), route="/act")
+    state.metrics.act_steps.inc(int(result.steps))
     actions = np.asarray(result.actions, dtype=np.float32).reshape(-1, policy.action_dim)
     return ActOut(
         actions=actions.tolist(),
@@ -260,7 +260,7 @@ def _step(state: ServiceState, session_id: str, obs: np.ndarray) -> StepOut:
     if not np.all(np.isfinite(chunk)):  # a policy fault, not the caller's
         raise HTTPException(status_code=500, detail="the policy produced non-finite actions")
     state.metrics.step_time.observe(elapsed)
-    state.metrics.act_steps.inc(route="/act/sessions/{session_id}/step")
+    state.metrics.session_chunks.inc()
     return StepOut(
         actions=chunk.reshape(-1, chunk.shape[-1]).tolist(),
         step=steps,

@@ -8,6 +8,7 @@ from fastapi import APIRouter, Request
 from fastapi.responses import PlainTextResponse
 
 from server.auth import is_authorized
+from server.metrics import CONTENT_TYPE
 from server.models import EncoderInfo, Health, PolicyInfo
 from server.state import get_state
 
@@ -46,5 +47,4 @@ def _name_only(path: str | None) -> str | None:
 @router.get("/metrics", response_class=PlainTextResponse)
 def metrics(request: Request) -> PlainTextResponse:
     """Prometheus text exposition."""
-    text = get_state(request).metrics.registry.render()
-    return PlainTextResponse(text, media_type="text/plain; version=0.0.4; charset=utf-8")
+    return PlainTextResponse(get_state(request).metrics.render(), media_type=CONTENT_TYPE)

@@ -113,9 +113,9 @@ def _answer(
         )
     mode = "exact" if body.exact else "approx"
     m = state.metrics
-    m.segments.inc(len(result.segments), metric=body.metric, mode=mode)
-    m.scored.inc(result.candidates_scored, metric=body.metric, mode=mode)
-    m.search_time.observe(result.timings_ms["search"] / 1e3, metric=body.metric, mode=mode)
+    m.segments.labels(metric=body.metric, mode=mode).inc(len(result.segments))
+    m.scored.labels(metric=body.metric, mode=mode).inc(result.candidates_scored)
+    m.search_time.labels(metric=body.metric, mode=mode).observe(result.timings_ms["search"] / 1e3)
     if result.unconverged_pairs:
         m.unconverged.inc(result.unconverged_pairs)
     return ImagineOut(**result.to_dict(include_embeddings=body.include_embeddings))
