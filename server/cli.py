@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-from dataclasses import replace
 from pathlib import Path
 
 import typer
@@ -52,23 +50,30 @@ def register(app: typer.Typer) -> None:
         RHYME_API_TOKEN, when set, guards writes, /imagine and /act (docs/SECURITY.md).
         """
         import uvicorn
+        from pydantic import ValidationError
 
         from server.app import create_app
         from server.loading import ModelConfigError, resolve_models
         from server.settings import MB, Settings
 
-        settings = Settings.from_env(
-            dim=dim,
-            max_body_bytes=int(max_body_mb * MB) if max_body_mb is not None else None,
-            reg=reg,
-            audit_rate=audit_rate,
-            encoder_run=encoder,
-            policy_run=policy,
-            manifest=manifest,
-            demonstrator=demonstrator,
-            mode=mode,
-            policy_inference_steps=inference_steps,
-        )
+        try:
+            settings = Settings.from_env(
+                dim=dim,
+                max_body_bytes=int(max_body_mb * MB) if max_body_mb is not None else None,
+                reg=reg,
+                audit_rate=audit_rate,
+                encoder_run=encoder,
+                policy_run=policy,
+                manifest=manifest,
+                demonstrator=demonstrator,
+                mode=mode,
+                policy_inference_steps=inference_steps,
+            )
+        except ValidationError as exc:  # e.g. RHYME_MAX_BODY_BYTES=lots: one line per bad setting
+            for err in exc.errors():
+                name = ".".join(str(p) for p in err["loc"])
+                typer.echo(f"error: setting {name} (RHYME_{name.upper()}): {err['msg']}", err=True)
+            raise typer.Exit(2) from None
         # Check the model paths here, so a typo is one clear line rather than a startup traceback.
         try:
             paths = resolve_models(settings)
@@ -76,12 +81,12 @@ def register(app: typer.Typer) -> None:
             typer.echo(f"error: {exc}", err=True)
             raise typer.Exit(2) from None
         # --store, then RHYME_STORE_DIR, then the manifest's play store of the demonstrator.
-        from_env = settings.store_dir if os.environ.get("RHYME_STORE_DIR") else None
+        from_env = settings.store_dir if settings.was_given("store_dir") else None
         chosen = store or from_env or paths.store_dir
         if chosen is None:
             typer.echo("error: --store DIR is needed (no manifest store for the demonstrator)", err=True)
             raise typer.Exit(2)
-        settings = replace(settings, store_dir=Path(chosen))
+        settings = settings.replace(store_dir=Path(chosen))
         # One server per store (the store takes the lock itself; this makes it one clear line).
         from retrieval.errors import StoreLocked
         from retrieval.locks import DirectoryLock

@@ -1,32 +1,27 @@
-"""Service settings: one dataclass, filled from arguments and ``RHYME_*`` environment variables.
+"""Service settings: one frozen pydantic-settings model, filled from arguments and ``RHYME_*``
+environment variables (``RHYME_API_TOKEN``, ``RHYME_MAX_BODY_BYTES``...; empty ones count as unset).
 
 ``create_app(settings)`` is the single entry point: the models to load (an encoder run,
 a policy run, or a ``manifest.json`` from ``rhyme reproduce`` plus a demonstrator and a
-mode) and every limit live here.
+mode) and every limit live here. A value of the wrong type is a ``pydantic.ValidationError``
+that names the variable's field.
 """
 
 from __future__ import annotations
 
-import os
-from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
 
 MB = 1024 * 1024
 MODES = ("xskill", "rhyme-ot", "rhyme-tcc", "oracle")
 DEFAULT_MODE = "rhyme-ot"
 
 
-def _env(name: str) -> str | None:
-    value = os.environ.get(name)
-    return value if value not in (None, "") else None
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="RHYME_", env_ignore_empty=True, frozen=True, extra="forbid")
 
-
-def _parse_bool(raw: str) -> bool:
-    return raw.strip().lower() in ("1", "true", "yes", "on")
-
-
-@dataclass(frozen=True)
-class Settings:
     store_dir: Path = Path("stores/default")
     dim: int | None = None  # fixed at store creation; None = set by the first clip
     frames_per_clip: int = 30  # resampled length clips are scored at (a store property)
@@ -34,7 +29,7 @@ class Settings:
     header_timeout_s: float = 10.0  # a request's headers must be complete this soon (else 408, closed)
     body_timeout_s: float = 60.0  # a body must arrive this soon after it is first read (else 408)
     max_batch_clips: int = 10_000  # clips per POST /clips/batch
-    api_token: str | None = field(default=None, repr=False)  # writes need "Authorization: Bearer <token>"
+    api_token: str | None = Field(default=None, repr=False)  # writes need "Authorization: Bearer <token>"
     reg: float = 0.05  # default Sinkhorn regularisation (a request may override it)
     tol: float = 1e-6  # Sinkhorn marginal tolerance
     approx_candidates: int = 64  # candidates per segment when exact=false
@@ -85,25 +80,13 @@ class Settings:
 
     @classmethod
     def from_env(cls, **overrides: object) -> Settings:
-        """Defaults, then ``RHYME_<FIELD>`` variables (``RHYME_API_TOKEN``, ``RHYME_MAX_BODY_BYTES``...), then overrides."""
-        values: dict[str, object] = {}
-        for f in fields(cls):
-            raw = _env(f"RHYME_{f.name.upper()}")
-            if raw is None:
-                continue
-            kind = str(f.type)
-            if "bool" in kind:
-                values[f.name] = _parse_bool(raw)
-            elif "int" in kind:
-                values[f.name] = int(raw)
-            elif "float" in kind:
-                values[f.name] = float(raw)
-            elif "Path" in kind:
-                values[f.name] = Path(raw)
-            else:
-                values[f.name] = raw
-        values.update({k: v for k, v in overrides.items() if v is not None})
-        for name in ("store_dir", "encoder_run", "policy_run", "manifest"):
-            if values.get(name) is not None:
-                values[name] = Path(str(values[name]))
-        return replace(cls(), **values)
+        """Defaults, then ``RHYME_<FIELD>`` variables, then the overrides that are not None."""
+        return cls(**{k: v for k, v in overrides.items() if v is not None})
+
+    def replace(self, **changes: object) -> Settings:
+        """A copy with ``changes`` applied (values of the fields' types; they are not re-parsed)."""
+        return self.model_copy(update=changes)
+
+    def was_given(self, name: str) -> bool:
+        """Whether ``name`` came from the environment or an argument rather than its default."""
+        return name in self.model_fields_set

@@ -309,3 +309,25 @@ def test_the_docs_pages_load_their_assets_from_the_service_not_a_cdn(tmp_path):
                 r = c.get(asset)
                 assert r.status_code == 200 and len(r.content) > 1000, asset
         assert c.get("/openapi.json").status_code == 200
+
+
+def test_settings_come_from_rhyme_variables_typed_and_checked(monkeypatch, tmp_path):
+    from pydantic import ValidationError
+    from typer.testing import CliRunner
+
+    from rhyme_cli import app as rhyme_app
+
+    monkeypatch.setenv("RHYME_MAX_BODY_BYTES", "1000")
+    monkeypatch.setenv("RHYME_AUDIT_RATE", "0.25")
+    monkeypatch.setenv("RHYME_DIM", "")  # empty counts as unset
+    monkeypatch.setenv("RHYME_STORE_DIR", str(tmp_path / "s"))
+    settings = Settings.from_env(reg=0.1, dim=None)
+    assert (settings.max_body_bytes, settings.audit_rate, settings.reg, settings.dim) == (1000, 0.25, 0.1, None)
+    assert settings.was_given("store_dir") and not settings.was_given("max_tcc_work")
+    assert settings.replace(dim=8).dim == 8 and settings.dim is None  # frozen: a copy
+    with pytest.raises(ValidationError):
+        settings.__class__(max_sessions="many")
+    monkeypatch.setenv("RHYME_MAX_BODY_BYTES", "lots")
+    result = CliRunner().invoke(rhyme_app, ["serve"])
+    assert result.exit_code == 2
+    assert "max_body_bytes (RHYME_MAX_BODY_BYTES)" in result.output and "integer" in result.output
