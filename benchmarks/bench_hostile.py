@@ -94,7 +94,9 @@ def http_probes(port: int) -> dict[str, dict]:
         ).encode(),
         "clips: 1M frames x 16": ('{"embeddings": [' + ",".join([f"[{row16}]"] * 1_000_000) + "]}").encode(),
         "clips/batch: 10,000 x 49 x 16 (valid)": (
-            '{"clips": [' + ",".join(['{"embeddings": [' + ",".join([f"[{row16}]"] * 49) + "]}"] * 10_000) + "]}"
+            '{"clips": ['
+            + ",".join(['{"embeddings": [' + ",".join([f"[{row16}]"] * 49) + "]}"] * 10_000)
+            + "]}"
         ).encode(),
         "imagine: 1M frames x 16": (
             '{"embeddings": [' + ",".join([f"[{row16}]"] * 1_000_000) + "]}"

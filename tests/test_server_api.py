@@ -322,7 +322,12 @@ def test_settings_come_from_rhyme_variables_typed_and_checked(monkeypatch, tmp_p
     monkeypatch.setenv("RHYME_DIM", "")  # empty counts as unset
     monkeypatch.setenv("RHYME_STORE_DIR", str(tmp_path / "s"))
     settings = Settings.from_env(reg=0.1, dim=None)
-    assert (settings.max_body_bytes, settings.audit_rate, settings.reg, settings.dim) == (1000, 0.25, 0.1, None)
+    assert (settings.max_body_bytes, settings.audit_rate, settings.reg, settings.dim) == (
+        1000,
+        0.25,
+        0.1,
+        None,
+    )
     assert settings.was_given("store_dir") and not settings.was_given("max_tcc_work")
     assert settings.replace(dim=8).dim == 8 and settings.dim is None  # frozen: a copy
     with pytest.raises(ValidationError):
