@@ -43,6 +43,7 @@ from retrieval.embeddings import as_embedding_sequence
 from retrieval.errors import DimensionMismatch, DuplicateClip, InvalidEmbeddings, ReadOnlyStore, UnknownClip
 from retrieval.index import ClipIndex, ClipInfo
 from retrieval.locks import DirectoryLock
+from retrieval.resample import resample_frames
 
 DB_NAME = "clips.sqlite"
 SCHEMA_VERSION = 1
@@ -315,8 +316,7 @@ class ClipStore:
             )
         resampled = None
         if len(emb) != self.frames_per_clip:
-            idx = np.rint(np.linspace(0, len(emb) - 1, self.frames_per_clip)).astype(np.int64)
-            resampled = np.ascontiguousarray(emb[idx])
+            resampled = resample_frames(emb, self.frames_per_clip)  # the rule queries are resampled by
         for name in ("task", "embodiment"):
             value = getattr(clip, name)
             if value is not None and (not isinstance(value, str) or len(value) > 256):

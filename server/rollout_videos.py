@@ -15,8 +15,9 @@ from pathlib import Path
 import numpy as np
 from fastapi import HTTPException
 
+from sim.constants import CONTROL_HZ
+
 ID_PATTERN = re.compile(r"^[0-9a-f]{32}$")
-CONTROL_HZ = 12.5
 ACT_VIDEOS = "act-videos"  # the folder under the store
 
 

@@ -14,9 +14,10 @@ from pathlib import Path
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from sim.constants import CONTROL_HZ, EVAL_STEPS
+from training.modes import DEFAULT_MODE, MODES  # noqa: F401  (re-exported)
+
 MB = 1024 * 1024
-MODES = ("xskill", "rhyme-ot", "rhyme-tcc", "oracle")
-DEFAULT_MODE = "rhyme-ot"
 
 
 class Settings(BaseSettings):
@@ -52,7 +53,7 @@ class Settings(BaseSettings):
     max_decoded_frames: int = 6000  # frames a container may hold before resampling
     max_decoded_pixels: int = 1 << 30  # width x height summed over those frames (~500 full-HD)
     max_decode_cpu_s: float = 5.0  # CPU seconds one upload may spend decoding
-    video_fps: float = 12.5  # uploads are resampled to the control rate; 0 keeps every frame
+    video_fps: float = CONTROL_HZ  # uploads are resampled to the control rate; 0 keeps every frame
     max_decodes: int = 2  # uploads decoded and embedded at once
     max_queued_decodes: int = 4  # uploads waiting beyond those get 503 + Retry-After
     # --- JSON bodies and searches ----------------------------------------------------------
@@ -67,7 +68,7 @@ class Settings(BaseSettings):
     max_queued_searches: int = 8  # searches waiting beyond those get 503 + Retry-After
     # --- /act ------------------------------------------------------------------------------
     max_act_steps: int = 600  # upper bound on max_steps of one rollout (4-task episodes need <= 400)
-    default_act_steps: int = 400  # the policy evaluation horizon (training.policy.runner.DEFAULT_MAX_STEPS)
+    default_act_steps: int = EVAL_STEPS  # the policy evaluation horizon
     act_render_size: int = 128  # rollout video size (pixels) when return_video is asked for
     max_act_video_frames: int = 100  # longer rollouts render every n-th step (a frame costs ~8 steps)
     act_video_ttl_s: float = 600.0  # rollout videos are deleted this long after they are made

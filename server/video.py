@@ -26,6 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 from PIL import Image
 
+from sim.constants import CONTROL_HZ
+
 FRAMES_KEY = "frames"
 
 
@@ -46,7 +48,7 @@ class VideoLimits:
     max_decoded_frames: int = 6000  # frames a container may hold, before resampling
     max_decoded_pixels: int = 1 << 30  # sum of width x height over those frames (~500 full-HD)
     max_decode_cpu_s: float = 5.0  # CPU seconds of decoding (one thread) per upload
-    fps: float = 12.5  # 0 keeps every decoded frame
+    fps: float = CONTROL_HZ  # 0 keeps every decoded frame
 
 
 def sniff(data: bytes) -> str | None:

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import typer
 
+from sim.constants import CONTROL_HZ
+
 sim_app = typer.Typer(help="The simulated kitchen and its scripted expert.", no_args_is_help=True)
 data_app = typer.Typer(help="Generate and inspect datasets.", no_args_is_help=True)
 
@@ -149,7 +151,7 @@ def export_video_cmd(
     if path not in ds.store or not ds.store[path].attrs.get("complete", False):
         _fail(f"no complete episode {path} in {data}")
     frames = ds.store[path]["frames"][:]
-    write_video(out, frames, fps=12.5, scale=scale)
+    write_video(out, frames, fps=CONTROL_HZ, scale=scale)
     typer.echo(str(out))
 
 

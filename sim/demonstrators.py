@@ -24,10 +24,8 @@ import mujoco
 import numpy as np
 
 from sim.assets import AGENT_RADIUS, HIDDEN_AGENT_POS
+from sim.constants import DEMONSTRATORS, SPHERE_DEMONSTRATORS  # noqa: F401  (re-exported)
 from sim.tasks import TASKS, is_complete
-
-DEMONSTRATORS = ("robot", "sphere-easy", "sphere-medium", "sphere-hard")
-SPHERE_DEMONSTRATORS = DEMONSTRATORS[1:]
 
 # Where a sphere starts: the gripper's position at the standard start (and, for the
 # second hand of sphere-hard, mirrored to the robot's right).

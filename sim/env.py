@@ -19,11 +19,9 @@ import mujoco
 import numpy as np
 
 from sim.assets import AGENT_NAMES, DEFAULT_CAMERA, HIDDEN_AGENT_POS, build_model
+from sim.constants import CONTROL_HZ, FRAME_SKIP, N_QPOS, N_ROBOT_Q
 from sim.tasks import TASK_NAMES, completed_tasks, parse_tasks
 
-FRAME_SKIP = 40
-N_ROBOT_Q = 9
-N_QPOS = 30
 # Standard start: the model's keyframe 0.
 START_KEYFRAME = 0
 # Seeded start noise (uniform half-widths): robot joints (rad / m for fingers), objects.
@@ -35,7 +33,7 @@ SETTLE_STEPS = 100
 
 
 class FrankaKitchenEnv(gym.Env):
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 12.5}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
 
     def __init__(
         self,

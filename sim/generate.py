@@ -27,12 +27,13 @@ from sim.compositions import (
     short_compositions,
     training_compositions,
 )
+from sim.constants import CONTROL_HZ, DEMONSTRATORS
 from sim.dataset import CARD, GENERATOR_VERSION, STORE, KitchenDataset, group_path, is_complete, write_episode
 from sim.demonstrators import SPHERE_DEMONSTRATORS, pair_steps, single_steps
 from sim.presets import DART_CHUNK, DatasetPreset, get_preset
 from sim.tasks import TASKS
 
-EVAL_DEMONSTRATORS = ("robot", *SPHERE_DEMONSTRATORS)
+EVAL_DEMONSTRATORS = DEMONSTRATORS  # eval prompts: the robot and every sphere
 CAMERA = "overview"
 EXPERT_RETRIES = 6  # seeds tried before a robot unit gives up
 
@@ -283,7 +284,7 @@ def generate(
         "eval_demonstrators": list(EVAL_DEMONSTRATORS),
         "image_size": cfg.image_size,
         "camera": CAMERA,
-        "control_hz": 12.5,
+        "control_hz": CONTROL_HZ,
         "format": "docs/DATASETS.md",
         "noisy_episodes": [u.index for u in plan.units if u.kind == "robot" and u.noise_sigma > 0],
     }

@@ -6,13 +6,15 @@ from pathlib import Path
 
 import numpy as np
 
+from sim.constants import CONTROL_HZ
+
 
 def upscale(frames: np.ndarray, scale: int) -> np.ndarray:
     """Nearest-neighbour upscaling of ``[T, H, W, 3]`` frames (64 px is small to watch)."""
     return frames if scale == 1 else frames.repeat(scale, axis=1).repeat(scale, axis=2)
 
 
-def write_video(path: str | Path, frames: np.ndarray, fps: float = 12.5, scale: int = 1) -> Path:
+def write_video(path: str | Path, frames: np.ndarray, fps: float = CONTROL_HZ, scale: int = 1) -> Path:
     frames = np.asarray(frames)
     if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8 or len(frames) == 0:
         raise ValueError(f"frames must be non-empty uint8 [T, H, W, 3], got {frames.dtype} {frames.shape}")

@@ -92,3 +92,15 @@ def test_a_fresh_interpreter_makes_the_env_by_module_and_id() -> None:
         [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True
     )
     assert out.stdout.split() == ["(30,)", str(sim.MAX_EPISODE_STEPS)]
+
+
+def test_the_domain_constants_are_the_model_and_the_env() -> None:
+    from sim.assets import build_model
+    from sim.constants import ACTION_DIM, CONTROL_HZ, FRAME_SKIP, OBS_DIM, PHYSICS_TIMESTEP
+
+    assert build_model().opt.timestep == PHYSICS_TIMESTEP and CONTROL_HZ == 12.5
+    env = FrankaKitchenEnv()
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (OBS_DIM,) and env.action_space.shape == (ACTION_DIM,)
+    assert env.metadata["render_fps"] == CONTROL_HZ and FRAME_SKIP == 40
+    env.close()

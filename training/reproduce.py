@@ -23,9 +23,10 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from training.policy.config import MODES
+from sim.constants import EVAL_STEPS, SPHERE_DEMONSTRATORS
+from training.modes import MODES
 
-DEMONSTRATORS = ("sphere-easy", "sphere-medium", "sphere-hard")
+DEMONSTRATORS = SPHERE_DEMONSTRATORS  # the demonstrators a reproduction trains for
 
 
 @dataclass(frozen=True)
@@ -37,7 +38,7 @@ class ReproduceConfig:
     encoder_steps: int | None = None  # None: the encoder preset's
     policy_steps: int | None = None
     eval_checkpoints: int = 5
-    eval_max_steps: int = 400
+    eval_max_steps: int = EVAL_STEPS
     eval_prompts: int | None = None  # None: every eval prompt of the dataset
     videos: int = 2  # rollouts saved as MP4 per policy
     robot_eval_modes: tuple[str, ...] = ("xskill",)

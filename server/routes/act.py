@@ -35,11 +35,11 @@ from server.models import (
     StepOut,
     error_responses,
 )
-from server.rollout_videos import CONTROL_HZ
 from server.routes._body import body_doc, parse_body, validate_fields
 from server.sessions import SessionManager
 from server.state import ServiceState, get_state
 from server.uploads import EncodedVideo, receive_and_encode, require_encoder, require_policy
+from sim.constants import CONTROL_HZ
 
 router = APIRouter(tags=["act"])
 GUARDED = [Depends(require_token)]  # when a token is set (server.auth)

@@ -16,9 +16,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from training.modes import MODES, metric_of
 from training.policy.diffusion import SAMPLERS
 
-MODES = ("xskill", "rhyme-ot", "rhyme-tcc", "oracle")
 HEADS = ("chunk", "diffusion")
 HEAD_FEATURES = ("all", "robot")
 ROBOT_DIMS = 9  # the first 9 observation dims are the robot's joints (D4RL layout)
@@ -131,7 +131,7 @@ class PolicyConfig:
     @property
     def metric(self) -> str | None:
         """The Imagine-Demo metric of a rhyme mode (None for the others)."""
-        return self.mode.split("-", 1)[1] if self.mode.startswith("rhyme-") else None
+        return metric_of(self.mode)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from sim.constants import EVAL_STEPS
 from training.policy.config import PolicyConfig
 from training.policy.data import snapshot_indices
 from training.policy.model import PromptPolicy
@@ -24,7 +25,7 @@ from training.runs import checkpoint_paths, latest_checkpoint
 
 # Evaluation horizon: the scripted expert needs 250-400 steps for 4 tasks (servos are
 # force-limited), so the paper's 280 would cut off demonstrations the data itself holds.
-DEFAULT_MAX_STEPS = 400
+DEFAULT_MAX_STEPS = EVAL_STEPS
 
 
 @dataclass
