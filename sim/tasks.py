@@ -14,7 +14,7 @@ import numpy as np
 
 BONUS_THRESH = 0.3
 # A non-prompted object counts as *attempted* once its state moved this far (L2)
-# from where the episode started (Task Imprecision, REFERENCE.md).
+# from where the episode started (Task Imprecision, docs/REFERENCE_VALUES.md).
 ATTEMPT_EPS = 0.05
 
 

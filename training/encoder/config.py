@@ -1,6 +1,6 @@
 """Encoder configuration: one dataclass, three presets (``tiny``, ``small``, ``paper``).
 
-The reference values (``REFERENCE.md``) are the defaults; the CPU presets shrink only the
+The reference implementation's values (docs/REFERENCE_VALUES.md) are the defaults; the CPU presets shrink only the
 model width/depth, the batch and the step count, never the loss definitions.
 """
 

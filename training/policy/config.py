@@ -1,6 +1,6 @@
 """PolicyConfig: every hyper-parameter of the prompt-conditioned policy and its training.
 
-Defaults follow the reference (REFERENCE.md, "Policy"): obs horizon 2, prediction horizon
+Defaults follow the reference implementation (docs/REFERENCE_VALUES.md, "Policy"): obs horizon 2, prediction horizon
 16, action horizon 8, 100-frame prompt snapshots, a diffusion head (DDPM with 60 steps and
 a squaredcos_cap_v2 schedule), AdamW 1e-4 / 1e-6 with a 500-step warm-up and cosine decay,
 EMA weights, batch 128. The ``paper`` preset keeps the reference's network sizes and head;
