@@ -95,8 +95,10 @@ def imagine(
         None, "--embeddings", exists=True, help=".npz or .npy embeddings."
     ),
     key: str | None = typer.Option(None, "--key", help="Which array of the .npz (default: the first)."),
-    segments: int = typer.Option(4),
-    frames_per_segment: int = typer.Option(30),
+    segments: int = typer.Option(4, help="Chunks the query is cut into (one clip retrieved per chunk)."),
+    frames_per_segment: int = typer.Option(
+        30, help="Frames each chunk is resampled to before it is compared with the clips."
+    ),
     metric: str = typer.Option("ot", help="ot or tcc."),
     approx: bool = typer.Option(False, "--approx", help="Approximate search (fixed candidates)."),
 ) -> None:
@@ -142,7 +144,7 @@ def act(
     video: Path = typer.Argument(
         ..., exists=True, dir_okay=False, help="Prompt video (MP4, WebM, GIF, .npz)."
     ),
-    seed: int = typer.Option(0),
+    seed: int = typer.Option(0, help="Seed of the rollout's start noise (and the policy's sampling)."),
     max_steps: int | None = typer.Option(None, help="Control steps (server default 400)."),
     save_video: Path | None = typer.Option(None, "--save-video", help="Write the rollout MP4 here."),
     actions_out: Path | None = typer.Option(None, "--actions-out", help="Write the actions [N, 9] as .npy."),

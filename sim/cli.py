@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import NoReturn
 
 import typer
 
@@ -13,7 +14,8 @@ sim_app = typer.Typer(help="The simulated kitchen and its scripted expert.", no_
 data_app = typer.Typer(help="Generate and inspect datasets.", no_args_is_help=True)
 
 
-def _fail(message: str) -> None:
+def fail(message: str) -> NoReturn:
+    """One line on stderr, exit status 2: how every ``rhyme`` command reports a usage error."""
     typer.echo(f"error: {message}", err=True)
     raise typer.Exit(2)
 
@@ -56,7 +58,7 @@ def expert_cmd(
         task_list = check_order(parse_tasks(tasks))
         seed_list = parse_seeds(seeds)
     except ValueError as exc:
-        _fail(str(exc))
+        fail(str(exc))
     result = evaluate_expert(task_list, seed_list, workers=workers, progress=not as_json)
     if as_json:
         typer.echo(json.dumps({k: result[k] for k in ("per_task", "sequence_success", "episodes")}))
@@ -66,7 +68,7 @@ def expert_cmd(
 
 @data_app.command("generate")
 def generate_cmd(
-    preset: str = typer.Option("tiny", help="tiny | small | paper"),
+    preset: str = typer.Option("small", help="tiny | small | paper (the default of every --preset: the CPU reproduction)."),
     out: Path = typer.Option(..., help="Dataset directory (created; a rerun resumes it)."),
     workers: int = typer.Option(2, help="Parallel processes."),
     seed: int = typer.Option(0, min=0, help="Base seed: the dataset is a function of it."),
@@ -92,7 +94,7 @@ def generate_cmd(
             noise_sigma=noise_sigma,
         )
     except ValueError as exc:
-        _fail(str(exc))
+        fail(str(exc))
     typer.echo(json.dumps(summary, indent=2))
 
 
@@ -102,7 +104,7 @@ def _open(data: Path):
     try:
         return KitchenDataset(data)
     except FileNotFoundError as exc:
-        _fail(str(exc))
+        fail(str(exc))
 
 
 @data_app.command("show")
@@ -119,7 +121,7 @@ def show_cmd(
 def gallery_cmd(
     data: Path = typer.Argument(..., help="Dataset directory."),
     out: Path = typer.Option(..., help="PNG to write."),
-    frames_per_task: int = typer.Option(3, min=1, max=8),
+    frames_per_task: int = typer.Option(3, min=1, max=8, help="Frames shown per task in each row."),
 ) -> None:
     """A contact sheet: a few frames of each demonstrator doing each task."""
     from sim.gallery import make_gallery
@@ -136,7 +138,7 @@ def export_video_cmd(
     demonstrator: str | None = typer.Option(
         None, help="sphere-easy | sphere-medium | sphere-hard (| robot for eval)"
     ),
-    index: int = typer.Option(0, min=0),
+    index: int = typer.Option(0, min=0, help="Which episode of the group, in key order."),
     scale: int = typer.Option(4, min=1, max=16, help="Upscale factor for viewing."),
 ) -> None:
     """Write one episode's frames as a video."""
@@ -147,9 +149,9 @@ def export_video_cmd(
     try:
         path = group_path(split, index, demonstrator)
     except ValueError as exc:
-        _fail(str(exc))
+        fail(str(exc))
     if path not in ds.store or not ds.store[path].attrs.get("complete", False):
-        _fail(f"no complete episode {path} in {data}")
+        fail(f"no complete episode {path} in {data}")
     frames = ds.store[path]["frames"][:]
     write_video(out, frames, fps=CONTROL_HZ, scale=scale)
     typer.echo(str(out))

@@ -1,8 +1,9 @@
-"""`rhyme encoder ...`, `rhyme policy ...` and `rhyme eval` commands (thin: the work lives in ``training.encoder``).
+"""`rhyme encoder ...`, `rhyme policy ...` and `rhyme reproduce` (thin: the work lives in ``training``).
 
-``register(app)`` adds one Typer sub-app per component; the policy, evaluation and
-reproduce commands join ``_SUBAPPS`` the same way as ``encoder``. Heavy imports (torch)
-happen inside the command bodies so that ``rhyme --help`` stays fast.
+``register(app)`` adds one Typer sub-app per component (``encoder``, ``policy``) and the
+top-level commands. ``rhyme policy eval`` is the policy evaluation; ``rhyme eval`` stays as
+its alias. Heavy imports (torch) happen inside the command bodies so that ``rhyme --help``
+stays fast.
 """
 
 from __future__ import annotations
@@ -12,14 +13,11 @@ from pathlib import Path
 
 import typer
 
+from sim.cli import fail
+
 encoder_app = typer.Typer(
     help="The vision encoder phi: train, embed, evaluate retrieval.", no_args_is_help=True
 )
-
-
-def _fail(message: str) -> None:
-    typer.echo(f"error: {message}", err=True)
-    raise typer.Exit(2)
 
 
 def parse_settings(items: list[str]) -> dict:
@@ -71,7 +69,7 @@ def encoder_train(
         )
         ckpt = train(cfg, data, demonstrator, out, progress=not quiet)
     except (ValueError, FileNotFoundError) as exc:
-        _fail(str(exc))
+        fail(str(exc))
     typer.echo(f"checkpoint: {ckpt}")
 
 
@@ -81,7 +79,7 @@ def encoder_embed(
     data: Path = typer.Option(..., "--data", help="Dataset directory."),
     split: list[str] = typer.Option(None, "--split", help="Only these splits (robot, play, paired, eval)."),
     force: bool = typer.Option(False, "--force", help="Recompute cached files."),
-    quiet: bool = typer.Option(False, "--quiet"),
+    quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
 ) -> None:
     """Write [T, D] embeddings of every video in the dataset (cached under RUN/embeddings/)."""
     from sim.dataset import KitchenDataset
@@ -93,7 +91,7 @@ def encoder_embed(
             which = [(s, d) for s, d, _ in split_files(KitchenDataset(data)) if s in set(split)]
         folder = embed_dataset(encoder, data, which, progress=not quiet, force=force)
     except (ValueError, FileNotFoundError) as exc:
-        _fail(str(exc))
+        fail(str(exc))
     typer.echo(str(folder))
 
 
@@ -127,7 +125,7 @@ def encoder_eval(
         prefix = figures if figures is not None else str(encoder / "eval-")
         result = evaluate_run(encoder, data, demos, prefix, frames, max_queries, progress=not as_json)
     except (ValueError, FileNotFoundError, KeyError) as exc:
-        _fail(str(exc))
+        fail(str(exc))
     if as_json:
         typer.echo(json.dumps(result))
         return
@@ -136,7 +134,7 @@ def encoder_eval(
         typer.echo(f"{demo}: {accs}  ({r['queries']} queries, {r['clips']} clips)")
 
 
-policy_app = typer.Typer(help="The prompt-conditioned policy: train, report.", no_args_is_help=True)
+policy_app = typer.Typer(help="The prompt-conditioned policy: train, evaluate, report.", no_args_is_help=True)
 
 
 @policy_app.command("train")
@@ -161,9 +159,11 @@ def policy_train(
     steps: int | None = typer.Option(None, help="Override the preset's step count."),
     max_minutes: float | None = typer.Option(None, help="Stop after this much training time."),
     lr: float | None = typer.Option(None, "--lr", help="Override the peak learning rate."),
-    checkpoint_every: int | None = typer.Option(None, "--checkpoint-every"),
+    checkpoint_every: int | None = typer.Option(
+        None, "--checkpoint-every", help="Steps between checkpoints (default: the preset's)."
+    ),
     keep_checkpoints: int | None = typer.Option(None, "--keep-checkpoints", help="0 keeps every checkpoint."),
-    seed: int | None = typer.Option(None),
+    seed: int | None = typer.Option(None, help="Override the seed (weights, sampling, data order)."),
     threads: int | None = typer.Option(None, help="torch threads (0 = torch's default)."),
     noisy_episodes: bool | None = typer.Option(
         None, "--noisy-episodes/--clean-only", help="Train on the DART-noisy robot episodes too (default)."
@@ -171,7 +171,7 @@ def policy_train(
     settings: list[str] = typer.Option(
         None, "--set", help="Any PolicyConfig field, KEY=VALUE (JSON value), e.g. --set skill_noise=0.2."
     ),
-    quiet: bool = typer.Option(False, "--quiet"),
+    quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
 ) -> None:
     """Train a policy on the robot episodes, prompted as the mode says."""
     from training.policy.config import preset
@@ -198,7 +198,7 @@ def policy_train(
             build_play_store(encoder, data, demonstrator, store).close()
         ckpt = train(cfg, data, encoder, demonstrator, out, store, imagine_url, progress=not quiet)
     except (ValueError, FileNotFoundError, RuntimeError) as exc:
-        _fail(str(exc))
+        fail(str(exc))
     typer.echo(f"checkpoint: {ckpt}")
 
 
@@ -215,7 +215,7 @@ def policy_report_cmd(
     checkpoints: int = typer.Option(5, help="Evaluate the last N checkpoints."),
     seeds: int = typer.Option(4, help="Starts per task (x checkpoints) for the single-task success."),
     workers: int = typer.Option(2, "--workers", help="Rollout processes (one torch thread each)."),
-    quiet: bool = typer.Option(False, "--quiet"),
+    quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
 ) -> None:
     """Open-loop error, single-task and 4-task success with the true skill, robot-prompt recall, cost."""
     import shlex
@@ -226,7 +226,7 @@ def policy_report_cmd(
     for spec in run:
         name, sep, path = spec.partition("=")
         if not sep or not name or not path:
-            _fail(f"--run takes NAME=RUN, got {spec!r}")
+            fail(f"--run takes NAME=RUN, got {spec!r}")
         runs[name] = path
     # Rebuilt from the parsed options: sys.argv belongs to the host process under CliRunner.
     args = [a for name, path in runs.items() for a in ("--run", f"{name}={path}")]
@@ -236,7 +236,7 @@ def policy_report_cmd(
     try:
         document = policy_report(runs, encoder, data, command, checkpoints, seeds, workers, not quiet)
     except (ValueError, FileNotFoundError) as exc:
-        _fail(str(exc))
+        fail(str(exc))
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(document, indent=2) + "\n")
     for name, figures in document["heads"].items():
@@ -288,7 +288,7 @@ def eval_command(
             sampler=sampler,
         )
     except (ValueError, FileNotFoundError) as exc:
-        _fail(str(exc))
+        fail(str(exc))
     write_result(result, out or policy / f"eval-{demonstrator}.json")
     summary = {k: result[k] for k in ("task_recall", "task_imprecision", "trials")}
     if as_json:
@@ -309,7 +309,7 @@ def reproduce_command(
     workers: int | None = typer.Option(None, "--workers", help="Data-generation processes."),
     demonstrator: list[str] = typer.Option(None, "--demonstrator", help="Only these demonstrators."),
     mode: list[str] = typer.Option(None, "--mode", help="Only these modes."),
-    quiet: bool = typer.Option(False, "--quiet"),
+    quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
 ) -> None:
     """Data -> encoders -> stores -> imagined pairs -> 4 modes x 3 demonstrators -> evaluation -> report."""
     import dataclasses
@@ -317,7 +317,7 @@ def reproduce_command(
     from training.reproduce import PRESETS, reproduce
 
     if preset_name not in PRESETS:
-        _fail(f"unknown preset {preset_name!r}; choose one of {list(PRESETS)}")
+        fail(f"unknown preset {preset_name!r}; choose one of {list(PRESETS)}")
     cfg = PRESETS[preset_name]
     changes: dict = {}
     if workers:
@@ -329,7 +329,7 @@ def reproduce_command(
     try:
         document = reproduce(dataclasses.replace(cfg, **changes), out, data, progress=not quiet)
     except (ValueError, FileNotFoundError) as exc:
-        _fail(str(exc))
+        fail(str(exc))
     from training.report import markdown_table
 
     typer.echo(markdown_table(document["results"]))
@@ -338,12 +338,12 @@ def reproduce_command(
 
 # Sub-apps and top-level commands of the training package.
 _SUBAPPS: tuple[tuple[str, typer.Typer], ...] = (("encoder", encoder_app), ("policy", policy_app))
-_COMMANDS = (("eval", eval_command), ("reproduce", reproduce_command))
 
 
 def register(app: typer.Typer) -> None:
     """Add the training package's command groups to the top-level ``rhyme`` app."""
+    policy_app.command("eval")(eval_command)
     for name, sub in _SUBAPPS:
         app.add_typer(sub, name=name)
-    for name, command in _COMMANDS:
-        app.command(name)(command)
+    app.command("reproduce")(reproduce_command)
+    app.command("eval", help="Alias of `rhyme policy eval`: Task Recall and Task Imprecision.")(eval_command)
