@@ -1,16 +1,19 @@
 """The `rhyme` command: one entry point that gathers the sub-commands.
 
 Each package keeps its commands next to the code they drive (``sim/cli.py``,
-``retrieval/cli.py``, ``server/cli.py``, ``training/cli.py``) and exposes a
-``register(app)`` function. Heavy imports (mujoco, torch, faiss) happen inside
-the commands, so ``rhyme --help`` stays fast.
+``retrieval/cli.py``, ``server/cli.py``, ``training/cli.py``) as module-level functions
+and Typer sub-apps, and a ``register(app)`` that adds them here. Heavy imports (mujoco,
+torch, faiss) happen inside the commands, so ``rhyme --help`` stays fast.
 """
 
 from __future__ import annotations
 
-import importlib
-
 import typer
+
+import retrieval.cli
+import server.cli
+import sim.cli
+import training.cli
 
 app = typer.Typer(
     name="rhyme",
@@ -20,17 +23,7 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
-# Modules that add commands to `app`; a module that does not exist yet is skipped,
-# so the CLI grows as the packages do.
-_COMMAND_MODULES = ("sim.cli", "retrieval.cli", "server.cli", "training.cli")
-
-for _name in _COMMAND_MODULES:
-    try:
-        _module = importlib.import_module(_name)
-    except ModuleNotFoundError as exc:  # only tolerate the module itself missing
-        if exc.name != _name:
-            raise
-        continue
+for _module in (sim.cli, retrieval.cli, server.cli, training.cli):
     _module.register(app)
 
 
