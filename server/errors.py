@@ -26,6 +26,17 @@ from server.state import get_state
 from server.video import VideoError
 
 log = logging.getLogger("rhyme.server")
+
+
+class InvalidInput(StarletteHTTPException):
+    """The service's own 422: a request the schema admits but this server cannot take
+    (a reserved id, a batch or step count over a limit, a prompt the loaded policy rejects).
+    Errors of the retrieval layer keep their own types (``_STATUS`` maps them)."""
+
+    def __init__(self, detail: str) -> None:
+        super().__init__(status_code=422, detail=detail)
+
+
 CLIENT_CLOSED = 499  # nginx's "client closed request": nobody reads it, the metrics count it
 
 _STATUS: list[tuple[type[RetrievalError], int]] = [

@@ -21,8 +21,8 @@ from pydantic import BaseModel
 from starlette.concurrency import run_in_threadpool
 
 from retrieval.cancel import Cancelled
-from retrieval.errors import InvalidRequest
 from server.auth import require_token
+from server.errors import InvalidInput
 from server.limits import ClientGone, stop_on_disconnect
 from server.models import (
     BODY_ERRORS,
@@ -101,7 +101,7 @@ async def act(request: Request) -> ActOut:
         options = validate_fields(ActOptions, fields)
         max_steps = options.max_steps or settings.default_act_steps
         if max_steps > settings.max_act_steps:
-            raise InvalidRequest(
+            raise InvalidInput(
                 f"max_steps is {max_steps}; this server allows at most {settings.max_act_steps}"
             )
         return options
@@ -202,7 +202,7 @@ async def create_session(request: Request) -> SessionCreated:
 
     def no_fields(fields: dict[str, str]) -> None:
         if fields:
-            raise InvalidRequest(
+            raise InvalidInput(
                 f"POST /act/sessions takes only the 'video' file; unexpected fields {sorted(fields)}"
             )
 
@@ -210,7 +210,7 @@ async def create_session(request: Request) -> SessionCreated:
     try:
         policy_session = policy.runner.new_session(encoded.embeddings)
     except ValueError as exc:
-        raise InvalidRequest(f"the policy cannot take this prompt: {exc}") from None
+        raise InvalidInput(f"the policy cannot take this prompt: {exc}") from None
     sessions = _sessions(state)
     s = sessions.create(policy_session, encoded.frames, owner=_client(request))
     return SessionCreated(
@@ -239,7 +239,7 @@ async def step_session(session_id: str, request: Request) -> StepOut:
     body = await parse_body(request, StepIn)
     obs = np.asarray(body.observation, dtype=np.float32)
     if obs.shape != (policy.obs_dim,):
-        raise InvalidRequest(
+        raise InvalidInput(
             f"observation must have {policy.obs_dim} values (the D4RL qpos layout: 9 robot joints, "
             f"then 21 object positions), got {obs.size}"
         )
@@ -253,7 +253,7 @@ def _step(state: ServiceState, session_id: str, obs: np.ndarray) -> StepOut:
         try:
             chunk = np.asarray(s.policy_session.step(obs), dtype=np.float32)
         except ValueError as exc:  # the policy's own input check
-            raise InvalidRequest(f"the policy cannot take this observation: {exc}") from None
+            raise InvalidInput(f"the policy cannot take this observation: {exc}") from None
         elapsed = time.perf_counter() - t0
         s.steps += 1
         steps = s.steps

@@ -7,9 +7,9 @@ import time
 from fastapi import APIRouter, Depends, Query, Request
 from starlette.concurrency import run_in_threadpool
 
-from retrieval.errors import InvalidRequest
 from retrieval.store import NewClip
 from server.auth import require_token
+from server.errors import InvalidInput
 from server.models import (
     BODY_ERRORS,
     GUARDED_ERRORS,
@@ -35,7 +35,7 @@ RESERVED_IDS = {"batch"}  # /clips/batch is a route of its own (OpenAPI matches 
 
 def _checked_id(clip_id: str | None) -> str | None:
     if clip_id in RESERVED_IDS:
-        raise InvalidRequest(f"clip id {clip_id!r} is reserved (POST /clips/{clip_id} is another route)")
+        raise InvalidInput(f"clip id {clip_id!r} is reserved (POST /clips/{clip_id} is another route)")
     return clip_id
 
 
@@ -99,7 +99,7 @@ async def add_clips(request: Request) -> ClipBatchOut:
     state = get_state(request)
     limit = state.settings.max_batch_clips
     if len(body.clips) > limit:
-        raise InvalidRequest(f"a batch holds at most {limit} clips, got {len(body.clips)}")
+        raise InvalidInput(f"a batch holds at most {limit} clips, got {len(body.clips)}")
     ids = await run_in_threadpool(state.store.add_many, [_new_clip(c) for c in body.clips])
     state.metrics.clips_written.inc(len(ids))
     return ClipBatchOut(ids=ids)
