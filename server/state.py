@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from fastapi import Request
@@ -23,21 +23,22 @@ if TYPE_CHECKING:
 
 @dataclass
 class ServiceState:
+    """Everything a request handler reads; built once by the app's lifespan (``server/app.py``)."""
+
     settings: Settings
     store: ClipStore
     metrics: ServiceMetrics
     recall: RecallMonitor
     search: SearchConfig
+    models: ModelPaths  # where the models came from (manifest, demonstrator, mode)
+    sessions: SessionManager
+    videos: RolloutVideos
+    rollouts: threading.Semaphore  # rollouts are CPU-bound: more at once than cores only slows each
+    decodes: Admission
+    searches: Admission
     encoder: LoadedEncoder | None = None  # phi: enables video uploads
     policy: LoadedPolicy | None = None  # pi: enables /act
-    models: ModelPaths | None = None  # where they came from (manifest, demonstrator, mode)
-    sessions: SessionManager | None = None
-    videos: RolloutVideos | None = None
-    # Rollouts are CPU-bound; more at once than cores only makes each one slower.
-    rollouts: threading.Semaphore = field(default_factory=lambda: threading.Semaphore(1))
     act_inflight: int = 0  # /act requests admitted (running or waiting); only touched on the event loop
-    decodes: Admission = field(default_factory=lambda: Admission("video uploads", 2, 4))
-    searches: Admission = field(default_factory=lambda: Admission("searches", 2, 8))
 
 
 def get_state(request: Request) -> ServiceState:

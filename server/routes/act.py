@@ -67,7 +67,6 @@ def _client(request: Request) -> str:
 
 
 def _sessions(state: ServiceState) -> SessionManager:
-    assert state.sessions is not None  # created with the app
     return state.sessions
 
 
@@ -117,7 +116,6 @@ async def act(request: Request) -> ActOut:
         state.act_inflight -= 1
     url = None
     if result.frames is not None:
-        assert state.videos is not None
         t0 = time.perf_counter()
         fps = CONTROL_HZ / video_stride(max_steps, settings.max_act_video_frames)
         vid = await run_in_threadpool(state.videos.add, result.frames, fps)
@@ -183,7 +181,6 @@ def _rollout(
 def act_video(video_id: str, request: Request) -> FileResponse:
     """The MP4 of a rollout made with ``return_video=true`` (kept for a while, then deleted)."""
     videos = get_state(request).videos
-    assert videos is not None
     return FileResponse(videos.path(video_id), media_type="video/mp4", filename=f"rollout-{video_id[:8]}.mp4")
 
 

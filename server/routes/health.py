@@ -23,7 +23,7 @@ def healthz(request: Request) -> Health:
     """
     state = get_state(request)
     shown = _full_path if is_authorized(request) else _name_only
-    manifest = state.models.manifest if state.models is not None else None
+    manifest = state.models.manifest
     encoder = None
     if state.encoder is not None:
         info = state.encoder.describe()
