@@ -1,27 +1,28 @@
 """Which models the service loads, and loading them.
 
 Models come by path (``encoder_run``, ``policy_run``) or from the ``manifest.json`` that
-``rhyme reproduce`` writes::
-
-    {"data": DIR, "encoders": {demonstrator: RUN}, "stores": {demonstrator: STORE},
-     "policies": {demonstrator: {mode: RUN}}}
-
-with a ``demonstrator`` and a ``mode`` (default ``rhyme-ot``) picking the entries; an
-explicit path wins over the manifest's. Relative manifest paths are read against the
-manifest's folder first, then the working directory (whichever exists).
+``rhyme reproduce`` writes (``training.manifest.Manifest``: its format and how relative
+paths resolve), with a ``demonstrator`` and a ``mode`` (default ``rhyme-ot``) picking the
+entries; an explicit path wins over the manifest's. The models themselves load through the
+inference runners, ``training.encoder.runner.EncoderRunner`` and
+``training.policy.runner.PolicyRunner``; torch is imported only when one is loaded.
 """
 
 from __future__ import annotations
 
-import json
 import logging
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from server.settings import MODES, Settings
+from training.manifest import Manifest, ManifestError
+
+if TYPE_CHECKING:  # torch-heavy: imported when a model is loaded
+    from training.encoder.runner import EncoderRunner
+    from training.policy.runner import PolicyRunner
 
 log = logging.getLogger("rhyme.server")
 
@@ -40,51 +41,25 @@ class ModelPaths:
     manifest: Path | None = None
 
 
-def _resolve(manifest: Path, value: str, what: str) -> Path:
-    path = Path(value)
-    candidates = [path] if path.is_absolute() else [manifest.parent / path, Path.cwd() / path]
-    for c in candidates:
-        if c.exists():
-            return c
-    tried = ", ".join(str(c) for c in candidates)
-    raise ModelConfigError(f"{manifest}: the {what} {value!r} does not exist (looked at {tried})")
-
-
-def _entry(table: Any, key: str, manifest: Path, what: str) -> str:
-    if not isinstance(table, dict) or key not in table:
-        known = sorted(table) if isinstance(table, dict) else []
-        raise ModelConfigError(f"{manifest}: no {what} for {key!r}; it has {known}")
-    return table[key]
-
-
 def resolve_models(settings: Settings) -> ModelPaths:
     """The runs to load, from explicit paths and/or the manifest; raises ``ModelConfigError``."""
     encoder, policy, store = settings.encoder_run, settings.policy_run, None
     demonstrator, mode = settings.demonstrator, None
     if settings.manifest is not None:
-        manifest = Path(settings.manifest)
-        if not manifest.is_file():
-            raise ModelConfigError(f"manifest {manifest} does not exist (write one with `rhyme reproduce`)")
         try:
-            doc = json.loads(manifest.read_text())
-        except json.JSONDecodeError as exc:
-            raise ModelConfigError(f"manifest {manifest} is not valid JSON: {exc}") from None
-        if not demonstrator:
-            known = sorted(doc.get("encoders", {}))
-            raise ModelConfigError(f"--manifest needs --demonstrator (one of {known})")
-        if settings.mode not in MODES:
-            raise ModelConfigError(f"unknown mode {settings.mode!r}; modes are {list(MODES)}")
-        mode = settings.mode
-        if encoder is None:
-            encoder = _resolve(
-                manifest, _entry(doc.get("encoders"), demonstrator, manifest, "encoder"), "encoder"
-            )
-        if policy is None:
-            by_mode = _entry(doc.get("policies"), demonstrator, manifest, "policies")
-            policy = _resolve(manifest, _entry(by_mode, mode, manifest, f"{demonstrator} policy"), "policy")
-        stores = doc.get("stores") or {}
-        if demonstrator in stores:
-            store = _resolve(manifest, stores[demonstrator], "store")
+            manifest = Manifest.load(settings.manifest)
+            if not demonstrator:
+                raise ModelConfigError(
+                    f"--manifest needs --demonstrator (one of {sorted(manifest.encoders)})"
+                )
+            if settings.mode not in MODES:
+                raise ModelConfigError(f"unknown mode {settings.mode!r}; modes are {list(MODES)}")
+            mode = settings.mode
+            encoder = encoder or manifest.encoder(demonstrator)
+            policy = policy or manifest.policy(demonstrator, mode)
+            store = manifest.store(demonstrator)
+        except ManifestError as exc:
+            raise ModelConfigError(str(exc)) from None
     for what, path in (("encoder", encoder), ("policy", policy)):
         if path is not None and not Path(path).is_dir():
             raise ModelConfigError(f"the {what} run {path} is not a directory")
@@ -100,31 +75,30 @@ def resolve_models(settings: Settings) -> ModelPaths:
 
 @dataclass
 class LoadedEncoder:
-    """phi in eval mode; ``embed`` is safe to call from several threads."""
+    """phi (an ``EncoderRunner``) and whose videos it serves; ``embed`` is thread-safe."""
 
-    model: Any
-    cfg: Any
-    step: int
-    run: Path
+    runner: EncoderRunner
     demonstrator: str | None = None
 
     @property
+    def run(self) -> Path:
+        return self.runner.path
+
+    @property
     def dim(self) -> int:
-        return int(self.cfg.dim)
+        return self.runner.dim
 
     @property
     def image_size(self) -> int:
-        return int(self.cfg.resize)  # frames are resized to this, then centre-cropped by phi
+        return self.runner.image_size
 
     def embed(self, frames: np.ndarray) -> np.ndarray:
-        from training.encoder.embed import embed_video
-
-        return embed_video(self.model, frames)
+        return self.runner.embed(frames)
 
     def describe(self) -> dict[str, Any]:
         return {
             "path": str(self.run),
-            "step": self.step,
+            "step": self.runner.step,
             "dim": self.dim,
             "image_size": self.image_size,
             "demonstrator": self.demonstrator,
@@ -133,9 +107,9 @@ class LoadedEncoder:
 
 @dataclass
 class LoadedPolicy:
-    """A ``training.policy.runner.PolicyRunner`` and where it came from."""
+    """A ``PolicyRunner`` and where it came from."""
 
-    runner: Any
+    runner: PolicyRunner
     run: Path
     mode: str | None = None
     demonstrator: str | None = None
@@ -149,15 +123,13 @@ class LoadedPolicy:
         return int(self.runner.cfg.action_dim)
 
     def describe(self) -> dict[str, Any]:
-        cfg = self.runner.cfg
-        step = getattr(self.runner, "step", None)
-        meta = getattr(self.runner, "meta", None) or {}
+        cfg, meta = self.runner.cfg, self.runner.meta or {}
         return {
             "path": str(self.run),
-            "step": int(step) if step is not None else None,
+            "step": int(self.runner.step),
             "mode": self.mode,
             "demonstrator": self.demonstrator,
-            "head": getattr(cfg, "head", None),
+            "head": cfg.head,
             "trained_with_encoder": meta.get("encoder"),
             "trained_with_encoder_step": meta.get("encoder_step"),
             "obs_dim": self.obs_dim,
@@ -168,27 +140,19 @@ class LoadedPolicy:
         }
 
 
-def _run_config(run: Path) -> dict[str, Any]:
-    try:
-        return json.loads((Path(run) / "config.json").read_text())
-    except (OSError, ValueError):
-        return {}
-
-
 def load_models(
     paths: ModelPaths, inference_steps: int | None = None
 ) -> tuple[LoadedEncoder | None, LoadedPolicy | None]:
     """Load what ``paths`` names; a policy needs an encoder of its embedding size."""
     encoder = policy = None
     if paths.encoder_run is not None:
-        from training.encoder.trainer import load_encoder
+        from training.encoder.runner import EncoderRunner
 
         try:
-            model, cfg, step = load_encoder(paths.encoder_run)
+            phi = EncoderRunner.load(paths.encoder_run)
         except FileNotFoundError as exc:
             raise ModelConfigError(f"cannot load the encoder: {exc}") from None
-        demonstrator = paths.demonstrator or _run_config(paths.encoder_run).get("demonstrator")
-        encoder = LoadedEncoder(model, cfg, step, paths.encoder_run, demonstrator)
+        encoder = LoadedEncoder(phi, paths.demonstrator or phi.demonstrator)
     if paths.policy_run is not None:
         if encoder is None:
             raise ModelConfigError("a policy needs an encoder to embed prompt videos: add --encoder RUN")
@@ -198,9 +162,9 @@ def load_models(
             runner = PolicyRunner.load(paths.policy_run, inference_steps=inference_steps)
         except (FileNotFoundError, ValueError) as exc:
             raise ModelConfigError(f"cannot load the policy: {exc}") from None
-        meta = getattr(runner, "meta", None) or {}
+        meta = runner.meta or {}
         # By path, the run itself says what it is (its mode and demonstrator).
-        mode = paths.mode or getattr(runner.cfg, "mode", None)
+        mode = paths.mode or runner.cfg.mode
         demonstrator = paths.demonstrator or meta.get("demonstrator")
         policy = LoadedPolicy(runner, paths.policy_run, mode, demonstrator)
         trained = meta.get("encoder")

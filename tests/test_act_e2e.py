@@ -53,12 +53,10 @@ def strict_server(serve, tiny_encoder_run: Path, tiny_policy_run: Path, tmp_path
 @pytest.fixture(scope="module")
 def local(tiny_encoder_run: Path, tiny_policy_run: Path):
     """The same models in this process: (embed(frames), runner)."""
-    from training.encoder.embed import embed_video
-    from training.encoder.trainer import load_encoder
+    from training.encoder.runner import EncoderRunner
     from training.policy.runner import PolicyRunner
 
-    phi = load_encoder(tiny_encoder_run)[0]
-    return (lambda frames: embed_video(phi, frames)), PolicyRunner.load(tiny_policy_run)
+    return EncoderRunner.load(tiny_encoder_run).embed, PolicyRunner.load(tiny_policy_run)
 
 
 def test_health_says_what_is_loaded(server: ActServer, tiny_manifest: Path, tiny_encoder_run: Path) -> None:

@@ -36,9 +36,9 @@ def server(serve, tiny_encoder_run: Path, tmp_path_factory: pytest.TempPathFacto
 
 @pytest.fixture(scope="module")
 def phi(tiny_encoder_run: Path):
-    from training.encoder.trainer import load_encoder
+    from training.encoder.runner import EncoderRunner
 
-    return load_encoder(tiny_encoder_run)[0]
+    return EncoderRunner.load(tiny_encoder_run)
 
 
 def test_health_reports_the_encoder_and_no_policy(server: ActServer, tiny_encoder_run: Path) -> None:
@@ -73,9 +73,7 @@ def test_clip_round_trip_and_errors_carry_the_servers_detail(server: ActServer) 
 
 
 def test_video_clip_is_embedded_like_the_library(server: ActServer, prompt_video: PromptVideo, phi) -> None:
-    from training.encoder.embed import embed_video
-
-    local = embed_video(phi, prompt_video.frames)
+    local = phi.embed(prompt_video.frames)
     with RhymeClient(server.url) as c:
         cid = c.add_clip(video=prompt_video.frames, task="prompt", id="video-npz")  # uint8 frames -> .npz
         clip = c.get_clip(cid)

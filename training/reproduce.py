@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from sim.constants import EVAL_STEPS, SPHERE_DEMONSTRATORS
+from training.manifest import Manifest
 from training.modes import MODES
 
 DEMONSTRATORS = SPHERE_DEMONSTRATORS  # the demonstrators a reproduction trains for
@@ -215,18 +216,18 @@ def reproduce(
     (run / "reproduce.json").write_text(json.dumps(dataclasses.asdict(cfg), indent=2) + "\n")
     started = time.perf_counter()
     data_dir = stage_data(cfg, run, Path(data) if data else None, progress)
-    manifest: dict = {"data": str(data_dir), "encoders": {}, "stores": {}, "policies": {}}
+    manifest = Manifest(data=str(data_dir))
     results: dict = {}
     robot_results: dict = {}
     for demo in cfg.demonstrators:
         encoder = stage_encoder(cfg, run, data_dir, demo, progress)
         store = stage_store(run, data_dir, encoder, demo)
-        manifest["encoders"][demo] = str(encoder)
-        manifest["stores"][demo] = str(store)
+        manifest.encoders[demo] = str(encoder)
+        manifest.stores[demo] = str(store)
         results[demo], robot_results[demo] = {}, {}
         policies = train_policies(cfg, run, data_dir, encoder, store, demo, progress)
-        manifest["policies"][demo] = {mode: str(policies[mode]) for mode in cfg.modes}
-        (run / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
+        manifest.policies[demo] = {mode: str(policies[mode]) for mode in cfg.modes}
+        manifest.save(run / "manifest.json")
         for mode in cfg.modes:
             policy = policies[mode]
             res = stage_eval(cfg, run, data_dir, encoder, policy, demo, mode, demo, progress)
@@ -243,7 +244,7 @@ def reproduce(
         "wall_time_s_this_invocation": round(time.perf_counter() - started, 1),
     }
     (run / "results.json").write_text(json.dumps(document, indent=2) + "\n")
-    (run / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
+    manifest.save(run / "manifest.json")
     write_report(document, run / "REPORT.md", run / "results.png")
     _log(f"done: {run / 'results.json'}")
     return document

@@ -6,6 +6,7 @@ Public API (import from here):
 * ``Encoder``                                      -- the model (``model.py``)
 * ``train(cfg, data_dir, demonstrator, out)``     -- train/resume a run (``trainer.py``)
 * ``load_encoder(run) -> (model, cfg, step)``     -- the latest checkpoint
+* ``EncoderRunner.load(run).embed(frames)``        -- inference (``runner.py``; what the service uses)
 * ``embed_video(model, frames) -> [T, D]``        -- one uint8 video ``[T, H, W, 3]``
 * ``embed_dataset(run, data_dir)`` / ``load_embeddings(run, data_dir, split, demonstrator)``
   -- cached ``.npz`` per split (``embed.py`` documents the format)
