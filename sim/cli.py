@@ -68,7 +68,9 @@ def expert_cmd(
 
 @data_app.command("generate")
 def generate_cmd(
-    preset: str = typer.Option("small", help="tiny | small | paper (the default of every --preset: the CPU reproduction)."),
+    preset: str = typer.Option(
+        "small", help="tiny | small | paper (the default of every --preset: the CPU reproduction)."
+    ),
     out: Path = typer.Option(..., help="Dataset directory (created; a rerun resumes it)."),
     workers: int = typer.Option(2, help="Parallel processes."),
     seed: int = typer.Option(0, min=0, help="Base seed: the dataset is a function of it."),

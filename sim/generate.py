@@ -269,7 +269,7 @@ def generate(
     """
     if workers < 1:
         raise ValueError(f"--workers must be at least 1, got {workers}")
-    cfg = get_preset(preset).replace(noisy_share=noisy_share, noise_sigma=noise_sigma)
+    cfg = get_preset(preset, noisy_share=noisy_share, noise_sigma=noise_sigma)
     plan = make_plan(cfg, seed, parse_holdout(holdout))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

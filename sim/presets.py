@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
-import dataclasses
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
+from typing import ClassVar
+
+from sim.configs import Config, preset
 
 # DART noise (sim.expert.ChunkNoise) on a share of the robot episodes. Measured with a chunk
 # regressor on held-out compositions (docs/DATASETS.md): sigma 0.02 rad per 8-step chunk on
@@ -16,7 +18,9 @@ MAX_NOISE_SIGMA = 0.1
 
 
 @dataclass(frozen=True)
-class DatasetPreset:
+class DatasetPreset(Config):
+    what: ClassVar[str] = "dataset preset"
+
     name: str
     robot_episodes: int  # 4-task episodes
     play_clips: int  # per demonstrator
@@ -43,12 +47,6 @@ class DatasetPreset:
     def noisy_episodes(self) -> int:
         """Noisy 4-task episodes (the short ones draw their own, at the same share)."""
         return int(round(self.noisy_share * self.robot_episodes))
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    def replace(self, **changes) -> DatasetPreset:
-        return dataclasses.replace(self, **{k: v for k, v in changes.items() if v is not None})
 
 
 PRESETS: dict[str, DatasetPreset] = {
@@ -81,8 +79,6 @@ PRESETS: dict[str, DatasetPreset] = {
 }
 
 
-def get_preset(name: str) -> DatasetPreset:
-    try:
-        return PRESETS[name]
-    except KeyError:
-        raise ValueError(f"unknown preset {name!r}; choose one of {list(PRESETS)}") from None
+def get_preset(name: str, **overrides: object) -> DatasetPreset:
+    """A copy of preset ``name`` with the non-None ``overrides`` applied."""
+    return preset(PRESETS, name, **overrides)

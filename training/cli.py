@@ -312,13 +312,13 @@ def reproduce_command(
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
 ) -> None:
     """Data -> encoders -> stores -> imagined pairs -> 4 modes x 3 demonstrators -> evaluation -> report."""
-    import dataclasses
-
+    from sim.configs import preset
     from training.reproduce import PRESETS, reproduce
 
-    if preset_name not in PRESETS:
-        fail(f"unknown preset {preset_name!r}; choose one of {list(PRESETS)}")
-    cfg = PRESETS[preset_name]
+    try:
+        cfg = preset(PRESETS, preset_name)
+    except ValueError as exc:
+        fail(str(exc))
     changes: dict = {}
     if workers:
         changes["workers"] = workers
@@ -327,7 +327,7 @@ def reproduce_command(
     if mode:
         changes["modes"] = tuple(mode)
     try:
-        document = reproduce(dataclasses.replace(cfg, **changes), out, data, progress=not quiet)
+        document = reproduce(cfg.replace(**changes), out, data, progress=not quiet)
     except (ValueError, FileNotFoundError) as exc:
         fail(str(exc))
     from training.report import markdown_table

@@ -17,12 +17,13 @@ interrupted run resumes where it stopped (trainers resume from their last checkp
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
+from sim.configs import Config
 from sim.constants import EVAL_STEPS, SPHERE_DEMONSTRATORS
 from training.manifest import Manifest
 from training.modes import MODES
@@ -31,7 +32,9 @@ DEMONSTRATORS = SPHERE_DEMONSTRATORS  # the demonstrators a reproduction trains 
 
 
 @dataclass(frozen=True)
-class ReproduceConfig:
+class ReproduceConfig(Config):
+    what: ClassVar[str] = "reproduce config"
+
     preset: str
     data_preset: str
     encoder_preset: str
@@ -213,7 +216,7 @@ def reproduce(
 
     run = Path(out)
     run.mkdir(parents=True, exist_ok=True)
-    (run / "reproduce.json").write_text(json.dumps(dataclasses.asdict(cfg), indent=2) + "\n")
+    cfg.save(run / "reproduce.json")
     started = time.perf_counter()
     data_dir = stage_data(cfg, run, Path(data) if data else None, progress)
     manifest = Manifest(data=str(data_dir))
@@ -240,7 +243,7 @@ def reproduce(
         "results": results,
         "robot_prompts": robot_results,
         "targets": check_targets(results, robot_results),
-        "config": dataclasses.asdict(cfg),
+        "config": cfg.to_dict(),
         "wall_time_s_this_invocation": round(time.perf_counter() - started, 1),
     }
     (run / "results.json").write_text(json.dumps(document, indent=2) + "\n")

@@ -6,20 +6,22 @@ model width/depth, the batch and the step count, never the loss definitions.
 
 from __future__ import annotations
 
-import dataclasses
-import json
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
+
+from sim.configs import Config
+from sim.configs import preset as lookup_preset
 
 SWAV_BALANCE = ("embodiment", "batch")
 TCN_SPACES = ("scores", "embedding")
 SAMPLINGS = ("windows", "spread")
 
 
-@dataclass
-class EncoderConfig:
+@dataclass(frozen=True)
+class EncoderConfig(Config):
     """Everything that defines an encoder run (model, losses, augmentation, optimisation)."""
+
+    what: ClassVar[str] = "encoder config"
 
     preset: str = "small"
     # --- images and windows -------------------------------------------------------------
@@ -94,7 +96,8 @@ class EncoderConfig:
     threads: int = 2
 
     def __post_init__(self) -> None:
-        self.cnn_kernels = tuple(tuple(int(v) for v in k) for k in self.cnn_kernels)  # JSON gives lists
+        kernels = tuple(tuple(int(v) for v in k) for k in self.cnn_kernels)  # JSON gives lists
+        object.__setattr__(self, "cnn_kernels", kernels)
         if self.swav_balance not in SWAV_BALANCE:
             raise ValueError(
                 f"unknown swav_balance {self.swav_balance!r}; choose one of {list(SWAV_BALANCE)}"
@@ -107,31 +110,6 @@ class EncoderConfig:
             raise ValueError("augment_per='window' needs sampling='spread' (windows share frames otherwise)")
         if self.tcn_space not in TCN_SPACES:
             raise ValueError(f"unknown tcn_space {self.tcn_space!r}; choose one of {list(TCN_SPACES)}")
-
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> EncoderConfig:
-        names = {f.name: f for f in dataclasses.fields(cls)}
-        unknown = set(data) - set(names)
-        if unknown:
-            raise ValueError(f"unknown encoder config keys: {sorted(unknown)}")
-        values = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
-        return cls(**values)
-
-    def save(self, path: str | Path) -> None:
-        Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
-
-    @classmethod
-    def load(cls, path: str | Path) -> EncoderConfig:
-        return cls.from_dict(json.loads(Path(path).read_text()))
-
-    def replace(self, **changes: Any) -> EncoderConfig:
-        unknown = set(changes) - {f.name for f in dataclasses.fields(self)}
-        if unknown:
-            raise ValueError(f"unknown encoder config keys: {sorted(unknown)}")
-        return dataclasses.replace(self, **changes)
 
 
 PRESETS: dict[str, EncoderConfig] = {
@@ -173,10 +151,8 @@ PRESETS: dict[str, EncoderConfig] = {
 
 
 def preset(name: str, **overrides: Any) -> EncoderConfig:
-    """A copy of preset ``name`` with ``overrides`` applied."""
-    if name not in PRESETS:
-        raise ValueError(f"unknown preset {name!r}; presets are {sorted(PRESETS)}")
-    return PRESETS[name].replace(**{k: v for k, v in overrides.items() if v is not None})
+    """A copy of preset ``name`` with the non-None ``overrides`` applied."""
+    return lookup_preset(PRESETS, name, **overrides)
 
 
 __all__ = ["EncoderConfig", "PRESETS", "preset"]

@@ -10,12 +10,12 @@ can train to the kitchen's precision in minutes) and smaller networks.
 
 from __future__ import annotations
 
-import dataclasses
-import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
+from sim.configs import Config
+from sim.configs import preset as lookup_preset
 from training.modes import MODES, metric_of
 from training.policy.diffusion import SAMPLERS
 
@@ -27,7 +27,9 @@ POLICY_FORMAT = 2
 
 
 @dataclass(frozen=True)
-class PolicyConfig:
+class PolicyConfig(Config):
+    what: ClassVar[str] = "policy config"
+
     preset: str = "small"
     mode: str = "rhyme-ot"
     head: str = "diffusion"  # "chunk" (deterministic L1 regression) or "diffusion" (the paper's)
@@ -133,9 +135,6 @@ class PolicyConfig:
         """The Imagine-Demo metric of a rhyme mode (None for the others)."""
         return metric_of(self.mode)
 
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
     @classmethod
     def from_checkpoint(cls, data: dict[str, Any], where: str | Path) -> PolicyConfig:
         """The config saved in a checkpoint; a clear error for one of an older layout."""
@@ -145,23 +144,6 @@ class PolicyConfig:
                 f"reads {POLICY_FORMAT}: standardised features and a head choice); retrain it"
             )
         return cls.from_dict(data)
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> PolicyConfig:
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(data) - names
-        if unknown:
-            raise ValueError(f"unknown policy config keys: {sorted(unknown)}")
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
-
-    def save(self, path: str | Path) -> None:
-        Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
-
-    def replace(self, **changes: Any) -> PolicyConfig:
-        unknown = set(changes) - {f.name for f in dataclasses.fields(self)}
-        if unknown:
-            raise ValueError(f"unknown policy config keys: {sorted(unknown)}")
-        return dataclasses.replace(self, **changes)
 
 
 PRESETS: dict[str, PolicyConfig] = {
@@ -221,6 +203,4 @@ PRESETS: dict[str, PolicyConfig] = {
 
 def preset(name: str, **overrides: Any) -> PolicyConfig:
     """A copy of preset ``name`` with the non-None ``overrides`` applied."""
-    if name not in PRESETS:
-        raise ValueError(f"unknown preset {name!r}; choose one of {list(PRESETS)}")
-    return PRESETS[name].replace(**{k: v for k, v in overrides.items() if v is not None})
+    return lookup_preset(PRESETS, name, **overrides)
