@@ -29,7 +29,13 @@ RETRY_STATUS = frozenset({503})
 
 @dataclass(frozen=True)
 class Retry:
-    """Exponential backoff with jitter: ``base * 2**attempt`` capped at ``cap`` seconds."""
+    """Exponential backoff with jitter: ``base * 2**attempt`` capped at ``cap`` seconds.
+
+    A server's ``Retry-After`` wins (capped). Not a retry library (tenacity, backoff): the
+    policy is these few lines, shared by the sync and the async client through this sans-IO
+    core, where a library would need one decorator per I/O style and a custom wait for
+    ``Retry-After``.
+    """
 
     attempts: int = 4  # tries in all (1 = no retry)
     base: float = 0.25

@@ -5,6 +5,11 @@ history). ``use`` hands it out under the session's lock, so concurrent steps on 
 session run in order and never interleave their history updates. Expired sessions are
 swept on every call; their ids are remembered for a while so a late caller learns that
 the session *expired* rather than that it never existed.
+
+Hand-written rather than a TTL cache (``cachetools.TTLCache``): the TTL here is an *idle*
+time refreshed by every step, a session in the middle of a step must not expire under its
+caller, and an expired id must still be told apart from an unknown one; a TTL cache evicts
+on its own clock with no hook for any of the three.
 """
 
 from __future__ import annotations
