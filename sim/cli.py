@@ -159,6 +159,61 @@ def export_video_cmd(
     typer.echo(str(out))
 
 
+FORMATS = ("hdf5",)  # LeRobot's format is not written or read yet
+
+
+def _check_format(fmt: str) -> None:
+    if fmt not in FORMATS:
+        fail(f"unknown format {fmt!r}; this version reads and writes {list(FORMATS)}")
+
+
+@data_app.command("export")
+def export_cmd(
+    data: Path = typer.Argument(..., help="Dataset directory."),
+    fmt: str = typer.Option("hdf5", "--format", help="hdf5 (robomimic's layout, docs/DATASETS.md)."),
+    out: Path = typer.Option(..., help="The file to write (.hdf5)."),
+) -> None:
+    """Write a dataset in another format: every split, every array, losslessly."""
+    from tqdm.auto import tqdm
+
+    from sim.hdf5_format import all_episodes, export_hdf5
+
+    _check_format(fmt)
+    ds = _open(data)
+    total = sum(1 for _ in all_episodes(ds))  # reads attributes only
+    with tqdm(total=total, desc="export", unit="episode") as bar:
+        counts = export_hdf5(data, out, progress=bar.update)
+    typer.echo(json.dumps({"out": str(out), "episodes": counts}))
+
+
+@data_app.command("import-robot")
+def import_robot_cmd(
+    source: Path = typer.Argument(..., help="An HDF5 file (robomimic layout: data/demo_*)."),
+    fmt: str = typer.Option("hdf5", "--format", help="hdf5 (robomimic's layout)."),
+    out: Path = typer.Option(..., help="Dataset directory to write."),
+    labels: Path | None = typer.Option(
+        None,
+        help='JSON {demo: {"tasks": [...], "segments": [[task, start, end], ...]}} for files without ours.',
+    ),
+) -> None:
+    """Robot episodes (and, from our own exports, every split) into a dataset directory."""
+    from tqdm.auto import tqdm
+
+    from sim.hdf5_format import FormatError, import_hdf5
+
+    _check_format(fmt)
+    if not source.is_file():
+        fail(f"{source} does not exist")
+    if labels is not None and not labels.is_file():
+        fail(f"labels file {labels} does not exist")
+    try:
+        with tqdm(desc="import", unit="episode") as bar:
+            counts = import_hdf5(source, out, labels, progress=bar.update)
+    except (FormatError, json.JSONDecodeError) as exc:
+        fail(str(exc))
+    typer.echo(json.dumps({"out": str(out), "episodes": counts}))
+
+
 def register(app: typer.Typer) -> None:
     app.add_typer(sim_app, name="sim")
     app.add_typer(data_app, name="data")
