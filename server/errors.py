@@ -23,7 +23,7 @@ from retrieval.errors import (
 )
 from server.limits import ClientGone
 from server.state import get_state
-from server.video import VideoError
+from sim.video_decode import VideoError
 
 log = logging.getLogger("rhyme.server")
 

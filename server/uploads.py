@@ -17,7 +17,7 @@ from server.limits import raise_if_disconnected
 from server.loading import LoadedEncoder, LoadedPolicy
 from server.settings import Settings
 from server.state import ServiceState
-from server.video import VideoLimits, decode_video
+from sim.video_decode import VideoLimits, decode_video
 
 VIDEO_FIELD = "video"
 MAX_FORM_FIELDS = 32

@@ -1,4 +1,7 @@
-"""Uploaded videos -> uint8 frames ``[T, S, S, 3]`` at the encoder's input size.
+"""Videos (uploaded, or imported from a folder) -> uint8 frames ``[T, S, S, 3]`` at the encoder's input size.
+
+One decoder for the service's uploads (``server/uploads.py``) and ``rhyme data
+import-videos``, so a video gives the same frames whichever way it comes in.
 
 Accepted containers, recognised from their first bytes (the file name is only used in
 messages): MP4/MOV (``ftyp``), WebM/Matroska (EBML), AVI, GIF (decoded by PyAV), and
