@@ -214,6 +214,40 @@ def import_robot_cmd(
     typer.echo(json.dumps({"out": str(out), "episodes": counts}))
 
 
+@data_app.command("import-videos")
+def import_videos_cmd(
+    folder: Path = typer.Argument(..., help="A folder of videos (MP4, WebM, MKV, MOV, AVI, GIF)."),
+    labels: Path = typer.Option(..., help="CSV (file,tasks[,split]; tasks ;-separated) or JSON rows."),
+    demonstrator: str = typer.Option(..., help="Name for who is in the videos (e.g. human)."),
+    out: Path = typer.Option(..., help="Dataset directory (created, or added to)."),
+    image_size: int | None = typer.Option(
+        None,
+        min=16,
+        max=512,
+        help="Frame size for a new dataset (default 64; an existing one keeps its own).",
+    ),
+) -> None:
+    """Demonstrator videos into a dataset's play (or eval) split; reruns import nothing twice."""
+    from tqdm.auto import tqdm
+
+    from sim.video_import import VIDEO_SUFFIXES, LabelsError, import_videos
+
+    if not folder.is_dir():
+        fail(f"{folder} is not a folder")
+    if not labels.is_file():
+        fail(f"labels file {labels} does not exist")
+    total = sum(p.suffix.lower() in VIDEO_SUFFIXES for p in folder.iterdir())
+    try:
+        with tqdm(total=total, desc="import videos", unit="video") as bar:
+            report = import_videos(folder, labels, demonstrator, out, image_size, progress=bar.update)
+    except (LabelsError, ValueError) as exc:
+        fail(str(exc))
+    typer.echo(json.dumps(report.to_dict(), indent=2))
+    if report.refused:
+        typer.echo(f"error: {len(report.refused)} file(s) not imported (listed above)", err=True)
+        raise typer.Exit(1)
+
+
 def register(app: typer.Typer) -> None:
     app.add_typer(sim_app, name="sim")
     app.add_typer(data_app, name="data")
