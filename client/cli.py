@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import typer
 
-from client.errors import RhymeError
+from client.errors import RhymeAPIError, RhymeError
 from client.sync import DEFAULT_URL, RhymeClient
 
 app = typer.Typer(
@@ -65,13 +65,30 @@ def _load_npz(path: Path) -> dict[str, np.ndarray]:
 
 @app.command("add-clips")
 def add_clips(
-    npz: Path = typer.Argument(..., exists=True, dir_okay=False, help=".npz: one [T, D] array per clip."),
-    task: str | None = typer.Option(None, help="Task label of every clip."),
+    npz: Path | None = typer.Argument(
+        None, exists=True, dir_okay=False, help=".npz: one [T, D] array per clip (or use --videos)."
+    ),
+    videos: Path | None = typer.Option(
+        None, "--videos", exists=True, file_okay=False, help="A folder of videos, embedded by the server."
+    ),
+    labels: Path | None = typer.Option(
+        None, "--labels", exists=True, dir_okay=False, help="With --videos: CSV or JSON, a row per video."
+    ),
+    task: str | None = typer.Option(None, help="Task label of every clip (.npz)."),
     embodiment: str | None = typer.Option(None, help="Embodiment of every clip."),
     keys_as_ids: bool = typer.Option(False, "--keys-as-ids", help="Use the array names as ids ('/' -> ':')."),
-    batch: int = typer.Option(1000, min=1, help="Clips per request."),
+    batch: int = typer.Option(1000, min=1, help="Clips per request (.npz)."),
 ) -> None:
-    """Store every array of an .npz (such as an `rhyme encoder embed` file) as a clip; prints the ids."""
+    """Store clips: every array of an .npz (an `rhyme encoder embed` file), or every video of a folder."""
+    if (npz is None) == (videos is None):
+        typer.echo("error: give an .npz file or --videos DIR (one of them)", err=True)
+        raise typer.Exit(2)
+    if videos is not None:
+        if labels is None:
+            typer.echo("error: --videos needs --labels FILE (a row per video: file, tasks)", err=True)
+            raise typer.Exit(2)
+        _add_videos(videos, labels, embodiment)
+        return
     arrays = _load_npz(npz)
     clips = []
     for key, emb in arrays.items():
@@ -86,6 +103,62 @@ def add_clips(
         clips.append(clip)
     ids = _run(lambda c: c.add_clips(clips, batch=batch))
     _echo({"added": len(ids), "ids": ids})
+
+
+def _add_videos(folder: Path, labels: Path, embodiment: str | None) -> None:
+    """One POST /clips per video, its id from its content, so a rerun adds only what is missing."""
+    import hashlib
+
+    from tqdm.auto import tqdm
+
+    from sim.labels import LabelsError, read_labels
+    from sim.video_import import VIDEO_SUFFIXES
+
+    try:
+        rows = {row.file: row for row in read_labels(labels)}
+    except LabelsError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    files = sorted(p.name for p in folder.iterdir() if p.suffix.lower() in VIDEO_SUFFIXES)
+    added: list[str] = []
+    already: list[str] = []
+    refused = [
+        {"file": f, "why": "labels row names a video that is not in the folder"}
+        for f in sorted(set(rows) - set(files))
+    ]
+    with _client() as c, tqdm(total=len(files), desc="add clips", unit="video") as bar:
+        for name in files:
+            row = rows.get(name)
+            if row is None:
+                refused.append({"file": name, "why": "no labels row for it"})
+            else:
+                data = (folder / name).read_bytes()
+                clip_id = "v-" + hashlib.sha256(data).hexdigest()[:40]
+                try:
+                    c.add_clip(
+                        video=data,
+                        id=clip_id,
+                        task=" + ".join(row.tasks),
+                        embodiment=embodiment,
+                        meta={"source": name, "tasks": row.tasks},
+                    )
+                    added.append(clip_id)
+                except RhymeAPIError as exc:
+                    if exc.status == 409 and "already exists" in str(exc.detail):
+                        already.append(name)  # added by an earlier run
+                    else:
+                        refused.append({"file": name, "why": f"HTTP {exc.status}: {exc.detail}"})
+                except RhymeError as exc:  # the service is gone: what was added stays, a rerun goes on
+                    _echo({"added": len(added), "already_stored": len(already), "refused": refused})
+                    typer.echo(
+                        f"error: stopped at {name}: {exc}; run the same command again to go on", err=True
+                    )
+                    raise typer.Exit(1) from None
+            bar.update()
+    _echo({"added": len(added), "already_stored": len(already), "refused": refused})
+    if refused:
+        typer.echo(f"error: {len(refused)} file(s) not added (listed above)", err=True)
+        raise typer.Exit(1)
 
 
 @app.command("imagine")

@@ -230,7 +230,8 @@ def import_videos_cmd(
     """Demonstrator videos into a dataset's play (or eval) split; reruns import nothing twice."""
     from tqdm.auto import tqdm
 
-    from sim.video_import import VIDEO_SUFFIXES, LabelsError, import_videos
+    from sim.labels import LabelsError
+    from sim.video_import import VIDEO_SUFFIXES, import_videos
 
     if not folder.is_dir():
         fail(f"{folder} is not a folder")

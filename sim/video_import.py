@@ -2,12 +2,7 @@
 
 ``rhyme data import-videos DIR --labels FILE --demonstrator NAME --out DATASET``
 
-Labels, one row per video:
-
-* CSV with a header ``file,tasks[,split]``: tasks separated by ``;`` in task order;
-* JSON: a list of ``{"file", "tasks" (one task or a list), "split", "segments"}`` objects,
-  or an object ``{file: tasks}``.
-
+Labels, one row per video (``sim.labels``: CSV ``file,tasks[,split]`` or JSON rows).
 ``split`` is ``play`` (default: unlabelled play for the encoder and the clip store; the task
 labels serve evaluation only) or ``eval`` (a prompt). Each video is decoded by the service's
 decoder (``sim.video_decode``: resampled to 12.5 Hz, centre-cropped and resized to the
@@ -26,7 +21,6 @@ a file that does not decode.
 
 from __future__ import annotations
 
-import csv
 import hashlib
 import json
 import os
@@ -38,6 +32,7 @@ import numpy as np
 import zarr
 
 from sim.dataset import CARD, STORE, write_episode
+from sim.labels import LabelRow, read_labels
 from sim.tasks import TASK_NAMES
 from sim.video_decode import VideoError, VideoLimits, decode_video
 
@@ -53,18 +48,6 @@ IMPORT_LIMITS = VideoLimits(
 )
 
 
-class LabelsError(ValueError):
-    """A labels file that cannot be read as CSV or JSON rows of file and tasks."""
-
-
-@dataclass
-class LabelRow:
-    file: str
-    tasks: list[str]
-    split: str = "play"
-    segments: list[list] | None = None
-
-
 @dataclass
 class ImportReport:
     imported: list[str] = field(default_factory=list)  # group paths written now
@@ -77,40 +60,6 @@ class ImportReport:
             "already_imported": len(self.already),
             "refused": self.refused,
         }
-
-
-def read_labels(path: str | Path) -> list[LabelRow]:
-    """Rows of a CSV (``file,tasks[,split]``, tasks ``;``-separated) or JSON labels file."""
-    path = Path(path)
-    text = path.read_text()
-    if path.suffix.lower() == ".json":
-        try:
-            doc = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise LabelsError(f"{path}: not valid JSON ({exc})") from None
-        items = [{"file": k, "tasks": v} for k, v in doc.items()] if isinstance(doc, dict) else doc
-        if not isinstance(items, list):
-            raise LabelsError(f"{path}: expected a list of rows or an object of file -> tasks")
-        rows = []
-        for i, item in enumerate(items):
-            if not isinstance(item, dict) or "file" not in item or "tasks" not in item:
-                raise LabelsError(f"{path}: row {i} needs 'file' and 'tasks'")
-            tasks = [item["tasks"]] if isinstance(item["tasks"], str) else list(item["tasks"])
-            rows.append(
-                LabelRow(str(item["file"]), tasks, str(item.get("split", "play")), item.get("segments"))
-            )
-        return rows
-    reader = csv.DictReader(text.splitlines())
-    if reader.fieldnames is None or not {"file", "tasks"} <= set(reader.fieldnames):
-        raise LabelsError(f"{path}: a CSV labels file needs a header with 'file' and 'tasks' (and 'split')")
-    return [
-        LabelRow(
-            row["file"].strip(),
-            [t.strip() for t in (row["tasks"] or "").split(";") if t.strip()],
-            (row.get("split") or "play").strip(),
-        )
-        for row in reader
-    ]
 
 
 def _problem(row: LabelRow) -> str | None:

@@ -185,3 +185,44 @@ def test_rhyme_client_command(server: ActServer, tmp_path: Path, prompt_video: P
     assert r.exit_code == 0, r.output
     r = runner.invoke(client_app, [*base, "act", str(prompt_video.mp4)])
     assert r.exit_code == 1 and "409" in r.output and "policy" in r.output
+
+
+def test_a_folder_of_videos_goes_into_the_store_once(server: ActServer, tmp_path: Path, phi) -> None:
+    """`rhyme-client add-clips --videos DIR --labels FILE`: a rerun adds nothing twice."""
+    from sim.video import write_video
+
+    folder = tmp_path / "videos"
+    folder.mkdir()
+    rng = np.random.default_rng(3)
+    for i in range(4):
+        write_video(folder / f"h{i}.mp4", rng.integers(0, 255, (12, 64, 64, 3), dtype=np.uint8))
+    labels = tmp_path / "labels.csv"
+    labels.write_text(
+        "file,tasks\nh0.mp4,kettle\nh1.mp4,microwave;kettle\nh2.mp4,light switch\n"
+    )  # none for h3
+    args = [
+        "--url",
+        server.url,
+        "add-clips",
+        "--videos",
+        str(folder),
+        "--labels",
+        str(labels),
+        "--embodiment",
+        "human",
+    ]
+    runner = CliRunner()
+    first = runner.invoke(client_app, args)
+    summary = json.loads(first.output[first.output.index("{") : first.output.rindex("}") + 1])
+    assert first.exit_code == 1 and summary["added"] == 3
+    assert summary["refused"] == [{"file": "h3.mp4", "why": "no labels row for it"}]
+    second = runner.invoke(client_app, args)
+    again = json.loads(second.output[second.output.index("{") : second.output.rindex("}") + 1])
+    assert (again["added"], again["already_stored"]) == (0, 3)
+    with RhymeClient(server.url) as c:  # the server embedded each one; the id is the content's
+        import hashlib
+
+        data = (folder / "h1.mp4").read_bytes()
+        clip = c.get_clip("v-" + hashlib.sha256(data).hexdigest()[:40])
+    assert clip.task == "microwave + kettle" and clip.embodiment == "human"
+    assert clip.meta == {"source": "h1.mp4", "tasks": ["microwave", "kettle"]}

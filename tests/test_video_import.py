@@ -11,10 +11,10 @@ from typer.testing import CliRunner
 
 from rhyme_cli import app
 from sim.dataset import KitchenDataset
+from sim.labels import read_labels
 from sim.tasks import TASK_NAMES
 from sim.video import write_video
 from sim.video_decode import decode_video
-from sim.video_import import read_labels
 
 
 def _videos(folder: Path, n: int) -> list[str]:
