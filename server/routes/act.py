@@ -39,7 +39,7 @@ from server.routes._body import body_doc, parse_body, validate_fields
 from server.sessions import SessionManager
 from server.state import ServiceState, get_state
 from server.uploads import EncodedVideo, receive_and_encode, require_encoder, require_policy
-from sim.constants import CONTROL_HZ
+from sim.constants import CONTROL_HZ, N_QPOS, N_ROBOT_Q
 
 router = APIRouter(tags=["act"])
 GUARDED = [Depends(require_token)]  # when a token is set (server.auth)
@@ -86,6 +86,13 @@ async def act(request: Request) -> ActOut:
     state = get_state(request)
     policy = require_policy(state)
     require_encoder(state)
+    if (policy.obs_dim, policy.action_dim) != (N_QPOS, N_ROBOT_Q):
+        raise HTTPException(
+            status_code=409,
+            detail=f"this policy drives a robot with a {policy.obs_dim}-d observation and "
+            f"{policy.action_dim}-d actions, not the simulated kitchen ({N_QPOS} / {N_ROBOT_Q}): "
+            "drive your robot with /act/sessions instead",
+        )
     settings = state.settings
     # Admission before reading the upload: a full queue costs the caller one small request.
     if state.act_inflight >= settings.max_rollouts + settings.max_queued_rollouts:
@@ -236,10 +243,12 @@ async def step_session(session_id: str, request: Request) -> StepOut:
     body = await parse_body(request, StepIn)
     obs = np.asarray(body.observation, dtype=np.float32)
     if obs.shape != (policy.obs_dim,):
-        raise InvalidInput(
-            f"observation must have {policy.obs_dim} values (the D4RL qpos layout: 9 robot joints, "
-            f"then 21 object positions), got {obs.size}"
+        layout = (
+            " (the D4RL qpos layout: 9 robot joints, then 21 object positions)"
+            if policy.obs_dim == N_QPOS
+            else ""
         )
+        raise InvalidInput(f"observation must have {policy.obs_dim} values{layout}, got {obs.size}")
     return await run_in_threadpool(_step, state, session_id, obs)
 
 

@@ -40,6 +40,13 @@ class PolicyData:
 POLICY_ARRAYS = ("states", "actions")  # what a robot episode needs for either head
 
 
+def robot_dims(data_dir) -> tuple[int, int]:
+    """``(obs_dim, action_dim)`` of the dataset's robot episodes (the kitchen's are 30 and 9)."""
+    for ep in KitchenDataset(data_dir).episodes("robot"):
+        return int(ep.group["states"].shape[1]), int(ep.group["actions"].shape[1])
+    raise ValueError(f"{data_dir}: no robot episodes to train a policy on")
+
+
 def load_robot_episodes(
     data_dir, robot_embeddings: dict[str, np.ndarray], noisy: bool = True
 ) -> tuple[list, list, list, list]:

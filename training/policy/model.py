@@ -56,7 +56,11 @@ class PromptPolicy(nn.Module):
             cfg.sat_heads,
             cfg.sat_dropout,
         )
-        columns = self.features.robot_columns(ROBOT_DIMS) if cfg.head_features == "robot" else None
+        columns = (
+            self.features.robot_columns(min(ROBOT_DIMS, cfg.obs_dim))
+            if cfg.head_features == "robot"
+            else None
+        )
         self.register_buffer("head_columns", torch.tensor(columns or [], dtype=torch.long), persistent=False)
         head_in = len(columns) if columns else self.features.dim
         self.head = make_head(cfg, head_in + cfg.emb_dim)

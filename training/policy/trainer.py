@@ -27,7 +27,7 @@ from sim.dataset import KitchenDataset
 from training.encoder.embed import load_embeddings
 from training.encoder.plots import plot_losses
 from training.policy.config import PolicyConfig
-from training.policy.data import PolicyData, composition_peers, load_robot_episodes, sample_batch
+from training.policy.data import PolicyData, composition_peers, load_robot_episodes, robot_dims, sample_batch
 from training.policy.model import PromptPolicy
 from training.policy.prompts import mode_prompts
 from training.runs import CONFIG, METRICS, latest_checkpoint, read_metrics, save_checkpoint, seed_everything
@@ -180,6 +180,9 @@ def train(
         cfg = saved.replace(steps=cfg.steps, max_minutes=cfg.max_minutes)
     _, enc_cfg, enc_step = load_encoder(encoder_run)
     cfg = cfg.replace(emb_dim=enc_cfg.dim)
+    if state is None:  # sizes come from the data: the kitchen's 30 / 9, or an imported robot's own
+        obs_dim, action_dim = robot_dims(data_dir)
+        cfg = cfg.replace(obs_dim=obs_dim, action_dim=action_dim)
     meta = {
         "data": str(data_dir),
         "encoder": str(encoder_run),
