@@ -159,7 +159,7 @@ def export_video_cmd(
     typer.echo(str(out))
 
 
-FORMATS = ("hdf5",)  # LeRobot's format is not written or read yet
+FORMATS = ("hdf5", "lerobot")  # robomimic-style HDF5; LeRobot v2.1 folders
 
 
 def _check_format(fmt: str) -> None:
@@ -170,26 +170,36 @@ def _check_format(fmt: str) -> None:
 @data_app.command("export")
 def export_cmd(
     data: Path = typer.Argument(..., help="Dataset directory."),
-    fmt: str = typer.Option("hdf5", "--format", help="hdf5 (robomimic's layout, docs/DATASETS.md)."),
-    out: Path = typer.Option(..., help="The file to write (.hdf5)."),
+    fmt: str = typer.Option(
+        "hdf5", "--format", help="hdf5 (robomimic's layout) or lerobot (v2.1 folders); docs/DATASETS.md."
+    ),
+    out: Path = typer.Option(..., help="The file (.hdf5) or folder (lerobot) to write."),
 ) -> None:
     """Write a dataset in another format: every split, every array, losslessly."""
     from tqdm.auto import tqdm
 
-    from sim.hdf5_format import all_episodes, export_hdf5
+    from sim.hdf5_format import FormatError, all_episodes, export_hdf5
+    from sim.lerobot_format import export_lerobot
 
     _check_format(fmt)
     ds = _open(data)
     total = sum(1 for _ in all_episodes(ds))  # reads attributes only
-    with tqdm(total=total, desc="export", unit="episode") as bar:
-        counts = export_hdf5(data, out, progress=bar.update)
+    export = export_hdf5 if fmt == "hdf5" else export_lerobot
+    try:
+        with tqdm(total=total, desc="export", unit="episode") as bar:
+            counts = export(data, out, progress=bar.update)
+    except FormatError as exc:
+        fail(str(exc))
     typer.echo(json.dumps({"out": str(out), "episodes": counts}))
 
 
 @data_app.command("import-robot")
 def import_robot_cmd(
-    source: Path = typer.Argument(..., help="An HDF5 file (robomimic layout: data/demo_*)."),
-    fmt: str = typer.Option("hdf5", "--format", help="hdf5 (robomimic's layout)."),
+    source: Path = typer.Argument(
+        ...,
+        help="An HDF5 file (robomimic layout: data/demo_*) or a LeRobot v2.x folder (or a folder of them).",
+    ),
+    fmt: str = typer.Option("hdf5", "--format", help="hdf5 or lerobot."),
     out: Path = typer.Option(..., help="Dataset directory to write."),
     labels: Path | None = typer.Option(
         None,
@@ -200,15 +210,17 @@ def import_robot_cmd(
     from tqdm.auto import tqdm
 
     from sim.hdf5_format import FormatError, import_hdf5
+    from sim.lerobot_format import import_lerobot
 
     _check_format(fmt)
-    if not source.is_file():
+    if not source.exists():
         fail(f"{source} does not exist")
     if labels is not None and not labels.is_file():
         fail(f"labels file {labels} does not exist")
     try:
         with tqdm(desc="import", unit="episode") as bar:
-            counts = import_hdf5(source, out, labels, progress=bar.update)
+            read = import_hdf5 if fmt == "hdf5" else import_lerobot
+            counts = read(source, out, labels, progress=bar.update)
     except (FormatError, json.JSONDecodeError) as exc:
         fail(str(exc))
     typer.echo(json.dumps({"out": str(out), "episodes": counts}))

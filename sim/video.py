@@ -14,7 +14,10 @@ def upscale(frames: np.ndarray, scale: int) -> np.ndarray:
     return frames if scale == 1 else frames.repeat(scale, axis=1).repeat(scale, axis=2)
 
 
-def write_video(path: str | Path, frames: np.ndarray, fps: float = CONTROL_HZ, scale: int = 1) -> Path:
+def write_video(
+    path: str | Path, frames: np.ndarray, fps: float = CONTROL_HZ, scale: int = 1, crf: int | None = None
+) -> Path:
+    """uint8 ``[T, H, W, 3]`` as H.264 MP4 (yuv420p; ``crf``: x264's quality, lower is closer) or GIF."""
     frames = np.asarray(frames)
     if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8 or len(frames) == 0:
         raise ValueError(f"frames must be non-empty uint8 [T, H, W, 3], got {frames.dtype} {frames.shape}")
@@ -37,6 +40,8 @@ def write_video(path: str | Path, frames: np.ndarray, fps: float = CONTROL_HZ, s
     with av.open(str(path), mode="w") as container:
         stream = container.add_stream("libx264", rate=Fraction(fps).limit_denominator(1000))
         stream.width, stream.height, stream.pix_fmt = w, h, "yuv420p"
+        if crf is not None:
+            stream.options = {"crf": str(int(crf))}
         for frame in frames:
             for packet in stream.encode(av.VideoFrame.from_ndarray(frame[:h, :w], format="rgb24")):
                 container.mux(packet)

@@ -112,5 +112,5 @@ def test_the_cli_refuses_unknown_formats_and_missing_files(tmp_path: Path) -> No
         app, ["data", "import-robot", str(tmp_path / "x.hdf5"), "--out", str(tmp_path / "o")]
     )
     assert result.exit_code == 2 and "does not exist" in result.output
-    result = runner.invoke(app, ["data", "export", str(tmp_path), "--format", "lerobot", "--out", "x"])
-    assert result.exit_code == 2 and "unknown format 'lerobot'" in result.output
+    result = runner.invoke(app, ["data", "export", str(tmp_path), "--format", "rlds", "--out", "x"])
+    assert result.exit_code == 2 and "unknown format 'rlds'" in result.output

@@ -1,0 +1,360 @@
+"""Our datasets in and out of LeRobot's on-disk format, version 2.1 (pyarrow and PyAV; no lerobot).
+
+Export writes one LeRobot dataset per split and demonstrator, each a folder LeRobot's
+``LeRobotDataset`` (codebase v2.1) and its viewer read::
+
+    OUT/robot/                       robot episodes: observation.state [30], action [9],
+    OUT/play-sphere-easy/            observation.ee_pos [3], rhyme.action_noise [9]
+    OUT/paired-sphere-easy/ ...      demonstrator clips: observation.state [30], observation.agents [6]
+    OUT/eval-robot/ ...
+        meta/info.json               codebase_version "v2.1", fps 12.5, features, paths
+        meta/episodes.jsonl          {"episode_index", "tasks", "length", "rhyme": {path, attrs}}
+        meta/episodes_stats.jsonl    per-episode min / max / mean / std / count of each feature
+        meta/tasks.jsonl             {"task_index", "task"}: the 7 kitchen tasks
+        data/chunk-000/episode_000000.parquet   one row per frame, task_index = the current task
+        videos/chunk-000/observation.images.overview/episode_000000.mp4   H.264, yuv420p
+
+Numbers round-trip exactly; frames go through H.264 (``VIDEO_CRF``) and come back within a
+few grey levels (measured in ``tests/test_lerobot_format.py`` and docs/DATASETS.md).
+
+Import reads such folders back (every split, our attributes included), or a v2.0 / v2.1
+LeRobot dataset from elsewhere as robot episodes: ``observation.state`` -> states,
+``action`` -> actions, the first camera -> frames, and each episode's tasks from
+``meta/episodes.jsonl`` (names of kitchen tasks) or a labels file like the HDF5 importer's.
+Other versions (LeRobot's v3.0 keeps many episodes per file) are refused with a message.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zarr
+
+from sim.constants import CONTROL_HZ
+from sim.dataset import CARD, STORE, KitchenDataset, write_episode
+from sim.hdf5_format import FormatError, all_episodes
+from sim.tasks import TASK_NAMES
+
+CODEBASE_VERSION = "v2.1"
+READABLE_VERSIONS = ("v2.0", "v2.1")
+VIDEO_CRF = 12  # x264 quality of exported frames (lower: closer, larger)
+CAMERA = "observation.images.overview"
+DATA_PATH = "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet"
+VIDEO_PATH = "videos/chunk-{episode_chunk:03d}/{video_key}/episode_{episode_index:06d}.mp4"
+CHUNK = 1000
+# our array -> LeRobot feature (frames are the video feature)
+FEATURES = {
+    "states": "observation.state",
+    "actions": "action",
+    "ee": "observation.ee_pos",
+    "action_noise": "rhyme.action_noise",
+    "agents": "observation.agents",
+}
+
+
+def _pa():
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError:  # pragma: no cover - an optional extra
+        raise FormatError("LeRobot's format needs pyarrow: pip install -e '.[lerobot]'") from None
+    return pa, pq
+
+
+def _stats(values: np.ndarray) -> dict[str, list]:
+    flat = values.reshape(len(values), -1).astype(np.float64)
+    return {
+        "min": flat.min(0).tolist(),
+        "max": flat.max(0).tolist(),
+        "mean": flat.mean(0).tolist(),
+        "std": flat.std(0).tolist(),
+        "count": [len(values)],
+    }
+
+
+def _image_stats(frames: np.ndarray) -> dict[str, list]:
+    """Per-channel stats in [0, 1], shaped [3, 1, 1] as LeRobot keeps them."""
+    x = frames.astype(np.float64) / 255.0
+    per = {
+        "min": x.min((0, 1, 2)),
+        "max": x.max((0, 1, 2)),
+        "mean": x.mean((0, 1, 2)),
+        "std": x.std((0, 1, 2)),
+    }
+    out: dict[str, list] = {k: v.reshape(3, 1, 1).tolist() for k, v in per.items()}
+    out["count"] = [len(frames)]
+    return out
+
+
+def _frame_tasks(segments: list, n: int, task_index: dict[str, int]) -> np.ndarray:
+    """The task each frame belongs to (its segment's; the last one where segments overlap)."""
+    out = np.zeros(n, dtype=np.int64)
+    for task, start, end in segments:
+        out[int(start) : int(end)] = task_index.get(task, 0)
+    return out
+
+
+def _write_dataset(folder: Path, episodes: list, fps: float, progress: Callable[[int], None] | None) -> None:
+    pa, pq = _pa()
+    from sim.video import write_video
+
+    task_index = {t: i for i, t in enumerate(TASK_NAMES)}
+    (folder / "meta").mkdir(parents=True, exist_ok=True)
+    meta_lines, stats_lines, features = [], [], {}
+    total = 0
+    for i, ep in enumerate(episodes):
+        arrays = {name: ep[name] for name in ep.group.array_keys()}
+        frames = arrays.pop("frames")
+        n = len(frames)
+        chunk = i // CHUNK
+        columns: dict[str, Any] = {}
+        stats: dict[str, Any] = {}
+        for ours, value in arrays.items():
+            feature = FEATURES.get(ours, f"rhyme.{ours}")
+            flat = value.reshape(n, -1).astype(np.float32)
+            columns[feature] = pa.array(list(flat), type=pa.list_(pa.float32(), flat.shape[1]))
+            features[feature] = {
+                "dtype": "float32",
+                "shape": [flat.shape[1]],
+                "names": None,
+                "rhyme_array": ours,
+                "rhyme_shape": list(value.shape[1:]),
+            }
+            stats[feature] = _stats(flat)
+        frame_index = np.arange(n, dtype=np.int64)
+        columns["timestamp"] = pa.array((frame_index / fps).astype(np.float32))
+        columns["frame_index"] = pa.array(frame_index)
+        columns["episode_index"] = pa.array(np.full(n, i, dtype=np.int64))
+        columns["index"] = pa.array(np.arange(total, total + n, dtype=np.int64))
+        columns["task_index"] = pa.array(_frame_tasks(ep.segments, n, task_index))
+        for name in ("timestamp", "frame_index", "episode_index", "index", "task_index"):
+            stats[name] = _stats(np.asarray(columns[name]).reshape(n, 1))
+        path = folder / DATA_PATH.format(episode_chunk=chunk, episode_index=i)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        pq.write_table(pa.table(columns), path)
+        video = folder / VIDEO_PATH.format(episode_chunk=chunk, video_key=CAMERA, episode_index=i)
+        write_video(video, frames, fps=fps, crf=VIDEO_CRF)
+        stats[CAMERA] = _image_stats(frames)
+        attrs = {k: v for k, v in dict(ep.group.attrs).items() if k != "complete"}
+        meta_lines.append(
+            {
+                "episode_index": i,
+                "tasks": list(ep.tasks),
+                "length": n,
+                "rhyme": {"path": ep.path, "attrs": attrs},
+            }
+        )
+        stats_lines.append({"episode_index": i, "stats": stats})
+        total += n
+        if progress is not None:
+            progress(1)
+    h, w = (episodes[0].group["frames"].shape[1:3]) if episodes else (0, 0)
+    features[CAMERA] = {
+        "dtype": "video",
+        "shape": [int(h) - int(h) % 2, int(w) - int(w) % 2, 3],
+        "names": ["height", "width", "channels"],
+        "info": {"video.fps": fps, "video.codec": "h264", "video.pix_fmt": "yuv420p", "has_audio": False},
+    }
+    for name, dtype in (
+        ("timestamp", "float32"),
+        ("frame_index", "int64"),
+        ("episode_index", "int64"),
+        ("index", "int64"),
+        ("task_index", "int64"),
+    ):
+        features[name] = {"dtype": dtype, "shape": [1], "names": None}
+    info = {
+        "codebase_version": CODEBASE_VERSION,
+        "robot_type": "franka",
+        "total_episodes": len(episodes),
+        "total_frames": total,
+        "total_tasks": len(TASK_NAMES),
+        "total_videos": len(episodes),
+        "total_chunks": -(-len(episodes) // CHUNK),
+        "chunks_size": CHUNK,
+        "fps": fps,
+        "splits": {"train": f"0:{len(episodes)}"},
+        "data_path": DATA_PATH,
+        "video_path": VIDEO_PATH,
+        "features": features,
+    }
+    (folder / "meta" / "info.json").write_text(json.dumps(info, indent=2))
+    (folder / "meta" / "episodes.jsonl").write_text("".join(json.dumps(m) + "\n" for m in meta_lines))
+    (folder / "meta" / "episodes_stats.jsonl").write_text("".join(json.dumps(m) + "\n" for m in stats_lines))
+    (folder / "meta" / "tasks.jsonl").write_text(
+        "".join(json.dumps({"task_index": i, "task": t}) + "\n" for i, t in enumerate(TASK_NAMES))
+    )
+
+
+def dataset_name(split: str, demonstrator: str | None) -> str:
+    return "robot" if split == "robot" else f"{split}-{demonstrator}"
+
+
+def export_lerobot(
+    dataset: str | Path, out: str | Path, progress: Callable[[int], None] | None = None
+) -> dict:
+    """One LeRobot v2.1 dataset per split and demonstrator under ``out``; returns their episode counts."""
+    ds = KitchenDataset(dataset)
+    out = Path(out)
+    groups: dict[str, list] = {}
+    for split, demo, ep in all_episodes(ds):
+        groups.setdefault(dataset_name(split, demo), []).append(ep)
+    fps = float(ds.card.get("control_hz", CONTROL_HZ))
+    for name, episodes in groups.items():
+        _write_dataset(out / name, episodes, fps, progress)
+    (out / CARD).write_text(json.dumps(ds.card, indent=2))  # our card, so an import restores it
+    return {name: len(eps) for name, eps in groups.items()}
+
+
+def _read_info(folder: Path) -> dict:
+    path = folder / "meta" / "info.json"
+    if not path.is_file():
+        raise FormatError(f"{folder}: not a LeRobot dataset (no meta/info.json)")
+    try:
+        info = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise FormatError(f"{path}: not valid JSON ({exc})") from None
+    version = info.get("codebase_version")
+    if version not in READABLE_VERSIONS:
+        raise FormatError(
+            f"{folder}: LeRobot codebase_version {version!r} is not supported; this version reads "
+            f"{list(READABLE_VERSIONS)} (convert a v3.0 dataset with LeRobot's own v3 -> v2.1 script)"
+        )
+    return info
+
+
+# Offline import of the user's own files: every frame (no resampling), generous bounds.
+_IMPORT_LIMITS = dict(
+    max_bytes=1 << 31,
+    max_frames=10**6,
+    max_decoded_frames=10**6,
+    max_decoded_pixels=1 << 42,
+    max_decode_cpu_s=3600,
+)
+
+
+def _camera_size(spec: dict) -> int:
+    """The square side frames are cropped to: the smaller of the camera's height and width."""
+    shape, names = list(spec.get("shape", [])), list(spec.get("names") or [])
+    if len(shape) != 3:
+        raise FormatError(f"camera feature has shape {shape}, expected 3 dimensions")
+    shape = shape[1:] if names and names[0] in ("channels", "channel", "c") else shape[:2]
+    return int(min(shape))
+
+
+def _decode_all(path: Path, size: int) -> np.ndarray:
+    from sim.video_decode import VideoError, VideoLimits, decode_video
+
+    if not path.is_file():
+        raise FormatError(f"{path}: the episode's video is missing")
+    try:
+        return decode_video(path.read_bytes(), size, VideoLimits(fps=0, **_IMPORT_LIMITS), path.name)
+    except VideoError as exc:
+        raise FormatError(f"{path}: {exc}") from None
+
+
+def _read_dataset(folder: Path, labels: dict | None) -> list[tuple[str, dict[str, np.ndarray], dict]]:
+    """(our path, arrays, attrs) of every episode of one LeRobot dataset folder."""
+    _, pq = _pa()
+    info = _read_info(folder)
+    features = info.get("features", {})
+    cameras = [k for k, v in features.items() if v.get("dtype") in ("video", "image")]
+    episodes = [
+        json.loads(line) for line in (folder / "meta" / "episodes.jsonl").read_text().splitlines() if line
+    ]
+    out = []
+    for meta in episodes:
+        i = int(meta["episode_index"])
+        chunk = i // int(info.get("chunks_size", CHUNK))
+        table = pq.read_table(folder / info["data_path"].format(episode_chunk=chunk, episode_index=i))
+        arrays: dict[str, np.ndarray] = {}
+        for feature, spec in features.items():
+            if spec.get("dtype") != "float32" or feature not in table.column_names:
+                continue
+            ours = spec.get("rhyme_array") or {"observation.state": "states", "action": "actions"}.get(
+                feature
+            )
+            if ours is None:
+                continue
+            values = np.asarray(table[feature].to_pylist(), dtype=np.float32)
+            shape = spec.get("rhyme_shape")
+            arrays[ours] = values.reshape(len(values), *shape) if shape else values
+        if not cameras:
+            raise FormatError(f"{folder}: no camera feature (dtype video or image)")
+        if features[cameras[0]]["dtype"] != "video":
+            raise FormatError(f"{folder}: images stored in parquet are not read yet; export them as video")
+        video = folder / info["video_path"].format(episode_chunk=chunk, video_key=cameras[0], episode_index=i)
+        arrays["frames"] = _decode_all(video, _camera_size(features[cameras[0]]))
+        if "rhyme" in meta:
+            path, attrs = meta["rhyme"]["path"], dict(meta["rhyme"]["attrs"])
+        else:
+            tasks = (labels or {}).get(f"episode_{i}", {}).get("tasks") or meta.get("tasks") or []
+            unknown = [t for t in tasks if t not in TASK_NAMES]
+            if not tasks or unknown:
+                raise FormatError(
+                    f"{folder}: episode {i} has tasks {tasks}, not kitchen tasks {list(TASK_NAMES)}; give a "
+                    f'labels file {{"episode_{i}": {{"tasks": [...]}}}}'
+                )
+            n = len(arrays["frames"])
+            edges = np.linspace(0, n, len(tasks) + 1).round().astype(int)
+            segments = [[t, int(a), int(b)] for t, a, b in zip(tasks, edges[:-1], edges[1:], strict=True)]
+            path, attrs = (
+                f"robot/ep_{i:06d}",
+                {"tasks": tasks, "segments": segments, "seed": -1, "noise_sigma": 0.0},
+            )
+        lengths = {k: len(v) for k, v in arrays.items()}
+        if len(set(lengths.values())) != 1:
+            raise FormatError(f"{folder}: episode {i} has arrays of different lengths {lengths}")
+        out.append((path, arrays, attrs))
+    return out
+
+
+def import_lerobot(
+    source: str | Path,
+    out: str | Path,
+    labels_file: str | Path | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> dict:
+    """A dataset directory from a LeRobot dataset folder, or from a folder of them (our export)."""
+    source, out = Path(source), Path(out)
+    labels = json.loads(Path(labels_file).read_text()) if labels_file else None
+    folders = (
+        [source]
+        if (source / "meta").is_dir()
+        else sorted(p for p in source.iterdir() if (p / "meta").is_dir())
+    )
+    if not folders:
+        raise FormatError(f"{source}: no LeRobot dataset (a folder with meta/info.json, or folders of them)")
+    out.mkdir(parents=True, exist_ok=True)
+    root = zarr.open_group(str(out / STORE), mode="a")
+    counts: dict[str, int] = {}
+    image_size = None
+    for folder in folders:
+        for path, arrays, attrs in _read_dataset(folder, labels):
+            write_episode(root, path, arrays, attrs)
+            split = path.split("/")[0]
+            counts[split] = counts.get(split, 0) + 1
+            image_size = image_size or int(arrays["frames"].shape[1])
+            if progress is not None:
+                progress(1)
+    card_file = source / CARD
+    card = (
+        json.loads(card_file.read_text())
+        if card_file.is_file()
+        else {
+            "generator_version": "import",
+            "source": str(source),
+            "image_size": image_size,
+            "demonstrators": [],
+            "eval_demonstrators": [],
+            "holdout": [],
+            "tasks": list(TASK_NAMES),
+            "status": "complete",
+        }
+    )
+    (out / CARD).write_text(json.dumps(card, indent=2))
+    return counts

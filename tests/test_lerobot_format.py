@@ -1,0 +1,145 @@
+"""Datasets through LeRobot's v2.1 format: ours -> LeRobot -> ours (numbers exact, frames
+within the codec's loss), the layout LeRobot reads, a LeRobot dataset from elsewhere, and
+the versions it cannot read."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+from typer.testing import CliRunner
+
+from rhyme_cli import app
+from sim.dataset import KitchenDataset
+from sim.hdf5_format import FormatError, all_episodes
+from sim.lerobot_format import import_lerobot
+from sim.video import write_video
+
+
+def test_ours_to_lerobot_and_back(tiny_dataset: Path, tmp_path: Path) -> None:
+    runner = CliRunner()
+    out = tmp_path / "lerobot"
+    r = runner.invoke(app, ["data", "export", str(tiny_dataset), "--format", "lerobot", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    info = json.loads((out / "robot" / "meta" / "info.json").read_text())
+    assert info["codebase_version"] == "v2.1" and info["fps"] == 12.5 and info["total_episodes"] == 3
+    assert info["features"]["observation.state"]["shape"] == [30] and info["features"]["action"]["shape"] == [
+        9
+    ]
+    table = pq.read_table(out / "robot" / "data" / "chunk-000" / "episode_000000.parquet")
+    assert {
+        "observation.state",
+        "action",
+        "timestamp",
+        "frame_index",
+        "episode_index",
+        "index",
+        "task_index",
+    } <= set(table.column_names)
+    assert (
+        out / "robot" / "videos" / "chunk-000" / "observation.images.overview" / "episode_000000.mp4"
+    ).is_file()
+    assert len((out / "robot" / "meta" / "episodes_stats.jsonl").read_text().splitlines()) == 3
+    back = tmp_path / "back"
+    r = runner.invoke(app, ["data", "import-robot", str(out), "--format", "lerobot", "--out", str(back)])
+    assert r.exit_code == 0, r.output
+    before = {ep.path: ep for _, _, ep in all_episodes(KitchenDataset(tiny_dataset))}
+    after = {ep.path: ep for _, _, ep in all_episodes(KitchenDataset(back))}
+    assert set(before) == set(after)
+    errors = []
+    for path, ep in before.items():
+        assert dict(after[path].group.attrs) == dict(ep.group.attrs), path
+        for name in ep.group.array_keys():
+            a, b = ep[name], after[path][name]
+            assert a.shape == b.shape and a.dtype == b.dtype, (path, name)
+            if name == "frames":
+                errors.append(np.abs(a.astype(np.int16) - b.astype(np.int16)).ravel())
+            else:
+                assert np.array_equal(a, b), (path, name)
+    error = np.concatenate(errors)
+    assert error.mean() < 3.0  # H.264 at crf 12: measured 1.4 grey levels on average (docs/DATASETS.md)
+
+
+def _lerobot_folder(
+    folder: Path, version: str = "v2.1", tasks: list[str] | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """A LeRobot dataset as LeRobot writes it: a 7-d arm, one 48 x 64 camera."""
+    rng = np.random.default_rng(0)
+    (folder / "meta").mkdir(parents=True)
+    n = 20
+    state = rng.standard_normal((n, 7)).astype(np.float32)
+    action = rng.standard_normal((n, 7)).astype(np.float32)
+    pq_path = folder / "data" / "chunk-000" / "episode_000000.parquet"
+    pq_path.parent.mkdir(parents=True)
+    table = pa.table(
+        {
+            "observation.state": pa.array(list(state), type=pa.list_(pa.float32(), 7)),
+            "action": pa.array(list(action), type=pa.list_(pa.float32(), 7)),
+            "timestamp": pa.array(np.arange(n, dtype=np.float32) / 10),
+            "frame_index": pa.array(np.arange(n)),
+            "episode_index": pa.array(np.zeros(n, dtype=np.int64)),
+        }
+    )
+    pq.write_table(table, pq_path)
+    write_video(
+        folder / "videos" / "chunk-000" / "observation.images.front" / "episode_000000.mp4",
+        rng.integers(0, 255, (n, 48, 64, 3), dtype=np.uint8),
+        fps=10,
+    )
+    info = {
+        "codebase_version": version,
+        "fps": 10,
+        "chunks_size": 1000,
+        "data_path": "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet",
+        "video_path": "videos/chunk-{episode_chunk:03d}/{video_key}/episode_{episode_index:06d}.mp4",
+        "features": {
+            "observation.state": {"dtype": "float32", "shape": [7]},
+            "action": {"dtype": "float32", "shape": [7]},
+            "observation.images.front": {
+                "dtype": "video",
+                "shape": [48, 64, 3],
+                "names": ["height", "width", "channels"],
+            },
+        },
+    }
+    (folder / "meta" / "info.json").write_text(json.dumps(info))
+    line = {"episode_index": 0, "tasks": tasks or ["pick up the cube"], "length": n}
+    (folder / "meta" / "episodes.jsonl").write_text(json.dumps(line) + "\n")
+    return state, action
+
+
+def test_a_lerobot_dataset_from_elsewhere_imports_as_robot_episodes(tmp_path: Path) -> None:
+    state, action = _lerobot_folder(tmp_path / "so100")
+    with pytest.raises(FormatError, match="not kitchen tasks"):  # its own language tasks need a labels file
+        import_lerobot(tmp_path / "so100", tmp_path / "ds")
+    (tmp_path / "labels.json").write_text(json.dumps({"episode_0": {"tasks": ["microwave"]}}))
+    assert import_lerobot(tmp_path / "so100", tmp_path / "ds", tmp_path / "labels.json") == {"robot": 1}
+    ep = next(KitchenDataset(tmp_path / "ds").episodes("robot"))
+    assert np.array_equal(ep["states"], state) and np.array_equal(ep["actions"], action)
+    assert ep["frames"].shape == (20, 48, 48, 3) and ep.tasks == ["microwave"]  # centre-cropped square
+
+
+@pytest.mark.parametrize(
+    ("version", "message"),
+    [
+        ("v3.0", "codebase_version 'v3.0' is not supported"),
+        ("v1.6", "codebase_version 'v1.6' is not supported"),
+    ],
+)
+def test_unsupported_versions_and_broken_folders_are_named(
+    tmp_path: Path, version: str, message: str
+) -> None:
+    _lerobot_folder(tmp_path / "ds", version=version, tasks=["kettle"])
+    with pytest.raises(FormatError, match=message):
+        import_lerobot(tmp_path / "ds", tmp_path / "out")
+    with pytest.raises(FormatError, match="no LeRobot dataset"):
+        import_lerobot(tmp_path / "out", tmp_path / "out2")
+    _lerobot_folder(tmp_path / "gone", tasks=["kettle"])
+    for video in (tmp_path / "gone" / "videos").rglob("*.mp4"):
+        video.unlink()
+    with pytest.raises(FormatError, match="video is missing"):
+        import_lerobot(tmp_path / "gone", tmp_path / "out3")
