@@ -143,3 +143,35 @@ def test_unsupported_versions_and_broken_folders_are_named(
         video.unlink()
     with pytest.raises(FormatError, match="video is missing"):
         import_lerobot(tmp_path / "gone", tmp_path / "out3")
+
+
+@pytest.mark.slow
+def test_models_trained_on_a_lerobot_import_serve_act(tiny_dataset: Path, tmp_path: Path) -> None:
+    """No kitchen code path for the data: tiny -> LeRobot -> imported -> encoder, policy -> /act."""
+    import io
+
+    from fastapi.testclient import TestClient
+
+    from server.app import create_app
+    from server.settings import Settings
+    from sim.lerobot_format import export_lerobot
+    from training.encoder.config import preset as encoder_preset
+    from training.encoder.trainer import train as train_encoder
+    from training.policy.config import preset as policy_preset
+    from training.policy.trainer import train as train_policy
+
+    export_lerobot(tiny_dataset, tmp_path / "lerobot")
+    data = tmp_path / "imported"
+    import_lerobot(tmp_path / "lerobot", data)
+    train_encoder(encoder_preset("tiny"), data, "sphere-easy", tmp_path / "enc", progress=False)
+    cfg = policy_preset("tiny", mode="xskill", steps=4, checkpoint_every=2)
+    train_policy(cfg, data, tmp_path / "enc", "sphere-easy", tmp_path / "pol", progress=False)
+    prompt = next(KitchenDataset(data).episodes("eval", "sphere-easy"))["frames"]
+    video = write_video(tmp_path / "prompt.mp4", prompt).read_bytes()
+    settings = Settings(
+        store_dir=tmp_path / "store", encoder_run=tmp_path / "enc", policy_run=tmp_path / "pol"
+    )
+    with TestClient(create_app(settings)) as c:
+        r = c.post("/act", files={"video": ("p.mp4", io.BytesIO(video))}, data={"max_steps": "16"})
+    assert r.status_code == 200, r.text
+    assert np.asarray(r.json()["actions"]).shape == (16, 9)
