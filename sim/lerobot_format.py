@@ -17,11 +17,13 @@ Export writes one LeRobot dataset per split and demonstrator, each a folder LeRo
 Numbers round-trip exactly; frames go through H.264 (``VIDEO_CRF``) and come back within a
 few grey levels (measured in ``tests/test_lerobot_format.py`` and docs/DATASETS.md).
 
-Import reads such folders back (every split, our attributes included), or a v2.0 / v2.1
-LeRobot dataset from elsewhere as robot episodes: ``observation.state`` -> states,
-``action`` -> actions, the first camera -> frames, and each episode's tasks from
-``meta/episodes.jsonl`` (names of kitchen tasks) or a labels file like the HDF5 importer's.
-Other versions (LeRobot's v3.0 keeps many episodes per file) are refused with a message.
+Import reads such folders back (every split, our attributes included), or a LeRobot dataset
+from elsewhere as robot episodes: ``observation.state`` -> states, ``action`` -> actions,
+the first camera -> frames, and each episode's tasks from its metadata (names of kitchen
+tasks) or a labels file like the HDF5 importer's. Versions 2.0 and 2.1 (one parquet and one
+MP4 per episode, ``meta/episodes.jsonl``) and 3.0 (many episodes per file, located by
+``meta/episodes/*/*.parquet``: ``data/chunk_index``, ``data/file_index``,
+``videos/<camera>/{chunk_index, file_index, from_timestamp}``) are read; others are refused.
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ from sim.hdf5_format import FormatError, all_episodes
 from sim.tasks import TASK_NAMES
 
 CODEBASE_VERSION = "v2.1"
-READABLE_VERSIONS = ("v2.0", "v2.1")
+READABLE_VERSIONS = ("v2.0", "v2.1", "v3.0")
 VIDEO_CRF = 12  # x264 quality of exported frames (lower: closer, larger)
 CAMERA = "observation.images.overview"
 DATA_PATH = "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet"
@@ -222,7 +224,7 @@ def _read_info(folder: Path) -> dict:
     if version not in READABLE_VERSIONS:
         raise FormatError(
             f"{folder}: LeRobot codebase_version {version!r} is not supported; this version reads "
-            f"{list(READABLE_VERSIONS)} (convert a v3.0 dataset with LeRobot's own v3 -> v2.1 script)"
+            f"{list(READABLE_VERSIONS)}"
         )
     return info
 
@@ -257,42 +259,99 @@ def _decode_all(path: Path, size: int) -> np.ndarray:
         raise FormatError(f"{path}: {exc}") from None
 
 
+def _episode_rows(folder: Path, info: dict) -> list[dict]:
+    """Per-episode metadata: ``meta/episodes.jsonl`` (v2.x) or ``meta/episodes/*/*.parquet`` (v3.0)."""
+    if info["codebase_version"].startswith("v2"):
+        path = folder / "meta" / "episodes.jsonl"
+        if not path.is_file():
+            raise FormatError(f"{folder}: no meta/episodes.jsonl")
+        return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    _, pq = _pa()
+    files = sorted((folder / "meta" / "episodes").glob("*/*.parquet"))
+    if not files:
+        raise FormatError(f"{folder}: no meta/episodes/*/*.parquet (v3.0 episode metadata)")
+    rows = [row for f in files for row in pq.read_table(f).to_pylist()]
+    return sorted(rows, key=lambda r: int(r["episode_index"]))
+
+
+class _Files:
+    """Parquet tables and decoded videos of a v3.0 dataset, each read once."""
+
+    def __init__(self, size: int) -> None:
+        self.size, self.tables, self.videos = size, {}, {}
+
+    def table(self, path: Path):
+        if path not in self.tables:
+            _, pq = _pa()
+            if not path.is_file():
+                raise FormatError(f"{path}: the data file is missing")
+            self.tables[path] = pq.read_table(path)
+        return self.tables[path]
+
+    def video(self, path: Path) -> np.ndarray:
+        if path not in self.videos:
+            self.videos[path] = _decode_all(path, self.size)
+        return self.videos[path]
+
+
+def _episode_arrays(
+    folder: Path, info: dict, meta: dict, camera: str, files: _Files
+) -> dict[str, np.ndarray]:
+    features = info.get("features", {})
+    i = int(meta["episode_index"])
+    if info["codebase_version"].startswith("v2"):
+        chunk = i // int(info.get("chunks_size", CHUNK))
+        table = files.table(folder / info["data_path"].format(episode_chunk=chunk, episode_index=i))
+        video = folder / info["video_path"].format(episode_chunk=chunk, video_key=camera, episode_index=i)
+        frames = files.video(video)
+    else:
+        data = folder / info["data_path"].format(
+            chunk_index=meta["data/chunk_index"], file_index=meta["data/file_index"]
+        )
+        table = files.table(data)
+        import pyarrow.compute as pc
+
+        table = table.filter(pc.equal(table["episode_index"], i))
+        key = f"videos/{camera}"
+        video = folder / info["video_path"].format(
+            video_key=camera, chunk_index=meta[f"{key}/chunk_index"], file_index=meta[f"{key}/file_index"]
+        )
+        start = int(round(float(meta[f"{key}/from_timestamp"]) * float(info["fps"])))
+        frames = files.video(video)[start : start + len(table)]
+    arrays: dict[str, np.ndarray] = {"frames": frames}
+    for feature, spec in features.items():
+        if spec.get("dtype") != "float32" or feature not in table.column_names:
+            continue
+        ours = spec.get("rhyme_array") or {"observation.state": "states", "action": "actions"}.get(feature)
+        if ours is None:
+            continue
+        values = np.asarray(table[feature].to_pylist(), dtype=np.float32)
+        shape = spec.get("rhyme_shape")
+        arrays[ours] = values.reshape(len(values), *shape) if shape else values
+    lengths = {k: len(v) for k, v in arrays.items()}
+    if len(set(lengths.values())) != 1:
+        raise FormatError(f"{folder}: episode {i} has arrays of different lengths {lengths}")
+    return arrays
+
+
 def _read_dataset(folder: Path, labels: dict | None) -> list[tuple[str, dict[str, np.ndarray], dict]]:
     """(our path, arrays, attrs) of every episode of one LeRobot dataset folder."""
-    _, pq = _pa()
     info = _read_info(folder)
     features = info.get("features", {})
     cameras = [k for k, v in features.items() if v.get("dtype") in ("video", "image")]
-    episodes = [
-        json.loads(line) for line in (folder / "meta" / "episodes.jsonl").read_text().splitlines() if line
-    ]
+    if not cameras:
+        raise FormatError(f"{folder}: no camera feature (dtype video or image)")
+    if features[cameras[0]]["dtype"] != "video":
+        raise FormatError(f"{folder}: images stored in parquet are not read yet; export them as video")
+    files = _Files(_camera_size(features[cameras[0]]))
     out = []
-    for meta in episodes:
+    for meta in _episode_rows(folder, info):
         i = int(meta["episode_index"])
-        chunk = i // int(info.get("chunks_size", CHUNK))
-        table = pq.read_table(folder / info["data_path"].format(episode_chunk=chunk, episode_index=i))
-        arrays: dict[str, np.ndarray] = {}
-        for feature, spec in features.items():
-            if spec.get("dtype") != "float32" or feature not in table.column_names:
-                continue
-            ours = spec.get("rhyme_array") or {"observation.state": "states", "action": "actions"}.get(
-                feature
-            )
-            if ours is None:
-                continue
-            values = np.asarray(table[feature].to_pylist(), dtype=np.float32)
-            shape = spec.get("rhyme_shape")
-            arrays[ours] = values.reshape(len(values), *shape) if shape else values
-        if not cameras:
-            raise FormatError(f"{folder}: no camera feature (dtype video or image)")
-        if features[cameras[0]]["dtype"] != "video":
-            raise FormatError(f"{folder}: images stored in parquet are not read yet; export them as video")
-        video = folder / info["video_path"].format(episode_chunk=chunk, video_key=cameras[0], episode_index=i)
-        arrays["frames"] = _decode_all(video, _camera_size(features[cameras[0]]))
+        arrays = _episode_arrays(folder, info, meta, cameras[0], files)
         if "rhyme" in meta:
             path, attrs = meta["rhyme"]["path"], dict(meta["rhyme"]["attrs"])
         else:
-            tasks = (labels or {}).get(f"episode_{i}", {}).get("tasks") or meta.get("tasks") or []
+            tasks = (labels or {}).get(f"episode_{i}", {}).get("tasks") or list(meta.get("tasks") or [])
             unknown = [t for t in tasks if t not in TASK_NAMES]
             if not tasks or unknown:
                 raise FormatError(
@@ -306,9 +365,6 @@ def _read_dataset(folder: Path, labels: dict | None) -> list[tuple[str, dict[str
                 f"robot/ep_{i:06d}",
                 {"tasks": tasks, "segments": segments, "seed": -1, "noise_sigma": 0.0},
             )
-        lengths = {k: len(v) for k, v in arrays.items()}
-        if len(set(lengths.values())) != 1:
-            raise FormatError(f"{folder}: episode {i} has arrays of different lengths {lengths}")
         out.append((path, arrays, attrs))
     return out
 

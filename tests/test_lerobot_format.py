@@ -126,7 +126,7 @@ def test_a_lerobot_dataset_from_elsewhere_imports_as_robot_episodes(tmp_path: Pa
 @pytest.mark.parametrize(
     ("version", "message"),
     [
-        ("v3.0", "codebase_version 'v3.0' is not supported"),
+        ("v4.0", "codebase_version 'v4.0' is not supported"),
         ("v1.6", "codebase_version 'v1.6' is not supported"),
     ],
 )
@@ -175,3 +175,79 @@ def test_models_trained_on_a_lerobot_import_serve_act(tiny_dataset: Path, tmp_pa
         r = c.post("/act", files={"video": ("p.mp4", io.BytesIO(video))}, data={"max_steps": "16"})
     assert r.status_code == 200, r.text
     assert np.asarray(r.json()["actions"]).shape == (16, 9)
+
+
+def _lerobot_v3_folder(folder: Path) -> tuple[np.ndarray, list[np.ndarray]]:
+    """LeRobot v3.0: two episodes in one data file and one video file, located by meta/episodes."""
+    rng = np.random.default_rng(1)
+    lengths = (12, 8)
+    n = sum(lengths)
+    state = rng.standard_normal((n, 6)).astype(np.float32)
+    episode = np.repeat(np.arange(2), lengths)
+    data = folder / "data" / "chunk-000" / "file-000.parquet"
+    data.parent.mkdir(parents=True)
+    pq.write_table(
+        pa.table(
+            {
+                "observation.state": pa.array(list(state), type=pa.list_(pa.float32(), 6)),
+                "action": pa.array(list(state[:, :3]), type=pa.list_(pa.float32(), 3)),
+                "episode_index": pa.array(episode.astype(np.int64)),
+                "index": pa.array(np.arange(n, dtype=np.int64)),
+            }
+        ),
+        data,
+    )
+    frames = np.zeros((n, 32, 32, 3), np.uint8)
+    frames[..., 1] = (np.arange(n) * 10)[:, None, None]  # each frame its own grey level
+    write_video(
+        folder / "videos" / "observation.images.top" / "chunk-000" / "file-000.mp4", frames, fps=10, crf=0
+    )
+    meta = folder / "meta" / "episodes" / "chunk-000" / "file-000.parquet"
+    meta.parent.mkdir(parents=True)
+    key = "videos/observation.images.top"
+    pq.write_table(
+        pa.table(
+            {
+                "episode_index": [0, 1],
+                "tasks": [["kettle"], ["microwave", "kettle"]],
+                "length": list(lengths),
+                "dataset_from_index": [0, 12],
+                "dataset_to_index": [12, 20],
+                "data/chunk_index": [0, 0],
+                "data/file_index": [0, 0],
+                f"{key}/chunk_index": [0, 0],
+                f"{key}/file_index": [0, 0],
+                f"{key}/from_timestamp": [0.0, 1.2],
+                f"{key}/to_timestamp": [1.2, 2.0],
+            }
+        ),
+        meta,
+    )
+    info = {
+        "codebase_version": "v3.0",
+        "fps": 10,
+        "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
+        "video_path": "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4",
+        "features": {
+            "observation.state": {"dtype": "float32", "shape": [6]},
+            "action": {"dtype": "float32", "shape": [3]},
+            "observation.images.top": {
+                "dtype": "video",
+                "shape": [3, 32, 32],
+                "names": ["channels", "height", "width"],
+            },
+        },
+    }
+    (folder / "meta" / "info.json").write_text(json.dumps(info))
+    return state, [frames[:12], frames[12:]]
+
+
+def test_a_lerobot_v3_dataset_imports_episode_by_episode(tmp_path: Path) -> None:
+    state, frames = _lerobot_v3_folder(tmp_path / "v3")
+    assert import_lerobot(tmp_path / "v3", tmp_path / "ds") == {"robot": 2}
+    eps = list(KitchenDataset(tmp_path / "ds").episodes("robot"))
+    assert [e.tasks for e in eps] == [["kettle"], ["microwave", "kettle"]]
+    assert np.array_equal(eps[1]["states"], state[12:]) and eps[1]["actions"].shape == (8, 3)
+    # The second episode's frames are the video's frames 12..19 (each frame has its own level).
+    levels = eps[1]["frames"][..., 1].mean(axis=(1, 2))
+    assert np.allclose(levels, frames[1][..., 1].mean(axis=(1, 2)), atol=3)
