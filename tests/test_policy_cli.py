@@ -73,6 +73,8 @@ def test_report_measures_every_figure(tiny_policies, tiny_dataset, tiny_encoder,
         assert figures["hold_rad"] > 0 and figures["open_loop_rad"] > 0 and figures["windows"] > 10
         assert len(figures["single_task"]) == 7 and figures["single_task_trials"] == 1
         assert all(0 <= v <= 1 for v in figures["single_task"].values())
+        budget = figures["single_task_budget"]["steps"]  # twice the expert's steps from each start
+        assert set(budget) == set(figures["single_task"]) and all(100 <= b[0] <= 320 for b in budget.values())
         assert 0 <= figures["four_task_true_skill_recall"] <= 1
         assert figures["robot_prompt"]["trials"] == figures["trials"] == 2  # 2 robot prompts x 1 checkpoint
         assert figures["train_minutes"] > 0 and figures["act_ms_per_chunk"] > 0

@@ -9,7 +9,10 @@ For each policy run (one per head) it measures, on a dataset and the encoder tha
   the SAT's prediction from the video as its prompt; ``hold_rad`` repeating the current
   joints, the floor any useful head must beat. Windows every ``stride`` steps.
 * ``single_task``: success of each of the 7 tasks alone from the standard start, the skill
-  given by ``true_skill.SkillOracle`` (``seeds`` starts x the last ``checkpoints``).
+  given by ``true_skill.SkillOracle`` (``seeds`` starts x the last ``checkpoints``). Each
+  trial gets ``SINGLE_TASK_BUDGET`` (2) times the steps the scripted expert takes to
+  complete that task from the same start (measured per start: 55-96 steps for most tasks,
+  108-154 for the kettle and the hinge cabinet), listed in ``single_task_budget``.
 * ``four_task_true_skill_recall``: Task Recall on the held-out compositions (those of the
   robot eval prompts, one start per prompt), the skill given by the oracle.
 * ``robot_prompt_recall``: Task Recall with the held-out robot videos as prompts, through the
@@ -41,8 +44,19 @@ from training.policy.data import snapshot_indices
 from training.policy.runner import DEFAULT_MAX_STEPS, PolicyRunner, rollout
 
 ARM = slice(0, 7)
-SINGLE_TASK_STEPS = 200  # the expert needs 60-150 steps for one task from the start
+SINGLE_TASK_BUDGET = 2.0  # steps per single-task trial, in units of the expert's own from that start
 SINGLE_TASK_SEED = 70_000
+
+
+def expert_steps(task: str, seed: int) -> int:
+    """Control steps the scripted expert takes to complete ``task`` alone from ``seed``'s start."""
+    from sim.expert import run_expert
+
+    episode, _ = run_expert([task], seed)
+    segment = episode.segments[0]
+    if not segment.success:
+        raise RuntimeError(f"the scripted expert does not complete {task!r} from seed {seed}")
+    return int(segment.end)
 
 
 def open_loop_errors(
@@ -187,11 +201,15 @@ def report_head(
     out: dict = {"run": str(run), "head": runner.cfg.head, "mode": runner.cfg.mode, "step": runner.step}
     out.update(open_loop_errors(runner, data_dir, encoder_run))
 
-    single_jobs = [
-        SkillTrial(str(p), (task,), SINGLE_TASK_SEED + s, SINGLE_TASK_STEPS)
-        for p in paths
+    budgets = {
+        (task, SINGLE_TASK_SEED + s): int(
+            round(SINGLE_TASK_BUDGET * expert_steps(task, SINGLE_TASK_SEED + s))
+        )
         for task in TASK_NAMES
         for s in range(seeds)
+    }
+    single_jobs = [
+        SkillTrial(str(p), (task,), seed, budgets[task, seed]) for p in paths for (task, seed) in budgets
     ]
     single = run_skill_trials(single_jobs, data_dir, encoder_run, workers, "single task", progress)
     out["single_task"] = {
@@ -199,6 +217,10 @@ def report_head(
         for task in TASK_NAMES
     }
     out["single_task_trials"] = len(single) // len(TASK_NAMES)
+    out["single_task_budget"] = {
+        "rule": f"{SINGLE_TASK_BUDGET:g} x the scripted expert's steps from the same start",
+        "steps": {task: [b for (t, _), b in budgets.items() if t == task] for task in TASK_NAMES},
+    }
 
     prompts = list(KitchenDataset(data_dir).episodes("eval", "robot"))
     comp_jobs = [
