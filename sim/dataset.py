@@ -68,6 +68,37 @@ def is_complete(root: zarr.Group, path: str) -> bool:
     return path in root and bool(root[path].attrs.get("complete", False))
 
 
+def even_segments(tasks: list[str], n_frames: int) -> list[list]:
+    """``[task, start, end)`` ranges that split ``n_frames`` evenly among ``tasks``, in order."""
+    edges = np.linspace(0, n_frames, len(tasks) + 1).round().astype(int)
+    return [[t, int(a), int(b)] for t, a, b in zip(tasks, edges[:-1], edges[1:], strict=True)]
+
+
+def import_card(out: Path, source: str | Path, image_size: int | None) -> dict:
+    """The card of a dataset being imported into: the one already in ``out``, or a new one that
+    says what an import knows (no generator preset or seed; ``sources`` lists where data came from)."""
+    path = Path(out) / CARD
+    if path.is_file():
+        card = json.loads(path.read_text())
+    else:
+        from sim.constants import CONTROL_HZ
+        from sim.tasks import TASK_NAMES
+
+        card = {
+            "generator_version": "import",
+            "image_size": image_size or 64,
+            "demonstrators": [],
+            "eval_demonstrators": [],
+            "holdout": [],
+            "tasks": list(TASK_NAMES),
+            "control_hz": CONTROL_HZ,
+            "status": "complete",
+        }
+    if str(source) not in card.setdefault("sources", []):
+        card["sources"].append(str(source))
+    return card
+
+
 @dataclass
 class Episode:
     path: str

@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 import zarr
 
-from sim.dataset import CARD, STORE, KitchenDataset, write_episode
+from sim.dataset import CARD, STORE, KitchenDataset, even_segments, import_card, write_episode
 from sim.tasks import TASK_NAMES
 
 ROBOT_ARRAYS = {  # our name -> the dataset inside a robomimic demo group
@@ -158,8 +158,7 @@ def _labels_of(name: str, demo: Any, labels: dict | None, length: int, where: st
         raise FormatError(f"{where}: unknown tasks {unknown or tasks}; the tasks are {list(TASK_NAMES)}")
     segments = entry.get("segments")
     if segments is None:
-        edges = np.linspace(0, length, len(tasks) + 1).round().astype(int)
-        segments = [[t, int(a), int(b)] for t, a, b in zip(tasks, edges[:-1], edges[1:], strict=True)]
+        segments = even_segments(tasks, length)
     return {"tasks": tasks, "segments": segments, "seed": -1, "noise_sigma": 0.0}
 
 
@@ -211,16 +210,7 @@ def import_hdf5(
                         progress(1)
 
             f["rhyme"].visititems(visit)
-    if card is None:  # a robomimic file from elsewhere: a card that says what we know
-        card = {
-            "generator_version": "import",
-            "source": str(source),
-            "image_size": image_size,
-            "demonstrators": [],
-            "eval_demonstrators": [],
-            "holdout": [],
-            "tasks": list(TASK_NAMES),
-            "status": "complete",
-        }
+    if card is None:  # a robomimic file from elsewhere: the card already there, or what we know
+        card = import_card(out, source, image_size)
     (out / CARD).write_text(json.dumps(card, indent=2))
     return counts

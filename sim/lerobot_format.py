@@ -37,7 +37,7 @@ import numpy as np
 import zarr
 
 from sim.constants import CONTROL_HZ
-from sim.dataset import CARD, STORE, KitchenDataset, write_episode
+from sim.dataset import CARD, STORE, KitchenDataset, even_segments, import_card, write_episode
 from sim.hdf5_format import FormatError, all_episodes
 from sim.tasks import TASK_NAMES
 
@@ -358,9 +358,7 @@ def _read_dataset(folder: Path, labels: dict | None) -> list[tuple[str, dict[str
                     f"{folder}: episode {i} has tasks {tasks}, not kitchen tasks {list(TASK_NAMES)}; give a "
                     f'labels file {{"episode_{i}": {{"tasks": [...]}}}}'
                 )
-            n = len(arrays["frames"])
-            edges = np.linspace(0, n, len(tasks) + 1).round().astype(int)
-            segments = [[t, int(a), int(b)] for t, a, b in zip(tasks, edges[:-1], edges[1:], strict=True)]
+            segments = even_segments(tasks, len(arrays["frames"]))
             path, attrs = (
                 f"robot/ep_{i:06d}",
                 {"tasks": tasks, "segments": segments, "seed": -1, "noise_sigma": 0.0},
@@ -397,20 +395,7 @@ def import_lerobot(
             image_size = image_size or int(arrays["frames"].shape[1])
             if progress is not None:
                 progress(1)
-    card_file = source / CARD
-    card = (
-        json.loads(card_file.read_text())
-        if card_file.is_file()
-        else {
-            "generator_version": "import",
-            "source": str(source),
-            "image_size": image_size,
-            "demonstrators": [],
-            "eval_demonstrators": [],
-            "holdout": [],
-            "tasks": list(TASK_NAMES),
-            "status": "complete",
-        }
-    )
+    card_file = source / CARD  # our own export carries our card
+    card = json.loads(card_file.read_text()) if card_file.is_file() else import_card(out, source, image_size)
     (out / CARD).write_text(json.dumps(card, indent=2))
     return counts

@@ -28,10 +28,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 import zarr
 
-from sim.dataset import CARD, STORE, write_episode
+from sim.dataset import CARD, STORE, even_segments, import_card, write_episode
 from sim.labels import LabelRow, read_labels
 from sim.tasks import TASK_NAMES
 from sim.video_decode import VideoError, VideoLimits, decode_video
@@ -78,27 +77,13 @@ def _segments(row: LabelRow, n: int) -> list[list]:
         return [[str(t), int(a), int(b)] for t, a, b in row.segments]
     if row.split == "play":  # a clip's tasks happen over all of it
         return [[t, 0, n] for t in row.tasks]
-    edges = np.linspace(0, n, len(row.tasks) + 1).round().astype(int)
-    return [[t, int(a), int(b)] for t, a, b in zip(row.tasks, edges[:-1], edges[1:], strict=True)]
+    return even_segments(row.tasks, n)
 
 
-def _load_card(out: Path, demonstrator: str, image_size: int | None) -> dict:
-    path = out / CARD
-    if path.is_file():
-        card = json.loads(path.read_text())
-        if image_size is not None and int(card["image_size"]) != image_size:
-            raise ValueError(f"{out} holds {card['image_size']} px frames; --image-size {image_size} differs")
-    else:
-        card = {
-            "generator_version": "import",
-            "image_size": image_size or 64,
-            "demonstrators": [],
-            "eval_demonstrators": [],
-            "holdout": [],
-            "tasks": list(TASK_NAMES),
-            "control_hz": 12.5,
-            "status": "complete",
-        }
+def _load_card(out: Path, folder: Path, demonstrator: str, image_size: int | None) -> dict:
+    card = import_card(out, folder, image_size)
+    if image_size is not None and int(card["image_size"]) != image_size:
+        raise ValueError(f"{out} holds {card['image_size']} px frames; --image-size {image_size} differs")
     for key in ("demonstrators", "eval_demonstrators"):
         if demonstrator not in card.setdefault(key, []):
             card[key].append(demonstrator)
@@ -125,7 +110,7 @@ def import_videos(
         raise ValueError(f"{folder} is not a folder")
     rows = read_labels(labels)
     out.mkdir(parents=True, exist_ok=True)
-    card = _load_card(out, demonstrator, image_size)
+    card = _load_card(out, folder, demonstrator, image_size)
     root = zarr.open_group(str(out / STORE), mode="a")
     report = ImportReport()
     videos = sorted(p.name for p in folder.iterdir() if p.suffix.lower() in VIDEO_SUFFIXES)
