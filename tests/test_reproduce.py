@@ -50,12 +50,23 @@ def test_tiny_pipeline_writes_results_manifest_and_report(tiny_reproduction):
     assert (run / "results.png").stat().st_size > 10_000
     per_trial = json.loads((run / "eval" / "sphere-hard" / "rhyme-ot.json").read_text())["per_trial"]
     assert all(len(t["prompted"]) == 4 and t["steps"] == 96 for t in per_trial)
+    stages = doc["stage_seconds"]  # where the time went, and all of it
+    assert {
+        "data",
+        "encoder/sphere-hard",
+        "store/sphere-hard",
+        "policies/sphere-hard",
+        "eval/sphere-hard",
+    } <= set(stages)
+    assert 0 < sum(stages.values()) <= doc["wall_time_s"] and doc["invocations"] == 1
+    assert "| policies/sphere-easy |" in report
 
 
 def test_rerun_reuses_every_stage(tiny_reproduction, tiny_dataset):
     """The CLI on a finished run trains nothing again and reports the same numbers."""
     run = tiny_reproduction
-    before = json.loads((run / "results.json").read_text())["results"]
+    first = json.loads((run / "results.json").read_text())
+    before = first["results"]
     stamps = {p: p.stat().st_mtime_ns for p in run.glob("policies/*/*/checkpoints/*.pt")}
     env = {**os.environ, "MUJOCO_GL": "egl"}
     out = subprocess.run(
@@ -79,8 +90,11 @@ def test_rerun_reuses_every_stage(tiny_reproduction, tiny_dataset):
     )
     assert out.returncode == 0, out.stderr
     assert "| sphere-hard |" in out.stdout
-    assert json.loads((run / "results.json").read_text())["results"] == before
+    after = json.loads((run / "results.json").read_text())
+    assert after["results"] == before
     assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
+    # A resumed run adds its own (short) invocation to the whole run's time.
+    assert after["invocations"] == 2 and after["wall_time_s"] > first["wall_time_s"]
 
 
 def test_parallel_evaluation_matches_serial(tiny_reproduction):

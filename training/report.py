@@ -194,4 +194,14 @@ def write_report(document: dict, markdown_path: str | Path, chart_path: str | Pa
         f"![results]({Path(chart_path).name})",
         "",
     ]
+    if document.get("stage_seconds"):
+        lines += [
+            f"Time: {document['wall_time_s'] / 60:.1f} min in all over {document['invocations']} invocation(s), "
+            f"{document['wall_time_s_after_data'] / 60:.1f} min after the data (RUN/timings.json).",
+            "",
+            "| stage | minutes |",
+            "|---|---|",
+            *(f"| {name} | {sec / 60:.1f} |" for name, sec in document["stage_seconds"].items()),
+            "",
+        ]
     Path(markdown_path).write_text("\n".join(lines))

@@ -27,6 +27,7 @@ from sim.configs import Config
 from sim.constants import EVAL_STEPS, SPHERE_DEMONSTRATORS
 from training.manifest import Manifest
 from training.modes import MODES
+from training.stage_times import StageTimes
 
 DEMONSTRATORS = SPHERE_DEMONSTRATORS  # the demonstrators a reproduction trains for
 
@@ -217,34 +218,42 @@ def reproduce(
     run = Path(out)
     run.mkdir(parents=True, exist_ok=True)
     cfg.save(run / "reproduce.json")
-    started = time.perf_counter()
-    data_dir = stage_data(cfg, run, Path(data) if data else None, progress)
+    clock = StageTimes(run / "timings.json")
+    with clock.stage("data"):
+        data_dir = stage_data(cfg, run, Path(data) if data else None, progress)
     manifest = Manifest(data=str(data_dir))
     results: dict = {}
     robot_results: dict = {}
     for demo in cfg.demonstrators:
-        encoder = stage_encoder(cfg, run, data_dir, demo, progress)
-        store = stage_store(run, data_dir, encoder, demo)
+        with clock.stage(f"encoder/{demo}"):
+            encoder = stage_encoder(cfg, run, data_dir, demo, progress)
+        with clock.stage(f"store/{demo}"):
+            store = stage_store(run, data_dir, encoder, demo)
         manifest.encoders[demo] = str(encoder)
         manifest.stores[demo] = str(store)
         results[demo], robot_results[demo] = {}, {}
-        policies = train_policies(cfg, run, data_dir, encoder, store, demo, progress)
+        with clock.stage(f"policies/{demo}"):
+            policies = train_policies(cfg, run, data_dir, encoder, store, demo, progress)
         manifest.policies[demo] = {mode: str(policies[mode]) for mode in cfg.modes}
         manifest.save(run / "manifest.json")
-        for mode in cfg.modes:
-            policy = policies[mode]
-            res = stage_eval(cfg, run, data_dir, encoder, policy, demo, mode, demo, progress)
-            results[demo][mode] = _summary(res)
-            if mode in cfg.robot_eval_modes:
-                res = stage_eval(cfg, run, data_dir, encoder, policy, demo, mode, "robot", progress)
-                robot_results[demo][mode] = _summary(res)
+        with clock.stage(f"eval/{demo}"):
+            for mode in cfg.modes:
+                policy = policies[mode]
+                res = stage_eval(cfg, run, data_dir, encoder, policy, demo, mode, demo, progress)
+                results[demo][mode] = _summary(res)
+                if mode in cfg.robot_eval_modes:
+                    res = stage_eval(cfg, run, data_dir, encoder, policy, demo, mode, "robot", progress)
+                    robot_results[demo][mode] = _summary(res)
     document = {
         "preset": cfg.preset,
         "results": results,
         "robot_prompts": robot_results,
         "targets": check_targets(results, robot_results),
         "config": cfg.to_dict(),
-        "wall_time_s_this_invocation": round(time.perf_counter() - started, 1),
+        "wall_time_s": clock.wall_time_s,  # the whole run, summed over resumed invocations
+        "wall_time_s_after_data": round(clock.wall_time_s - clock.stages.get("data", 0.0), 1),
+        "stage_seconds": dict(clock.stages),
+        "invocations": len(clock.invocations),
     }
     (run / "results.json").write_text(json.dumps(document, indent=2) + "\n")
     manifest.save(run / "manifest.json")
