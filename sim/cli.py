@@ -178,7 +178,8 @@ def export_cmd(
     """Write a dataset in another format: every split, every array, losslessly."""
     from tqdm.auto import tqdm
 
-    from sim.hdf5_format import FormatError, all_episodes, export_hdf5
+    from sim.dataset import FormatError, all_episodes
+    from sim.hdf5_format import export_hdf5
     from sim.lerobot_format import export_lerobot
 
     _check_format(fmt)
@@ -209,7 +210,8 @@ def import_robot_cmd(
     """Robot episodes (and, from our own exports, every split) into a dataset directory."""
     from tqdm.auto import tqdm
 
-    from sim.hdf5_format import FormatError, import_hdf5
+    from sim.dataset import FormatError
+    from sim.hdf5_format import import_hdf5
     from sim.lerobot_format import import_lerobot
 
     _check_format(fmt)

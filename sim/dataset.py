@@ -26,6 +26,7 @@ import json
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import zarr
@@ -66,6 +67,10 @@ def write_episode(root: zarr.Group, path: str, arrays: dict[str, np.ndarray], at
 
 def is_complete(root: zarr.Group, path: str) -> bool:
     return path in root and bool(root[path].attrs.get("complete", False))
+
+
+class FormatError(ValueError):
+    """A file that cannot be read as the format it claims, or labels that do not fit it (imports)."""
 
 
 def even_segments(tasks: list[str], n_frames: int) -> list[list]:
@@ -166,3 +171,16 @@ class KitchenDataset:
         out["image_size"] = self.image_size
         out["holdout"] = self.card["holdout"]
         return out
+
+
+def all_episodes(ds: KitchenDataset) -> Iterator[tuple[str, str | None, Any]]:
+    """(split, demonstrator, episode) for every complete episode, robot first."""
+    for ep in ds.episodes("robot"):
+        yield "robot", None, ep
+    for split in ("play", "paired"):
+        for demo in ds.demonstrators:
+            for ep in ds.episodes(split, demo):
+                yield split, demo, ep
+    for demo in ds.card.get("eval_demonstrators", ds.demonstrators):
+        for ep in ds.episodes("eval", demo):
+            yield "eval", demo, ep

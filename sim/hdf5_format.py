@@ -29,14 +29,23 @@ end], ...]}}`` (``segments`` optional: the tasks then split the episode evenly).
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import zarr
 
-from sim.dataset import CARD, STORE, KitchenDataset, even_segments, import_card, write_episode
+from sim.dataset import (
+    CARD,
+    STORE,
+    FormatError,
+    KitchenDataset,
+    all_episodes,
+    even_segments,
+    import_card,
+    write_episode,
+)
 from sim.tasks import TASK_NAMES
 
 ROBOT_ARRAYS = {  # our name -> the dataset inside a robomimic demo group
@@ -46,23 +55,6 @@ ROBOT_ARRAYS = {  # our name -> the dataset inside a robomimic demo group
     "action_noise": "action_noise",
     "ee": "obs/ee_pos",
 }
-
-
-class FormatError(ValueError):
-    """A file that cannot be read as the format it claims, or labels that do not fit it."""
-
-
-def all_episodes(ds: KitchenDataset) -> Iterator[tuple[str, str | None, Any]]:
-    """(split, demonstrator, episode) for every complete episode, robot first."""
-    for ep in ds.episodes("robot"):
-        yield "robot", None, ep
-    for split in ("play", "paired"):
-        for demo in ds.demonstrators:
-            for ep in ds.episodes(split, demo):
-                yield split, demo, ep
-    for demo in ds.card.get("eval_demonstrators", ds.demonstrators):
-        for ep in ds.episodes("eval", demo):
-            yield "eval", demo, ep
 
 
 def _write(group: Any, name: str, value: np.ndarray) -> None:

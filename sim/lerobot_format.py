@@ -37,8 +37,16 @@ import numpy as np
 import zarr
 
 from sim.constants import CONTROL_HZ
-from sim.dataset import CARD, STORE, KitchenDataset, even_segments, import_card, write_episode
-from sim.hdf5_format import FormatError, all_episodes
+from sim.dataset import (
+    CARD,
+    STORE,
+    FormatError,
+    KitchenDataset,
+    all_episodes,
+    even_segments,
+    import_card,
+    write_episode,
+)
 from sim.tasks import TASK_NAMES
 
 CODEBASE_VERSION = "v2.1"

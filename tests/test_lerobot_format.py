@@ -14,8 +14,7 @@ import pytest
 from typer.testing import CliRunner
 
 from rhyme_cli import app
-from sim.dataset import KitchenDataset
-from sim.hdf5_format import FormatError, all_episodes
+from sim.dataset import FormatError, KitchenDataset, all_episodes
 from sim.lerobot_format import import_lerobot
 from sim.video import write_video
 
