@@ -58,7 +58,8 @@ def test_tiny_pipeline_writes_results_manifest_and_report(tiny_reproduction):
         "policies/sphere-hard",
         "eval/sphere-hard",
     } <= set(stages)
-    assert 0 < sum(stages.values()) <= doc["wall_time_s"] and doc["invocations"] == 1
+    assert 0 < sum(stages.values()) <= doc["wall_time_s"] + 0.01 * len(stages)  # each rounded to 0.01 s
+    assert doc["invocations"] == 1
     assert "| policies/sphere-easy |" in report
 
 

@@ -38,10 +38,10 @@ class StageTimes:
     @property
     def wall_time_s(self) -> float:
         """Every invocation's wall time, this one so far included."""
-        return round(sum(self.invocations[:-1]) + time.perf_counter() - self._started, 1)
+        return round(sum(self.invocations[:-1]) + time.perf_counter() - self._started, 2)
 
     def save(self) -> None:
-        self.invocations[-1] = round(time.perf_counter() - self._started, 1)
+        self.invocations[-1] = round(time.perf_counter() - self._started, 2)
         tmp = self.path.with_suffix(".tmp")
         tmp.write_text(json.dumps({"stages": self.stages, "invocations_s": self.invocations}, indent=2))
         os.replace(tmp, self.path)
