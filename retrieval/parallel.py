@@ -77,10 +77,10 @@ def chunk_ranges(total: int, chunk: int) -> list[tuple[int, int]]:
 def _cancellable(fn: Callable[..., T]) -> Callable[..., T]:
     """``fn`` preceded by a cancellation checkpoint, under the caller's guard in any thread."""
     guard = current_guard()
+    if guard is None:
+        return fn
 
     def task(*args: int) -> T:
-        if guard is None:
-            return fn(*args)
         with guarded(guard):  # pool threads do not inherit the caller's context
             checkpoint()
             return fn(*args)

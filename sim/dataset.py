@@ -79,6 +79,23 @@ def even_segments(tasks: list[str], n_frames: int) -> list[list]:
     return [[t, int(a), int(b)] for t, a, b in zip(tasks, edges[:-1], edges[1:], strict=True)]
 
 
+def labelled_attrs(
+    tasks: list[str], n_frames: int, where: str, segments: list | None = None, hint: str = ""
+) -> dict:
+    """A foreign robot episode's attributes from its task labels (segments even unless given);
+    ``FormatError`` naming ``where`` for no tasks or tasks that are not the kitchen's."""
+    from sim.tasks import TASK_NAMES
+
+    tasks = list(tasks)
+    unknown = [t for t in tasks if t not in TASK_NAMES]
+    if not tasks or unknown:
+        raise FormatError(
+            f"{where}: unknown tasks {unknown or tasks}, not kitchen tasks {list(TASK_NAMES)}{hint}"
+        )
+    segments = even_segments(tasks, n_frames) if segments is None else segments
+    return {"tasks": tasks, "segments": segments, "seed": -1, "noise_sigma": 0.0}
+
+
 def import_card(out: Path, source: str | Path, image_size: int | None) -> dict:
     """The card of a dataset being imported into: the one already in ``out``, or a new one that
     says what an import knows (no generator preset or seed; ``sources`` lists where data came from)."""

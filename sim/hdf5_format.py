@@ -42,11 +42,10 @@ from sim.dataset import (
     FormatError,
     KitchenDataset,
     all_episodes,
-    even_segments,
     import_card,
+    labelled_attrs,
     write_episode,
 )
-from sim.tasks import TASK_NAMES
 
 ROBOT_ARRAYS = {  # our name -> the dataset inside a robomimic demo group
     "frames": "obs/agentview_image",
@@ -144,14 +143,7 @@ def _labels_of(name: str, demo: Any, labels: dict | None, length: int, where: st
     if labels is None or name not in labels:
         raise FormatError(f"{where}: no task labels (give a labels file with an entry for {name!r})")
     entry = labels[name]
-    tasks = list(entry.get("tasks", []))
-    unknown = [t for t in tasks if t not in TASK_NAMES]
-    if not tasks or unknown:
-        raise FormatError(f"{where}: unknown tasks {unknown or tasks}; the tasks are {list(TASK_NAMES)}")
-    segments = entry.get("segments")
-    if segments is None:
-        segments = even_segments(tasks, length)
-    return {"tasks": tasks, "segments": segments, "seed": -1, "noise_sigma": 0.0}
+    return labelled_attrs(entry.get("tasks", []), length, where, entry.get("segments"))
 
 
 def import_hdf5(

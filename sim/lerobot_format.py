@@ -43,8 +43,8 @@ from sim.dataset import (
     FormatError,
     KitchenDataset,
     all_episodes,
-    even_segments,
     import_card,
+    labelled_attrs,
     write_episode,
 )
 from sim.tasks import TASK_NAMES
@@ -360,17 +360,9 @@ def _read_dataset(folder: Path, labels: dict | None) -> list[tuple[str, dict[str
             path, attrs = meta["rhyme"]["path"], dict(meta["rhyme"]["attrs"])
         else:
             tasks = (labels or {}).get(f"episode_{i}", {}).get("tasks") or list(meta.get("tasks") or [])
-            unknown = [t for t in tasks if t not in TASK_NAMES]
-            if not tasks or unknown:
-                raise FormatError(
-                    f"{folder}: episode {i} has tasks {tasks}, not kitchen tasks {list(TASK_NAMES)}; give a "
-                    f'labels file {{"episode_{i}": {{"tasks": [...]}}}}'
-                )
-            segments = even_segments(tasks, len(arrays["frames"]))
-            path, attrs = (
-                f"robot/ep_{i:06d}",
-                {"tasks": tasks, "segments": segments, "seed": -1, "noise_sigma": 0.0},
-            )
+            hint = f'; give a labels file {{"episode_{i}": {{"tasks": [...]}}}}'
+            attrs = labelled_attrs(tasks, len(arrays["frames"]), f"{folder}: episode {i}", hint=hint)
+            path = f"robot/ep_{i:06d}"
         out.append((path, arrays, attrs))
     return out
 
