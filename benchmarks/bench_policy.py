@@ -34,7 +34,7 @@ from sim.dataset import KitchenDataset  # noqa: E402
 from training.encoder.embed import load_embeddings  # noqa: E402
 from training.evaluation.metrics import task_recall  # noqa: E402
 from training.policy.data import snapshot_indices  # noqa: E402
-from training.policy.runner import PolicyRunner  # noqa: E402
+from training.policy.runner import Execution, PolicyRunner  # noqa: E402
 
 ARM = slice(0, 7)
 
@@ -85,7 +85,7 @@ def main() -> None:
     rows = []
     for spec in args.samplers.split(","):
         sampler, steps = spec.split(":")
-        runner = PolicyRunner.load(args.policy, inference_steps=int(steps), sampler=sampler)
+        runner = PolicyRunner.load(args.policy, execution=Execution(int(steps), sampler))
         model = runner.model
         snap = torch.from_numpy(prompt[snapshot_indices(len(prompt), runner.cfg.snapshot)])[None]
         with torch.no_grad():

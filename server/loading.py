@@ -159,7 +159,9 @@ def load_models(
         from training.policy.runner import PolicyRunner
 
         try:
-            runner = PolicyRunner.load(paths.policy_run, inference_steps=inference_steps)
+            from training.policy.runner import Execution
+
+            runner = PolicyRunner.load(paths.policy_run, execution=Execution(inference_steps=inference_steps))
         except (FileNotFoundError, ValueError) as exc:
             raise ModelConfigError(f"cannot load the policy: {exc}") from None
         meta = runner.meta or {}

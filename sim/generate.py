@@ -301,7 +301,12 @@ def generate(
     root = zarr.open_group(str(out / STORE), mode="a")
     for split in ("robot", "play", "paired", "eval"):
         root.require_group(split)
-    todo = [u for u in plan.units if not all(is_complete(root, p) for p in u.paths)]
+    # Robot episodes, eval prompts and play clips before the pairs: training an encoder or a
+    # policy reads no pairs, so a partly generated dataset is already useful for those.
+    order = {"robot": 0, "eval": 1, "play": 2, "paired": 3}
+    todo = sorted(
+        (u for u in plan.units if not all(is_complete(root, p) for p in u.paths)), key=lambda u: order[u.kind]
+    )
     t0 = time.time()
     bar = tqdm(
         total=len(plan.units),

@@ -62,14 +62,17 @@ def test_report_measures_every_figure(tiny_policies, tiny_dataset, tiny_encoder,
     args = ["policy", "report", "--encoder", str(tiny_encoder), "--data", str(tiny_dataset)]
     args += [f"--run={h}={r}" for h, r in tiny_policies.items()]
     result = runner.invoke(
-        app, [*args, "--out", str(out), "--checkpoints", "1", "--seeds", "1", "--workers", "1", "--quiet"]
+        app,
+        [*args, "--out", str(out), "--checkpoints", "1", "--seeds", "1", "--workers", "1", "--quiet"]
+        + ["--action-horizon", "4"],
     )
     assert result.exit_code == 0, result.output
     doc = json.loads(out.read_text())
     assert set(doc["heads"]) == {"chunk", "diffusion"} and doc["command"].startswith("rhyme policy report")
+    assert "--action-horizon 4" in doc["command"]
     assert doc["dataset"]["noisy_episodes"] == 1
     for head, figures in doc["heads"].items():
-        assert figures["head"] == head
+        assert figures["head"] == head and figures["action_horizon"] == 4
         assert figures["hold_rad"] > 0 and figures["open_loop_rad"] > 0 and figures["windows"] > 10
         assert len(figures["single_task"]) == 7 and figures["single_task_trials"] == 1
         assert all(0 <= v <= 1 for v in figures["single_task"].values())
@@ -78,6 +81,8 @@ def test_report_measures_every_figure(tiny_policies, tiny_dataset, tiny_encoder,
         assert 0 <= figures["four_task_true_skill_recall"] <= 1
         assert figures["robot_prompt"]["trials"] == figures["trials"] == 2  # 2 robot prompts x 1 checkpoint
         assert figures["train_minutes"] > 0 and figures["act_ms_per_chunk"] > 0
+        cached = list((tiny_policies[head] / "reports").glob("*.json"))  # a later report reuses them
+        assert len(cached) == 1 and json.loads(cached[0].read_text()) == figures
 
 
 @pytest.mark.parametrize(

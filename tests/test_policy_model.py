@@ -14,7 +14,7 @@ from training.policy.diffusion import NoiseSchedule, cosine_alpha_bars
 from training.policy.features import ObservationFeatures
 from training.policy.model import PromptPolicy
 from training.policy.normalizer import StandardNormalizer
-from training.policy.runner import PolicyRunner, PromptSession
+from training.policy.runner import Execution, PolicyRunner, PromptSession
 from training.policy.trainer import PolicyTrainer, warmup_cosine
 from training.policy.unet import ConditionalUnet1D
 
@@ -220,10 +220,13 @@ def test_runner_loads_ema_weights_and_overrides_inference_steps(tmp_path):
     assert runner.cfg.inference_steps == cfg.inference_steps
     for a, b in zip(runner.model.parameters(), trainer.ema.parameters(), strict=True):
         assert torch.equal(a, b)
-    assert PolicyRunner.load(tmp_path, inference_steps=2).cfg.inference_steps == 2
-    try:
-        PolicyRunner.load(tmp_path, inference_steps=0)
-    except ValueError as exc:
-        assert "inference_steps" in str(exc)
-    else:
-        raise AssertionError("accepted 0 inference steps")
+    assert PolicyRunner.load(tmp_path, execution=Execution(inference_steps=2)).cfg.inference_steps == 2
+    shorter = PolicyRunner.load(tmp_path, execution=Execution(action_horizon=4))
+    assert shorter.cfg.action_horizon == 4 and shorter.cfg.inference_steps == cfg.inference_steps
+    assert shorter.new_session(np.zeros((5, 16), np.float32)).step(np.zeros(30, np.float32)).shape == (4, 9)
+    for bad, field in (
+        (Execution(inference_steps=0), "inference_steps"),
+        (Execution(action_horizon=17), "action_horizon"),
+    ):
+        with pytest.raises(ValueError, match=field):
+            PolicyRunner.load(tmp_path, execution=bad)

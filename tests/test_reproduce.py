@@ -168,6 +168,7 @@ def test_eval_cli_overrides_the_sampler_and_rejects_unknown_ones(tiny_reproducti
     assert result.exit_code == 0, result.output
     doc = json.loads(out.read_text())
     assert (doc["sampler"], doc["inference_steps"], doc["trials"]) == ("ddim", 3, 1)
+    assert doc["action_horizon"] is None  # the policy's own
     bad = CliRunner().invoke(app, [*common, "--sampler", "euler", "--out", str(tmp_path / "bad.json")])
     assert bad.exit_code != 0 and "unknown sampler" in bad.output
     assert not (tmp_path / "bad.json").exists()

@@ -215,12 +215,16 @@ def policy_report_cmd(
     checkpoints: int = typer.Option(5, help="Evaluate the last N checkpoints."),
     seeds: int = typer.Option(4, help="Starts per task (x checkpoints) for the single-task success."),
     workers: int = typer.Option(2, "--workers", help="Rollout processes (one torch thread each)."),
+    action_horizon: int | None = typer.Option(
+        None, "--action-horizon", help="Actions run per predicted chunk (default: each policy's own)."
+    ),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
 ) -> None:
     """Open-loop error, single-task and 4-task success with the true skill, robot-prompt recall, cost."""
     import shlex
 
     from training.evaluation.policy_report import policy_report
+    from training.policy.runner import Execution
 
     runs: dict[str, str] = {}
     for spec in run:
@@ -232,9 +236,13 @@ def policy_report_cmd(
     args = [a for name, path in runs.items() for a in ("--run", f"{name}={path}")]
     args += ["--encoder", str(encoder), "--data", str(data), "--out", str(out)]
     args += ["--checkpoints", str(checkpoints), "--seeds", str(seeds), "--workers", str(workers)]
+    args += ["--action-horizon", str(action_horizon)] if action_horizon else []
     command = "rhyme policy report " + " ".join(shlex.quote(a) for a in args)
+    execution = Execution(action_horizon=action_horizon)
     try:
-        document = policy_report(runs, encoder, data, command, checkpoints, seeds, workers, not quiet)
+        document = policy_report(
+            runs, encoder, data, command, checkpoints, seeds, workers, not quiet, execution
+        )
     except (ValueError, FileNotFoundError) as exc:
         fail(str(exc))
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -265,11 +273,14 @@ def eval_command(
         None, "--inference-steps", help="Denoising network calls per chunk (default: the policy's own)."
     ),
     sampler: str | None = typer.Option(None, "--sampler", help="ddpm or ddim (default: the policy's own)."),
+    action_horizon: int | None = typer.Option(
+        None, "--action-horizon", help="Actions run per predicted chunk (default: the policy's own)."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON only."),
 ) -> None:
     """Task Recall and Task Imprecision over prompts x checkpoints."""
     from training.evaluation.evaluate import evaluate_policy, write_result
-    from training.policy.runner import DEFAULT_MAX_STEPS
+    from training.policy.runner import DEFAULT_MAX_STEPS, Execution
 
     try:
         result = evaluate_policy(
@@ -284,8 +295,7 @@ def eval_command(
             video_dir=policy / "videos",
             progress=not as_json,
             workers=workers,
-            inference_steps=inference_steps,
-            sampler=sampler,
+            execution=Execution(inference_steps, sampler, action_horizon),
         )
     except (ValueError, FileNotFoundError) as exc:
         fail(str(exc))

@@ -12,7 +12,7 @@ is seeded by the trial's seed).
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +20,7 @@ import numpy as np
 from sim.dataset import KitchenDataset
 from training.encoder.embed import load_embeddings
 from training.evaluation.metrics import diagnostics, summarise, task_imprecision, task_recall
-from training.policy.runner import DEFAULT_MAX_STEPS, PolicyRunner
+from training.policy.runner import DEFAULT_MAX_STEPS, Execution, PolicyRunner
 
 BASE_SEED = 50_000
 
@@ -37,8 +37,7 @@ def evaluate_policy(
     video_dir: str | Path | None = None,
     progress: bool = True,
     workers: int = 1,
-    inference_steps: int | None = None,
-    sampler: str | None = None,
+    execution: Execution | None = None,
 ) -> dict:
     """``{"task_recall", "task_imprecision", "trials", "demonstrator", "checkpoints", "per_trial"}``."""
     from tqdm.auto import tqdm
@@ -54,8 +53,10 @@ def evaluate_policy(
     paths = PolicyRunner.checkpoints(policy_run, checkpoints)
     if not paths:
         raise FileNotFoundError(f"{policy_run}: no policy checkpoints")
-    # Fail here, not in a worker, on a bad --inference-steps / --sampler.
-    PolicyRunner.load(policy_run, paths[-1], inference_steps=inference_steps, sampler=sampler)
+    execution = execution or Execution()
+    PolicyRunner.load(
+        policy_run, paths[-1], execution=execution
+    )  # a bad override fails here, not in a worker
     jobs = [
         TrialJob(
             str(path),
@@ -66,8 +67,7 @@ def evaluate_policy(
             max_steps,
             demonstrator,
             str(video_dir or ""),
-            inference_steps,
-            sampler,
+            execution,
         )
         for path in paths
         for i, ep in enumerate(prompts)
@@ -100,8 +100,7 @@ def evaluate_policy(
         "demonstrator": demonstrator,
         "checkpoints": [p.name for p in paths],
         "max_steps": max_steps,
-        "inference_steps": inference_steps,  # None: the policy's own
-        "sampler": sampler,
+        **asdict(execution),  # inference_steps, sampler, action_horizon: None = the policy's own
         "per_trial": trials,
     }
 
@@ -116,8 +115,7 @@ class TrialJob:
     max_steps: int
     demonstrator: str
     video_dir: str
-    inference_steps: int | None = None  # None: the policy's own setting
-    sampler: str | None = None
+    execution: Execution = Execution()
     record: bool = False
 
 
@@ -140,8 +138,7 @@ def run_trial(job: TrialJob) -> dict:
         runner = _RUNNERS[job.checkpoint] = PolicyRunner.load(
             Path(job.checkpoint).parent.parent,
             job.checkpoint,
-            inference_steps=job.inference_steps,
-            sampler=job.sampler,
+            execution=job.execution,
         )
     result = runner.rollout(
         job.prompt,

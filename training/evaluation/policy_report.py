@@ -26,6 +26,8 @@ numbers do not depend on the number of workers.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -41,11 +43,13 @@ from training.encoder.embed import load_embeddings
 from training.evaluation.evaluate import BASE_SEED, evaluate_policy
 from training.evaluation.metrics import diagnostics, summarise, task_imprecision, task_recall
 from training.policy.data import snapshot_indices
-from training.policy.runner import DEFAULT_MAX_STEPS, PolicyRunner, rollout
+from training.policy.runner import DEFAULT_MAX_STEPS, Execution, PolicyRunner, rollout
 
 ARM = slice(0, 7)
 SINGLE_TASK_BUDGET = 2.0  # steps per single-task trial, in units of the expert's own from that start
 SINGLE_TASK_SEED = 70_000
+REPORTS = "reports"  # RUN/reports/<key>.json: one head's figures, reused by a later report
+REPORT_VERSION = 1  # bump when a figure's definition changes, so cached figures are remeasured
 
 
 def expert_steps(task: str, seed: int) -> int:
@@ -99,6 +103,7 @@ class SkillTrial:
     tasks: tuple[str, ...]
     seed: int
     max_steps: int
+    execution: Execution = Execution()
 
 
 _WORKER: dict = {}  # per process: the oracle, and the runner of the checkpoint in use
@@ -121,7 +126,9 @@ def run_skill_trial(job: SkillTrial) -> dict:
     from training.evaluation.true_skill import TrueSkillController
 
     if _WORKER.get("path") != job.checkpoint:
-        _WORKER["runner"] = PolicyRunner.load(Path(job.checkpoint).parent.parent, job.checkpoint)
+        _WORKER["runner"] = PolicyRunner.load(
+            Path(job.checkpoint).parent.parent, job.checkpoint, execution=job.execution
+        )
         _WORKER["path"] = job.checkpoint
     runner = _WORKER["runner"]
     controller = TrueSkillController(runner, _WORKER["oracle"], list(job.tasks), seed=job.seed)
@@ -191,14 +198,62 @@ def report_head(
     seeds: int = 4,
     workers: int = 2,
     progress: bool = True,
+    execution: Execution | None = None,
 ) -> dict:
-    """Every figure of the module docstring for one policy run."""
+    """Every figure of the module docstring for one policy run (run as ``execution`` says).
+
+    The figures are cached in ``RUN/reports/`` under what they depend on (the checkpoints,
+    the dataset's card, the encoder's checkpoint, ``seeds``, ``execution``), so a report of
+    several heads reuses a head measured before.
+    """
+    execution = execution or Execution()
     paths = PolicyRunner.checkpoints(run, checkpoints)
     if not paths:
         raise FileNotFoundError(f"{run}: no policy checkpoints")
-    runner = PolicyRunner.load(run, paths[-1])
+    cached = Path(run) / REPORTS / f"{_report_key(paths, encoder_run, data_dir, seeds, execution)}.json"
+    if cached.is_file():
+        return json.loads(cached.read_text())
+    out = _measure_head(run, paths, encoder_run, data_dir, checkpoints, seeds, workers, progress, execution)
+    cached.parent.mkdir(parents=True, exist_ok=True)
+    tmp = cached.with_suffix(".tmp")
+    tmp.write_text(json.dumps(out, indent=2) + "\n")
+    tmp.replace(cached)
+    return out
+
+
+def _report_key(
+    paths: list[Path], encoder_run: str | Path, data_dir: str | Path, seeds: int, execution: Execution
+) -> str:
+    from training.runs import latest_checkpoint
+
+    encoder_ckpt = latest_checkpoint(encoder_run)
+    what = {
+        "checkpoints": [p.name for p in paths],
+        "card": hashlib.sha256((Path(data_dir) / "card.json").read_bytes()).hexdigest(),
+        "encoder": str(Path(encoder_run).resolve()),
+        "encoder_checkpoint": encoder_ckpt.name if encoder_ckpt else None,
+        "seeds": seeds,
+        "execution": execution.given(),
+        "version": REPORT_VERSION,
+    }
+    return hashlib.sha256(json.dumps(what, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _measure_head(
+    run: str | Path,
+    paths: list[Path],
+    encoder_run: str | Path,
+    data_dir: str | Path,
+    checkpoints: int,
+    seeds: int,
+    workers: int,
+    progress: bool,
+    execution: Execution,
+) -> dict:
+    runner = PolicyRunner.load(run, paths[-1], execution=execution)
     state = torch.load(paths[-1], map_location="cpu", weights_only=False)
     out: dict = {"run": str(run), "head": runner.cfg.head, "mode": runner.cfg.mode, "step": runner.step}
+    out["action_horizon"] = runner.cfg.action_horizon
     out.update(open_loop_errors(runner, data_dir, encoder_run))
 
     budgets = {
@@ -209,7 +264,9 @@ def report_head(
         for s in range(seeds)
     }
     single_jobs = [
-        SkillTrial(str(p), (task,), seed, budgets[task, seed]) for p in paths for (task, seed) in budgets
+        SkillTrial(str(p), (task,), seed, budgets[task, seed], execution)
+        for p in paths
+        for (task, seed) in budgets
     ]
     single = run_skill_trials(single_jobs, data_dir, encoder_run, workers, "single task", progress)
     out["single_task"] = {
@@ -224,7 +281,7 @@ def report_head(
 
     prompts = list(KitchenDataset(data_dir).episodes("eval", "robot"))
     comp_jobs = [
-        SkillTrial(str(p), tuple(ep.tasks), BASE_SEED + i, DEFAULT_MAX_STEPS)
+        SkillTrial(str(p), tuple(ep.tasks), BASE_SEED + i, DEFAULT_MAX_STEPS, execution)
         for p in paths
         for i, ep in enumerate(prompts)
     ]
@@ -233,7 +290,14 @@ def report_head(
     out["four_task_true_skill"] = {**summarise(comps), "diagnostics": diagnostics(comps)}
 
     robot = evaluate_policy(
-        run, encoder_run, data_dir, "robot", checkpoints=checkpoints, progress=progress, workers=workers
+        run,
+        encoder_run,
+        data_dir,
+        "robot",
+        checkpoints=checkpoints,
+        progress=progress,
+        workers=workers,
+        execution=execution,
     )
     out["robot_prompt_recall"] = round(robot["task_recall"], 4)
     out["robot_prompt"] = {k: robot[k] for k in ("task_recall", "task_imprecision", "trials", "diagnostics")}
@@ -255,11 +319,12 @@ def policy_report(
     seeds: int = 4,
     workers: int = 2,
     progress: bool = True,
+    execution: Execution | None = None,
 ) -> dict:
     """``{"heads": {name: figures}, "command", "dataset", "encoder"}`` for runs named by head."""
     ds = KitchenDataset(data_dir)
     heads = {
-        name: report_head(run, encoder_run, data_dir, checkpoints, seeds, workers, progress)
+        name: report_head(run, encoder_run, data_dir, checkpoints, seeds, workers, progress, execution)
         for name, run in runs.items()
     }
     robot_n, robot_frames = ds.count("robot")

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +26,26 @@ from training.runs import checkpoint_paths, latest_checkpoint
 # Evaluation horizon: the scripted expert needs 250-400 steps for 4 tasks (servos are
 # force-limited), so the paper's 280 would cut off demonstrations the data itself holds.
 DEFAULT_MAX_STEPS = EVAL_STEPS
+
+
+@dataclass(frozen=True)
+class Execution:
+    """How to run a trained policy other than as it was configured; none of it touches weights.
+
+    ``None`` keeps the checkpoint's own value. ``action_horizon`` is how many actions of
+    each predicted chunk run before the policy is asked again (shorter: more reactive, more
+    calls); ``inference_steps`` / ``sampler`` only matter to the diffusion head.
+    """
+
+    inference_steps: int | None = None
+    sampler: str | None = None
+    action_horizon: int | None = None
+
+    def given(self) -> dict[str, int | str]:
+        return {k: v for k, v in asdict(self).items() if v is not None}
+
+    def apply(self, cfg: PolicyConfig) -> PolicyConfig:
+        return cfg.replace(**self.given())  # validated by PolicyConfig
 
 
 @dataclass
@@ -103,19 +123,16 @@ class PolicyRunner:
         run: str | Path,
         checkpoint: str | Path | None = None,
         ema: bool = True,
-        inference_steps: int | None = None,
-        sampler: str | None = None,
+        execution: Execution | None = None,
     ) -> PolicyRunner:
-        """The latest (or the named) checkpoint; ``inference_steps`` / ``sampler`` override its own."""
+        """The latest (or the named) checkpoint, run as its config says or as ``execution`` overrides."""
         path = Path(checkpoint) if checkpoint else latest_checkpoint(run)
         if path is None:
             raise FileNotFoundError(f"{run}: no policy checkpoints")
         state = torch.load(path, map_location="cpu", weights_only=False)
         cfg = PolicyConfig.from_checkpoint(state["config"], path)
-        if inference_steps is not None:
-            cfg = cfg.replace(inference_steps=inference_steps)  # validated by PolicyConfig
-        if sampler is not None:
-            cfg = cfg.replace(sampler=sampler)
+        if execution is not None:
+            cfg = execution.apply(cfg)
         model = PromptPolicy(cfg)
         model.load_state_dict(state["ema" if ema else "model"])
         return cls(model, int(state["step"]), state.get("meta", {}), path)
