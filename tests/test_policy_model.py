@@ -9,7 +9,7 @@ import torch
 
 from training.policy.alignment import SkillAlignmentTransformer
 from training.policy.config import PolicyConfig, preset
-from training.policy.data import PolicyData, sample_batch, snapshot_indices
+from training.policy.data import PolicyData, sample_batch, skill_targets, snapshot_indices
 from training.policy.diffusion import NoiseSchedule, cosine_alpha_bars
 from training.policy.features import ObservationFeatures
 from training.policy.model import PromptPolicy
@@ -124,6 +124,33 @@ def test_snapshot_indices_sorted_and_deterministic_without_rng():
     assert idx[0] == 0 and idx[-1] == 299 and np.all(np.diff(idx) > 0)
     rnd = snapshot_indices(30, 100, np.random.default_rng(0))  # shorter prompt: with replacement
     assert len(rnd) == 100 and np.all(np.diff(rnd) >= 0) and rnd.max() < 30
+
+
+def test_skill_targets_look_ahead_within_the_episode():
+    z = np.arange(10, dtype=np.float32)[:, None].repeat(3, 1)
+    assert skill_targets(z, 0) is z
+    shifted = skill_targets(z, 4)
+    assert shifted[:, 0].tolist() == [4, 5, 6, 7, 8, 9, 9, 9, 9, 9]
+    with pytest.raises(ValueError, match="skill_lookahead"):
+        PolicyConfig(skill_lookahead=-1)
+
+
+def test_batch_windows_are_clamped_slices_of_one_episode():
+    lengths = [1, 5, 40]
+    # state (e, t, ...), action (e, t, ...), skill (e, t): every value says where it came from
+    states = [np.array([[e, t] + [0] * 28 for t in range(n)], np.float32) for e, n in enumerate(lengths)]
+    actions = [s[:, :9].copy() for s in states]
+    skills = [s[:, :4].copy() for s in states]
+    data = PolicyData(["a", "b", "c"], states, actions, skills, {"robot": skills})
+    batch = sample_batch(data, 200, 2, 16, 4, np.random.default_rng(0), snapshot_rows=8)
+    for obs, act, skill in zip(
+        batch["obs"].numpy(), batch["actions"].numpy(), batch["skill"].numpy(), strict=True
+    ):
+        e, t = int(skill[0]), int(skill[1])
+        last = lengths[e] - 1
+        assert obs[:, 0].tolist() == [e, e] and obs[:, 1].tolist() == [max(t - 1, 0), t]
+        assert act[:, 0].tolist() == [e] * 16 and act[:, 1].tolist() == [min(t + k, last) for k in range(16)]
+    assert batch["snapshot"].shape == (8, 4, 4)
 
 
 def test_warmup_cosine():

@@ -42,7 +42,7 @@ from sim.tasks import TASK_NAMES
 from training.encoder.embed import load_embeddings
 from training.evaluation.evaluate import BASE_SEED, evaluate_policy
 from training.evaluation.metrics import diagnostics, summarise, task_imprecision, task_recall
-from training.policy.data import snapshot_indices
+from training.policy.data import skill_targets, snapshot_indices
 from training.policy.runner import DEFAULT_MAX_STEPS, Execution, PolicyRunner, rollout
 
 ARM = slice(0, 7)
@@ -79,7 +79,8 @@ def open_loop_errors(
         snap = np.broadcast_to(z[snapshot_indices(n, cfg.snapshot)], (len(ts), cfg.snapshot, z.shape[1]))
         obs_t = torch.from_numpy(obs)
         with torch.no_grad():
-            direct = model.act_with_skill(obs_t, torch.from_numpy(z[ts]), gen).numpy()
+            skill = skill_targets(z, cfg.skill_lookahead)[ts]
+            direct = model.act_with_skill(obs_t, torch.from_numpy(skill), gen).numpy()
             prompted = model.act(obs_t, torch.from_numpy(np.ascontiguousarray(snap)), gen)[0].numpy()
         for i, t in enumerate(ts):
             rec = actions[t : t + cfg.pred_horizon, ARM]
@@ -106,20 +107,33 @@ class SkillTrial:
     execution: Execution = Execution()
 
 
-_WORKER: dict = {}  # per process: the oracle, and the runner of the checkpoint in use
+_WORKER: dict = {}  # per process: the references, their oracles, the runner of the checkpoint in use
 
 
-def robot_references(data_dir: str | Path, encoder_run: str | Path) -> list:
-    """``(states, z, segments)`` of every robot training episode (embedded by ``encoder_run``)."""
+def robot_references(data_dir: str | Path, encoder_run: str | Path, lookahead: int = 0) -> list:
+    """``(states, skills, segments)`` of every robot training episode (embedded by ``encoder_run``).
+
+    ``skills`` are the episode's embeddings ``lookahead`` steps on (the policy's skill targets)."""
     emb = load_embeddings(encoder_run, data_dir, "robot")
-    return [(ep["states"], emb[ep.path], ep.segments) for ep in KitchenDataset(data_dir).episodes("robot")]
+    return [
+        (ep["states"], skill_targets(emb[ep.path], lookahead), ep.segments)
+        for ep in KitchenDataset(data_dir).episodes("robot")
+    ]
 
 
 def _init_worker(data_dir: str, encoder_run: str) -> None:
+    torch.set_num_threads(1)
+    _WORKER["references"] = (data_dir, encoder_run)
+
+
+def _oracle(lookahead: int):
+    """The skill oracle for a policy whose skills look ``lookahead`` steps ahead (built once)."""
     from training.evaluation.true_skill import SkillOracle
 
-    torch.set_num_threads(1)
-    _WORKER["oracle"] = SkillOracle.from_references(robot_references(data_dir, encoder_run))
+    key = ("oracle", lookahead)
+    if key not in _WORKER:
+        _WORKER[key] = SkillOracle.from_references(robot_references(*_WORKER["references"], lookahead))
+    return _WORKER[key]
 
 
 def run_skill_trial(job: SkillTrial) -> dict:
@@ -131,7 +145,8 @@ def run_skill_trial(job: SkillTrial) -> dict:
         )
         _WORKER["path"] = job.checkpoint
     runner = _WORKER["runner"]
-    controller = TrueSkillController(runner, _WORKER["oracle"], list(job.tasks), seed=job.seed)
+    oracle = _oracle(runner.cfg.skill_lookahead)
+    controller = TrueSkillController(runner, oracle, list(job.tasks), seed=job.seed)
     result = rollout(controller, runner.cfg.obs_horizon, job.seed, job.max_steps)
     return {
         "checkpoint_step": runner.step,

@@ -12,7 +12,8 @@ head alone, the evaluation replaces the SAT by an oracle with perfect task infer
   trained to output once it knows the task. "Nearest" is the Euclidean distance over the
   robot's joints, their one-step change and the task's own object joints, each
   standardised over those frames (the other objects say which tasks came before, which
-  the skill does not depend on).
+  the skill does not depend on). For a policy whose skills look ahead
+  (``skill_lookahead``), the references hold those shifted targets, ``z_{t + lookahead}``.
 
 Measured alternatives (docs/BENCHMARKS.md, "Policy heads"): the single nearest frame, or
 the prompt video's own ``z`` at the nearest state, followed forwards in time or not, gave

@@ -58,6 +58,11 @@ class PolicyConfig(Config):
     # others is perturbed: z = normalize(z_t + skill_noise * N(0, I / D)).
     predicted_skill_share: float = 0.0
     skill_noise: float = 0.0
+    # The skill at step t is the robot's embedding at t + skill_lookahead (clamped to the
+    # episode): what the SAT predicts and the head reads (0: the paper's z_t). An embedding
+    # covers frames t .. t + slide, which at the start of a motion shows the arm setting off,
+    # not where it goes; a later window does (docs/BENCHMARKS.md, "Policy heads").
+    skill_lookahead: int = 0
     noisy_episodes: bool = True  # train on the DART-noisy robot episodes too (docs/DATASETS.md)
     # What of the observation the head reads: "all" (robot and objects) or "robot" (the 9 robot
     # joints and their velocity only; the objects then reach it only through the skill z).
@@ -104,6 +109,8 @@ class PolicyConfig(Config):
             raise ValueError(f"predicted_skill_share must be within [0, 1], got {self.predicted_skill_share}")
         if not 0.0 <= self.peer_prompt_share <= 1.0:
             raise ValueError(f"peer_prompt_share must be within [0, 1], got {self.peer_prompt_share}")
+        if self.skill_lookahead < 0:
+            raise ValueError(f"skill_lookahead must be >= 0 steps, got {self.skill_lookahead}")
         if self.skill_noise < 0:
             raise ValueError(f"skill_noise must be >= 0, got {self.skill_noise}")
         if not 0 <= self.sat_batch_size <= self.batch_size:

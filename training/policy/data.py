@@ -13,6 +13,7 @@ sees both the robot video and the imagined demo) at the cost of one transformer 
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,6 +36,19 @@ class PolicyData:
     @property
     def lengths(self) -> np.ndarray:
         return np.array([len(s) for s in self.states])
+
+    @functools.cached_property
+    def flat(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(states, actions, skills, episode offsets, lengths)``, every episode end to end."""
+        lengths = self.lengths
+        offsets = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+        return (
+            np.concatenate(self.states),
+            np.concatenate(self.actions),
+            np.concatenate(self.skills),
+            offsets,
+            lengths,
+        )
 
 
 POLICY_ARRAYS = ("states", "actions")  # what a robot episode needs for either head
@@ -79,6 +93,13 @@ def load_robot_episodes(
     return names, states, actions, skills
 
 
+def skill_targets(z: np.ndarray, lookahead: int) -> np.ndarray:
+    """The skill of each step of an episode: ``z[min(t + lookahead, T - 1)]`` for ``z [T, D]``."""
+    if lookahead <= 0:
+        return z
+    return z[np.minimum(np.arange(len(z)) + lookahead, len(z) - 1)]
+
+
 def composition_peers(tasks: list[tuple[str, ...]]) -> list[list[int]]:
     """For each episode, the indices of the other episodes with the same task sequence."""
     by_comp: dict[tuple[str, ...], list[int]] = {}
@@ -111,28 +132,28 @@ def sample_batch(
     """
     snapshot_rows = batch if snapshot_rows is None else snapshot_rows
     robot_source = list(data.prompts).index("robot") if "robot" in data.prompts else -1
-    lengths = data.lengths
+    states, actions, skills, offsets, lengths = data.flat
     flat = rng.integers(0, lengths.sum(), size=batch)
     ep_idx = np.searchsorted(np.cumsum(lengths), flat, side="right")
-    t_idx = flat - np.concatenate([[0], np.cumsum(lengths)[:-1]])[ep_idx]
-    obs, act, skill, snaps = [], [], [], []
+    t_idx = flat - offsets[ep_idx]
+    start, last = offsets[ep_idx][:, None], (lengths[ep_idx] - 1)[:, None]
+
+    def window(steps: np.ndarray) -> np.ndarray:  # [B, len(steps)] flat rows, clamped to each episode
+        return start + np.clip(t_idx[:, None] + steps, 0, last)
+
+    snaps = []
     sources = list(data.prompts.values())
-    for row, (e, t) in enumerate(zip(ep_idx, t_idx, strict=True)):
-        n = lengths[e]
-        obs.append(data.states[e][np.clip(np.arange(t - obs_horizon + 1, t + 1), 0, n - 1)])
-        act.append(data.actions[e][np.clip(np.arange(t, t + pred_horizon), 0, n - 1)])
-        skill.append(data.skills[e][t])
-        if row < snapshot_rows:
-            src = row % len(sources)
-            prompt = sources[src][e]
-            peers = data.peers[e] if data.peers else []
-            if src == robot_source and peers and peer_share > 0 and rng.random() < peer_share:
-                prompt = sources[src][peers[rng.integers(len(peers))]]
-            snaps.append(prompt[snapshot_indices(len(prompt), snapshot, rng)])
+    for row, e in enumerate(ep_idx[:snapshot_rows]):
+        src = row % len(sources)
+        prompt = sources[src][e]
+        peers = data.peers[e] if data.peers else []
+        if src == robot_source and peers and peer_share > 0 and rng.random() < peer_share:
+            prompt = sources[src][peers[rng.integers(len(peers))]]
+        snaps.append(prompt[snapshot_indices(len(prompt), snapshot, rng)])
     return {
-        "obs": torch.from_numpy(np.stack(obs)),
-        "actions": torch.from_numpy(np.stack(act)),
-        "skill": torch.from_numpy(np.stack(skill)),
+        "obs": torch.from_numpy(states[window(np.arange(1 - obs_horizon, 1))]),
+        "actions": torch.from_numpy(actions[window(np.arange(pred_horizon))]),
+        "skill": torch.from_numpy(skills[flat]),
         "snapshot": torch.from_numpy(np.stack(snaps)),
         "source": torch.arange(snapshot_rows) % len(sources),
     }

@@ -27,7 +27,14 @@ from sim.dataset import KitchenDataset
 from training.encoder.embed import load_embeddings
 from training.encoder.plots import plot_losses
 from training.policy.config import PolicyConfig
-from training.policy.data import PolicyData, composition_peers, load_robot_episodes, robot_dims, sample_batch
+from training.policy.data import (
+    PolicyData,
+    composition_peers,
+    load_robot_episodes,
+    robot_dims,
+    sample_batch,
+    skill_targets,
+)
 from training.policy.model import PromptPolicy
 from training.policy.prompts import mode_prompts
 from training.runs import CONFIG, METRICS, latest_checkpoint, read_metrics, save_checkpoint, seed_everything
@@ -131,6 +138,7 @@ def prepare_data(
     """Robot windows plus the mode's prompt sources, everything embedded by ``encoder_run``."""
     robot = load_embeddings(encoder_run, data_dir, "robot", progress=progress)
     names, states, actions, skills = load_robot_episodes(data_dir, robot, noisy=cfg.noisy_episodes)
+    skills = [skill_targets(z, cfg.skill_lookahead) for z in skills]
     robot = {n: robot[n] for n in names}
     sources = mode_prompts(
         cfg.mode,
