@@ -1,4 +1,4 @@
-"""Policy training step cost: each head, with the skill transformer (SAT) on every row or on a quarter.
+"""Policy training step cost: each head, with the skill transformer (SAT) on every row or on a share.
 
     MUJOCO_GL=egl .venv/bin/python benchmarks/bench_policy_step.py --data data/small \\
         --encoder runs/enc-easy --steps 40 --out runs/bench/policy-step.json
@@ -31,12 +31,16 @@ VARIANTS = {
     "diffusion, batch 64, SAT on all rows (small before)": dict(
         head="diffusion", batch_size=64, sat_batch_size=0, predicted_skill_share=0.0, skill_noise=0.0
     ),
-    "diffusion, batch 256, SAT on all rows": dict(
-        head="diffusion", sat_batch_size=0, predicted_skill_share=0.25
+    "diffusion, batch 256, SAT on all rows": dict(head="diffusion", sat_batch_size=0),
+    "diffusion, batch 256, SAT on 64 rows": dict(
+        head="diffusion", sat_batch_size=64, predicted_skill_share=0.25
     ),
-    "diffusion, batch 256, SAT on 64 rows": dict(head="diffusion"),
+    "diffusion, batch 256, SAT on 32 rows": dict(head="diffusion"),
     "chunk, batch 256, SAT on all rows": dict(sat_batch_size=0),
-    "chunk, batch 256, SAT on 64 rows (small now)": dict(),
+    "chunk, batch 256, SAT on 64 rows (small until 2026-12-17)": dict(
+        sat_batch_size=64, predicted_skill_share=0.25
+    ),
+    "chunk, batch 256, SAT on 32 rows (small now)": dict(),
 }
 
 

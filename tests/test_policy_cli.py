@@ -156,3 +156,19 @@ def test_skill_oracle_returns_the_reference_skill_at_the_nearest_state():
     np.testing.assert_allclose(oracle.skill(states[11:13], "microwave"), z[20])
     with pytest.raises(ValueError, match="never do 'light switch'"):
         oracle.skill(states[:2], "light switch")
+
+
+def test_progress_segments_follow_the_success_test_and_stay_done():
+    from sim.tasks import TASKS
+    from training.evaluation.true_skill import progress_segments
+
+    states = np.zeros((30, 30))
+    for name, start in (("kettle", 10), ("microwave", 22)):
+        task = TASKS[name]
+        states[start:, list(task.indices)] = task.goal  # done from frame `start` on
+    states[25:, list(TASKS["kettle"].indices)] = 0.0  # the kettle knocked back: still done
+    assert progress_segments(states, ["kettle", "microwave", "light switch"]) == [
+        ("kettle", 0, 10),
+        ("microwave", 10, 22),
+        ("light switch", 22, 30),
+    ]

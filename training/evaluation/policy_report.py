@@ -49,7 +49,7 @@ ARM = slice(0, 7)
 SINGLE_TASK_BUDGET = 2.0  # steps per single-task trial, in units of the expert's own from that start
 SINGLE_TASK_SEED = 70_000
 REPORTS = "reports"  # RUN/reports/<key>.json: one head's figures, reused by a later report
-REPORT_VERSION = 1  # bump when a figure's definition changes, so cached figures are remeasured
+REPORT_VERSION = 3  # bump when a figure's definition changes, so cached figures are remeasured
 
 
 def expert_steps(task: str, seed: int) -> int:
@@ -105,20 +105,49 @@ class SkillTrial:
     seed: int
     max_steps: int
     execution: Execution = Execution()
+    # The robot video whose own skills the oracle gives (an eval/robot episode path); "" for
+    # the training robot episodes that start with ``tasks[0]`` (single-task trials).
+    demonstration: str = ""
 
 
-_WORKER: dict = {}  # per process: the references, their oracles, the runner of the checkpoint in use
+_WORKER: dict = {}  # per process: where the references are, their oracles, the runner in use
 
 
-def robot_references(data_dir: str | Path, encoder_run: str | Path, lookahead: int = 0) -> list:
-    """``(states, skills, segments)`` of every robot training episode (embedded by ``encoder_run``).
+def demonstration_references(
+    data_dir: str | Path, encoder_run: str | Path, demonstration: str, lookahead: int
+) -> list:
+    """``[(states, skills, segments)]`` of one held-out robot video (``eval/robot/...``).
 
-    ``skills`` are the episode's embeddings ``lookahead`` steps on (the policy's skill targets)."""
+    ``skills`` are its embeddings ``lookahead`` steps on (the policy's skill targets), the
+    segments where each task is the current one by the success test."""
+    from training.evaluation.true_skill import progress_segments
+
+    emb = load_embeddings(encoder_run, data_dir, "eval", "robot")
+    ep = next(
+        (e for e in KitchenDataset(data_dir).episodes("eval", "robot") if e.path == demonstration), None
+    )
+    if ep is None:
+        raise ValueError(f"{data_dir} has no robot eval episode {demonstration!r}")
+    states = ep["states"]
+    return [(states, skill_targets(emb[ep.path], lookahead), progress_segments(states, ep.tasks))]
+
+
+def first_task_references(data_dir: str | Path, encoder_run: str | Path, task: str, lookahead: int) -> list:
+    """The training robot episodes that start with ``task``, up to its completion (same form).
+
+    A dataset with no such episode falls back to every robot frame where ``task`` is current."""
+    from training.evaluation.true_skill import progress_segments
+
     emb = load_embeddings(encoder_run, data_dir, "robot")
-    return [
-        (ep["states"], skill_targets(emb[ep.path], lookahead), ep.segments)
-        for ep in KitchenDataset(data_dir).episodes("robot")
-    ]
+    first, anywhere = [], []
+    for ep in KitchenDataset(data_dir).episodes("robot"):
+        states = ep["states"]
+        segments = progress_segments(states, ep.tasks)
+        skills = skill_targets(emb[ep.path], lookahead)
+        if segments and segments[0][0] == task and ep.tasks[0] == task:
+            first.append((states, skills, segments[:1]))
+        anywhere.append((states, skills, [s for s in segments if s[0] == task]))
+    return first or anywhere
 
 
 def _init_worker(data_dir: str, encoder_run: str) -> None:
@@ -126,13 +155,19 @@ def _init_worker(data_dir: str, encoder_run: str) -> None:
     _WORKER["references"] = (data_dir, encoder_run)
 
 
-def _oracle(lookahead: int):
-    """The skill oracle for a policy whose skills look ``lookahead`` steps ahead (built once)."""
+def _oracle(job: SkillTrial, lookahead: int):
+    """The skill oracle of a trial (built once per demonstration and lookahead)."""
     from training.evaluation.true_skill import SkillOracle
 
-    key = ("oracle", lookahead)
+    key = ("oracle", job.demonstration or job.tasks[0], lookahead)
     if key not in _WORKER:
-        _WORKER[key] = SkillOracle.from_references(robot_references(*_WORKER["references"], lookahead))
+        data_dir, encoder_run = _WORKER["references"]
+        refs = (
+            demonstration_references(data_dir, encoder_run, job.demonstration, lookahead)
+            if job.demonstration
+            else first_task_references(data_dir, encoder_run, job.tasks[0], lookahead)
+        )
+        _WORKER[key] = SkillOracle.from_references(refs)
     return _WORKER[key]
 
 
@@ -145,7 +180,7 @@ def run_skill_trial(job: SkillTrial) -> dict:
         )
         _WORKER["path"] = job.checkpoint
     runner = _WORKER["runner"]
-    oracle = _oracle(runner.cfg.skill_lookahead)
+    oracle = _oracle(job, runner.cfg.skill_lookahead)
     controller = TrueSkillController(runner, oracle, list(job.tasks), seed=job.seed)
     result = rollout(controller, runner.cfg.obs_horizon, job.seed, job.max_steps)
     return {
@@ -296,7 +331,7 @@ def _measure_head(
 
     prompts = list(KitchenDataset(data_dir).episodes("eval", "robot"))
     comp_jobs = [
-        SkillTrial(str(p), tuple(ep.tasks), BASE_SEED + i, DEFAULT_MAX_STEPS, execution)
+        SkillTrial(str(p), tuple(ep.tasks), BASE_SEED + i, DEFAULT_MAX_STEPS, execution, ep.path)
         for p in paths
         for i, ep in enumerate(prompts)
     ]

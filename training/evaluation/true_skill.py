@@ -4,21 +4,23 @@ Task Recall through a prompt measures two things at once: whether the skill tran
 (SAT) reads the prompt, and whether the head can then execute the skill. To measure the
 head alone, the evaluation replaces the SAT by an oracle with perfect task inference:
 
-* the **current task** is the first task of the composition not yet completed in this
-  rollout (the oracle is told the composition and watches the success test);
-* the **true skill** for an observation ``o`` and a task ``k`` is the mean robot embedding
-  ``z_t`` of the ``neighbours`` (8) training frames of task ``k`` whose state is nearest to
-  ``o``, renormalised: a non-parametric estimate of ``E[z_t | o, k]``, what the SAT is
-  trained to output once it knows the task. "Nearest" is the Euclidean distance over the
+* the **current task** is the first task of the composition whose success test has not
+  yet held in this rollout (the oracle is told the composition and watches the test);
+* the **true skill** for an observation ``o`` and a task ``k`` is what the SAT is trained to
+  output when a robot video is the prompt: that video's own skill target at the moment
+  matching ``o``, i.e. ``z_{t' + lookahead}`` of its frame ``t'`` nearest to ``o`` among the
+  frames where ``k`` is the current task. "Nearest" is the Euclidean distance over the
   robot's joints, their one-step change and the task's own object joints, each
-  standardised over those frames (the other objects say which tasks came before, which
-  the skill does not depend on). For a policy whose skills look ahead
-  (``skill_lookahead``), the references hold those shifted targets, ``z_{t + lookahead}``.
+  standardised over those frames; "current" follows the same success test as the rollout
+  (``progress_segments``), not the recorded segments, which end when the expert moves on
+  (for the kettle often 60 steps after its test holds). The video: for a held-out
+  composition, its robot eval video; for a task alone, the training robot episodes that
+  start with it (``training/evaluation/policy_report.py``).
 
-Measured alternatives (docs/BENCHMARKS.md, "Policy heads"): the single nearest frame, or
-the prompt video's own ``z`` at the nearest state, followed forwards in time or not, gave
-the same or lower recall. ``rollout`` of ``training.policy.runner`` drives the kitchen with
-``TrueSkillController`` as it does with a prompt session.
+Measured alternatives (docs/BENCHMARKS.md, "Policy heads"): the mean over the 8 nearest
+training frames of the task, or frames labelled by the recorded segments, gave lower
+recall than the SAT itself. ``rollout`` of ``training.policy.runner`` drives the kitchen
+with ``TrueSkillController`` as it does with a prompt session.
 """
 
 from __future__ import annotations
@@ -37,6 +39,29 @@ ROBOT = slice(0, 9)
 Reference = tuple[np.ndarray, np.ndarray, list[tuple[str, int, int]]]
 
 
+def progress_segments(states: np.ndarray, tasks: Iterable[str]) -> list[tuple[str, int, int]]:
+    """``[(task, start, end)]``: the frames where ``task`` is the current one by the success test.
+
+    The current task of a frame is the first of ``tasks`` whose success test has not held at
+    it or any earlier frame: the rule ``TrueSkillController`` applies during a rollout, so the
+    oracle's frames of a task are the ones where a rollout would be asking for it. (A
+    recorded segment ends when the expert moves on, which can be well after the test holds.)
+    """
+    tasks = list(tasks)
+    done: set[str] = set()
+    current = []
+    for q in states:
+        done |= {t for t in tasks if t not in done and is_complete(q, t)}
+        current.append(next((t for t in tasks if t not in done), None))
+    segments, start = [], 0
+    for i in range(1, len(current) + 1):
+        if i == len(current) or current[i] != current[start]:
+            if current[start] is not None:
+                segments.append((current[start], start, i))
+            start = i
+    return segments
+
+
 def _key_dims(task: str) -> list[int]:
     return list(range(9)) + list(TASKS[task].indices)
 
@@ -53,10 +78,10 @@ class SkillOracle:
     skills: dict[str, np.ndarray]  # task -> z [N_k, D]
     mean: dict[str, np.ndarray] = field(default_factory=dict)
     std: dict[str, np.ndarray] = field(default_factory=dict)
-    neighbours: int = 8
+    neighbours: int = 1
 
     @classmethod
-    def from_references(cls, references: Iterable[Reference], neighbours: int = 8) -> SkillOracle:
+    def from_references(cls, references: Iterable[Reference], neighbours: int = 1) -> SkillOracle:
         """Index every labelled frame of the reference videos, task by task."""
         raw_keys: dict[str, list[np.ndarray]] = {}
         raw_z: dict[str, list[np.ndarray]] = {}

@@ -163,6 +163,7 @@ PRESETS: dict[str, PolicyConfig] = {
         sat_batch_size=16,
         predicted_skill_share=0.25,
         skill_noise=0.1,
+        skill_lookahead=16,
         sat_width=32,
         sat_layers=1,
         sat_heads=2,
@@ -178,22 +179,24 @@ PRESETS: dict[str, PolicyConfig] = {
         threads=1,  # tiny models are overhead-bound: a second thread only contends
     ),
     # CPU reproduction: minutes per policy on 2 cores. The chunk head, a small transformer
-    # that trains on a quarter of each batch, and a higher learning rate for the short schedule.
+    # that trains on an eighth of each batch, skills 16 steps ahead, and a higher learning rate
+    # for the short schedule (each choice measured: docs/BENCHMARKS.md, "Policy heads").
     "small": PolicyConfig(
         preset="small",
         head="chunk",
         sat_width=64,
         sat_layers=2,
         sat_heads=4,
-        sat_batch_size=64,
-        predicted_skill_share=0.25,
+        sat_batch_size=32,
+        predicted_skill_share=0.125,
         skill_noise=0.3,
+        skill_lookahead=16,
         unet_dims=(32, 64, 128),
         timestep_dim=32,
         batch_size=256,
         lr=1e-3,
         warmup_steps=300,
-        steps=12000,  # 6000 measured clearly worse (docs/BENCHMARKS.md, "Policy heads")
+        steps=11000,
         max_minutes=28.0,
         checkpoint_every=500,
         threads=1,  # small nets: one thread is within ~1.5x of two, and far better when the cores are shared
