@@ -54,9 +54,8 @@ def evaluate_policy(
     if not paths:
         raise FileNotFoundError(f"{policy_run}: no policy checkpoints")
     execution = execution or Execution()
-    PolicyRunner.load(
-        policy_run, paths[-1], execution=execution
-    )  # a bad override fails here, not in a worker
+    # A bad override fails here, not in a worker.
+    PolicyRunner.load(policy_run, paths[-1], execution=execution)
     jobs = [
         TrialJob(
             str(path),

@@ -132,21 +132,28 @@ def demonstration_references(
     return [(states, skill_targets(emb[ep.path], lookahead), progress_segments(states, ep.tasks))]
 
 
-def first_task_references(data_dir: str | Path, encoder_run: str | Path, task: str, lookahead: int) -> list:
-    """The training robot episodes that start with ``task``, up to its completion (same form).
-
-    A dataset with no such episode falls back to every robot frame where ``task`` is current."""
+def training_references(data_dir: str | Path, encoder_run: str | Path, lookahead: int) -> list:
+    """``[(tasks, (states, skills, segments))]`` of every robot training episode (same form)."""
     from training.evaluation.true_skill import progress_segments
 
     emb = load_embeddings(encoder_run, data_dir, "robot")
-    first, anywhere = [], []
+    out = []
     for ep in KitchenDataset(data_dir).episodes("robot"):
         states = ep["states"]
-        segments = progress_segments(states, ep.tasks)
-        skills = skill_targets(emb[ep.path], lookahead)
-        if segments and segments[0][0] == task and ep.tasks[0] == task:
+        reference = (states, skill_targets(emb[ep.path], lookahead), progress_segments(states, ep.tasks))
+        out.append((tuple(ep.tasks), reference))
+    return out
+
+
+def first_task_references(training: list, task: str) -> list:
+    """Of ``training_references``, the episodes that start with ``task``, up to its completion.
+
+    A dataset with no such episode falls back to every robot frame where ``task`` is current."""
+    first, anywhere = [], []
+    for tasks, (states, skills, segments) in training:
+        if tasks[:1] == (task,) and segments[:1] and segments[0][0] == task:
             first.append((states, skills, segments[:1]))
-        anywhere.append((states, skills, [s for s in segments if s[0] == task]))
+        anywhere.append((states, skills, [seg for seg in segments if seg[0] == task]))
     return first or anywhere
 
 
@@ -162,11 +169,13 @@ def _oracle(job: SkillTrial, lookahead: int):
     key = ("oracle", job.demonstration or job.tasks[0], lookahead)
     if key not in _WORKER:
         data_dir, encoder_run = _WORKER["references"]
-        refs = (
-            demonstration_references(data_dir, encoder_run, job.demonstration, lookahead)
-            if job.demonstration
-            else first_task_references(data_dir, encoder_run, job.tasks[0], lookahead)
-        )
+        if job.demonstration:
+            refs = demonstration_references(data_dir, encoder_run, job.demonstration, lookahead)
+        else:  # the training episodes' references are shared by every task's oracle
+            training_key = ("training", lookahead)
+            if training_key not in _WORKER:
+                _WORKER[training_key] = training_references(data_dir, encoder_run, lookahead)
+            refs = first_task_references(_WORKER[training_key], job.tasks[0])
         _WORKER[key] = SkillOracle.from_references(refs)
     return _WORKER[key]
 

@@ -25,6 +25,7 @@ with ``TrueSkillController`` as it does with a prompt session.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
@@ -39,26 +40,27 @@ ROBOT = slice(0, 9)
 Reference = tuple[np.ndarray, np.ndarray, list[tuple[str, int, int]]]
 
 
+def advance(done: set[str], tasks: list[str], qpos: np.ndarray) -> str | None:
+    """The current task at ``qpos``: the first of ``tasks`` not in ``done``, once ``done`` has
+    taken every task whose success test holds there (a task stays done once it was)."""
+    done |= {t for t in tasks if is_complete(qpos, t)}
+    return next((t for t in tasks if t not in done), None)
+
+
 def progress_segments(states: np.ndarray, tasks: Iterable[str]) -> list[tuple[str, int, int]]:
     """``[(task, start, end)]``: the frames where ``task`` is the current one by the success test.
 
-    The current task of a frame is the first of ``tasks`` whose success test has not held at
-    it or any earlier frame: the rule ``TrueSkillController`` applies during a rollout, so the
+    The rule is ``advance``, the one ``TrueSkillController`` applies during a rollout, so the
     oracle's frames of a task are the ones where a rollout would be asking for it. (A
     recorded segment ends when the expert moves on, which can be well after the test holds.)
     """
-    tasks = list(tasks)
-    done: set[str] = set()
-    current = []
-    for q in states:
-        done |= {t for t in tasks if t not in done and is_complete(q, t)}
-        current.append(next((t for t in tasks if t not in done), None))
+    tasks, done = list(tasks), set()
     segments, start = [], 0
-    for i in range(1, len(current) + 1):
-        if i == len(current) or current[i] != current[start]:
-            if current[start] is not None:
-                segments.append((current[start], start, i))
-            start = i
+    for task, run in itertools.groupby(advance(done, tasks, q) for q in states):
+        end = start + sum(1 for _ in run)
+        if task is not None:
+            segments.append((task, start, end))
+        start = end
     return segments
 
 
@@ -127,8 +129,7 @@ class TrueSkillController:
         self.generator = torch.Generator().manual_seed(seed)
 
     def current_task(self, obs: np.ndarray) -> str | None:
-        self.done |= {t for t in self.tasks if is_complete(obs, t)}
-        return next((t for t in self.tasks if t not in self.done), None)
+        return advance(self.done, self.tasks, obs)
 
     def __call__(self, history: np.ndarray) -> np.ndarray:
         cfg = self.runner.cfg
