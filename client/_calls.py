@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from typing import Any
 from urllib.parse import quote
@@ -20,15 +21,28 @@ def health() -> Call[Health]:
     return Call("GET", "/healthz", lambda r: Health.from_json(r.json()), idempotent=True)
 
 
+def demonstrator_argument(
+    demonstrator: str | None, embodiment: str | None, stacklevel: int = 3
+) -> str | None:
+    """``demonstrator``, or the value given under its deprecated name ``embodiment`` (with a
+    DeprecationWarning pointing ``stacklevel`` frames up); TypeError when both are given."""
+    if embodiment is None:
+        return demonstrator
+    if demonstrator is not None:
+        raise TypeError("give demonstrator only (embodiment is its deprecated name), not both")
+    warnings.warn("embodiment is deprecated; use demonstrator", DeprecationWarning, stacklevel=stacklevel)
+    return embodiment
+
+
 def _clip_json(
     embeddings: EmbeddingsInput,
     clip_id: str | None,
     task: str | None,
-    embodiment: str | None,
+    demonstrator: str | None,
     meta: Mapping[str, Any] | None,
 ) -> dict[str, Any]:
     body: dict[str, Any] = {"embeddings": embeddings_json(embeddings)}
-    for key, value in (("id", clip_id), ("task", task), ("embodiment", embodiment), ("meta", meta)):
+    for key, value in (("id", clip_id), ("task", task), ("demonstrator", demonstrator), ("meta", meta)):
         if value is not None:
             body[key] = dict(value) if key == "meta" else value
     return body
@@ -39,26 +53,29 @@ def add_clip(
     video: VideoInput | None = None,
     clip_id: str | None = None,
     task: str | None = None,
-    embodiment: str | None = None,
+    demonstrator: str | None = None,
     meta: Mapping[str, Any] | None = None,
 ) -> Call[str]:
     if (embeddings is None) == (video is None):
         raise ValueError("give exactly one of embeddings or video")
     parse = lambda r: r.json()["id"]  # noqa: E731
     if video is not None:
-        fields = form_fields(id=clip_id, task=task, embodiment=embodiment, meta=dict(meta) if meta else None)
+        fields = form_fields(
+            id=clip_id, task=task, demonstrator=demonstrator, meta=dict(meta) if meta else None
+        )
         return Call("POST", "/clips", parse, files={"video": video_part(video)}, data=fields)
-    return Call("POST", "/clips", parse, json=_clip_json(embeddings, clip_id, task, embodiment, meta))
+    return Call("POST", "/clips", parse, json=_clip_json(embeddings, clip_id, task, demonstrator, meta))
 
 
 def add_clips(clips: Iterable[Mapping[str, Any] | EmbeddingsInput]) -> Call[list[str]]:
-    """Each clip: an array ``[T, D]`` or a mapping with ``embeddings`` and optional id/task/embodiment/meta."""
+    """Each clip: an array ``[T, D]`` or a mapping with ``embeddings`` and optional
+    id/task/demonstrator/meta (``embodiment``: deprecated name of ``demonstrator``)."""
     body = []
     for c in clips:
         if isinstance(c, Mapping):
-            body.append(
-                _clip_json(c["embeddings"], c.get("id"), c.get("task"), c.get("embodiment"), c.get("meta"))
-            )
+            # stacklevel 4: the warning names the caller of RhymeClient.add_clips
+            demonstrator = demonstrator_argument(c.get("demonstrator"), c.get("embodiment"), 4)
+            body.append(_clip_json(c["embeddings"], c.get("id"), c.get("task"), demonstrator, c.get("meta")))
         else:
             body.append(_clip_json(c, None, None, None, None))
     return Call("POST", "/clips/batch", lambda r: list(r.json()["ids"]), json={"clips": body})

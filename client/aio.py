@@ -79,10 +79,12 @@ class AsyncRhymeClient:
         video: VideoInput | None = None,
         id: str | None = None,
         task: str | None = None,
-        embodiment: str | None = None,
+        demonstrator: str | None = None,
         meta: Mapping[str, Any] | None = None,
+        embodiment: str | None = None,
     ) -> str:
-        return await self._run(_calls.add_clip(embeddings, video, id, task, embodiment, meta))
+        demonstrator = _calls.demonstrator_argument(demonstrator, embodiment)  # embodiment: deprecated
+        return await self._run(_calls.add_clip(embeddings, video, id, task, demonstrator, meta))
 
     async def add_clips(
         self, clips: Iterable[Mapping[str, Any] | EmbeddingsInput], batch: int = 1000

@@ -75,7 +75,12 @@ def add_clips(
         None, "--labels", exists=True, dir_okay=False, help="With --videos: CSV or JSON, a row per video."
     ),
     task: str | None = typer.Option(None, help="Task label of every clip (.npz)."),
-    embodiment: str | None = typer.Option(None, help="Embodiment of every clip."),
+    demonstrator: str | None = typer.Option(
+        None,
+        "--demonstrator",
+        "--embodiment",  # its deprecated name, still accepted
+        help="Demonstrator of every clip (who recorded it, e.g. sphere-easy or human).",
+    ),
     keys_as_ids: bool = typer.Option(False, "--keys-as-ids", help="Use the array names as ids ('/' -> ':')."),
     batch: int = typer.Option(1000, min=1, help="Clips per request (.npz)."),
 ) -> None:
@@ -87,7 +92,7 @@ def add_clips(
         if labels is None:
             typer.echo("error: --videos needs --labels FILE (a row per video: file, tasks)", err=True)
             raise typer.Exit(2)
-        _add_videos(videos, labels, embodiment)
+        _add_videos(videos, labels, demonstrator)
         return
     arrays = _load_npz(npz)
     clips = []
@@ -95,7 +100,7 @@ def add_clips(
         clip: dict[str, Any] = {
             "embeddings": emb,
             "task": task,
-            "embodiment": embodiment,
+            "demonstrator": demonstrator,
             "meta": {"key": key},
         }
         if keys_as_ids:
@@ -105,7 +110,7 @@ def add_clips(
     _echo({"added": len(ids), "ids": ids})
 
 
-def _add_videos(folder: Path, labels: Path, embodiment: str | None) -> None:
+def _add_videos(folder: Path, labels: Path, demonstrator: str | None) -> None:
     """One POST /clips per video, its id from its content, so a rerun adds only what is missing."""
     import hashlib
 
@@ -139,7 +144,7 @@ def _add_videos(folder: Path, labels: Path, embodiment: str | None) -> None:
                         video=data,
                         id=clip_id,
                         task=" + ".join(row.tasks),
-                        embodiment=embodiment,
+                        demonstrator=demonstrator,
                         meta={"source": name, "tasks": row.tasks},
                     )
                     added.append(clip_id)

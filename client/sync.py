@@ -82,11 +82,16 @@ class RhymeClient:
         video: VideoInput | None = None,
         id: str | None = None,
         task: str | None = None,
-        embodiment: str | None = None,
+        demonstrator: str | None = None,
         meta: Mapping[str, Any] | None = None,
+        embodiment: str | None = None,
     ) -> str:
-        """Store one clip from its embeddings ``[T, D]`` or a video (embedded by the server); its id."""
-        return self._run(_calls.add_clip(embeddings, video, id, task, embodiment, meta))
+        """Store one clip from its embeddings ``[T, D]`` or a video (embedded by the server); its id.
+
+        ``demonstrator``: who recorded it (e.g. ``"sphere-easy"``); ``embodiment`` is its
+        deprecated name (DeprecationWarning; TypeError if both are given)."""
+        demonstrator = _calls.demonstrator_argument(demonstrator, embodiment)  # embodiment: deprecated
+        return self._run(_calls.add_clip(embeddings, video, id, task, demonstrator, meta))
 
     def add_clips(self, clips: Iterable[Mapping[str, Any] | EmbeddingsInput], batch: int = 1000) -> list[str]:
         """Store many clips, ``batch`` (and at most 2M numbers) per request, each all-or-none; ids in order."""

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
@@ -13,6 +13,11 @@ def _array(rows: Any, width: int | None = None) -> np.ndarray:
     if width is not None and arr.size == 0:
         arr = arr.reshape(0, width)
     return arr
+
+
+def _demonstrator(doc: dict[str, Any]) -> str | None:
+    """The clip's demonstrator; an older server calls it ``embodiment``."""
+    return doc["demonstrator"] if "demonstrator" in doc else doc.get("embodiment")
 
 
 @dataclass(frozen=True)
@@ -32,12 +37,17 @@ class Health:
 class Clip:
     id: str
     task: str | None
-    embodiment: str | None
+    demonstrator: str | None  # who recorded it, e.g. "sphere-easy"
     meta: dict[str, Any]
     n_frames: int
     dim: int
     created_at: float
     embeddings: np.ndarray | None = None
+
+    @property
+    def embodiment(self) -> str | None:
+        """Deprecated name of ``demonstrator``."""
+        return self.demonstrator
 
     @classmethod
     def from_json(cls, doc: dict[str, Any]) -> Clip:
@@ -45,7 +55,7 @@ class Clip:
         return cls(
             doc["id"],
             doc.get("task"),
-            doc.get("embodiment"),
+            _demonstrator(doc),
             doc.get("meta") or {},
             doc["n_frames"],
             doc["dim"],
@@ -63,8 +73,18 @@ class Segment:
     candidates_scored: int
     certified: bool
     task: str | None
-    embodiment: str | None
+    demonstrator: str | None  # who recorded the clip, e.g. "sphere-easy"
     clip_frames: int
+
+    @property
+    def embodiment(self) -> str | None:
+        """Deprecated name of ``demonstrator``."""
+        return self.demonstrator
+
+    @classmethod
+    def from_json(cls, doc: dict[str, Any]) -> Segment:
+        names = {f.name for f in fields(cls)} - {"demonstrator"}  # and no keys this client does not know
+        return cls(**{k: v for k, v in doc.items() if k in names}, demonstrator=_demonstrator(doc))
 
 
 @dataclass(frozen=True)
@@ -87,7 +107,7 @@ class ImagineResult:
     def from_json(cls, doc: dict[str, Any]) -> ImagineResult:
         emb = doc.get("embeddings")
         return cls(
-            [Segment(**s) for s in doc["segments"]],
+            [Segment.from_json(s) for s in doc["segments"]],
             doc["reg"],
             doc["metric"],
             doc["exact"],

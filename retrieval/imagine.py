@@ -52,8 +52,13 @@ class SegmentMatch:
     candidates_scored: int
     certified: bool  # provably equal to the exhaustive top-1 under this metric
     task: str | None
-    embodiment: str | None
+    demonstrator: str | None  # who recorded the clip, e.g. "sphere-easy"
     clip_frames: int  # frames of the clip as stored (its share of ``ImagineResult.embeddings``)
+
+    @property
+    def embodiment(self) -> str | None:
+        """Deprecated name of ``demonstrator``."""
+        return self.demonstrator
 
 
 @dataclass(frozen=True)
@@ -209,7 +214,7 @@ def imagine_demo(
             candidates_scored=hit.candidates_scored,
             certified=hit.certified,
             task=info.task,
-            embodiment=info.embodiment,
+            demonstrator=info.demonstrator,
             clip_frames=info.n_frames if not isinstance(source, ClipIndex) else index.frames_per_clip,
         )
         for (a, b), hit, info in zip(bounds, hits, infos, strict=True)

@@ -39,7 +39,12 @@ class ClipInfo:
     clip_id: str
     n_frames: int  # frames as stored, before resampling
     task: str | None = None
-    embodiment: str | None = None
+    demonstrator: str | None = None  # who recorded the clip, e.g. "sphere-easy"
+
+    @property
+    def embodiment(self) -> str | None:
+        """Deprecated name of ``demonstrator``."""
+        return self.demonstrator
 
 
 SKETCH_FIT_AT = 512  # clips needed before the sliced-bound directions are fitted

@@ -4,7 +4,7 @@ Layout: ``DIR/clips.sqlite`` in WAL mode with ``synchronous=FULL``, so a write's
 COMMIT has reached the disk (WAL fsync) before the call returns and before the
 service acknowledges it; a ``kill -9`` right after loses nothing acknowledged.
 
-Rows hold the clip's id, embodiment, task, free JSON ``meta``, its embeddings as
+Rows hold the clip's id, demonstrator (who recorded it, e.g. ``sphere-easy``), task, free JSON ``meta``, its embeddings as
 stored (float32 ``[n_frames, D]``, unit rows), the resampled copy used for scoring
 (``frames_per_clip`` evenly spaced frames; NULL when the clip already has exactly
 that many frames, to not store it twice) and the copy's centroid. On open every
@@ -17,6 +17,10 @@ take none.
 
 One dimension per store: fixed by ``dim`` at creation or by the first clip, kept in
 the ``store_meta`` table, and checked on every write and query.
+
+Schema versions (``schema_version`` in ``store_meta``): 1 named the demonstrator column
+``embodiment``; 2 names it ``demonstrator``. Opening a version-1 store for writing renames
+the column in one transaction and records version 2; a read-only open reads it as it is.
 
 Concurrency: writes are serialised by a mutex; reads use one SQLite connection per
 thread (WAL readers never block the writer); the index has its own readers-writer
@@ -32,6 +36,7 @@ import sqlite3
 import threading
 import time
 import uuid
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,7 +51,7 @@ from retrieval.locks import DirectoryLock
 from retrieval.resample import resample_frames
 
 DB_NAME = "clips.sqlite"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: clips.embodiment renamed to clips.demonstrator
 DEFAULT_FRAMES_PER_CLIP = 30
 MAX_CLIP_FRAMES = 100_000
 CLIP_ID_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._:@-]{0,127}$")
@@ -57,7 +62,7 @@ CREATE TABLE IF NOT EXISTS store_meta (key TEXT PRIMARY KEY, value TEXT NOT NULL
 CREATE TABLE IF NOT EXISTS clips (
     key INTEGER PRIMARY KEY AUTOINCREMENT,
     clip_id TEXT NOT NULL UNIQUE,
-    embodiment TEXT,
+    demonstrator TEXT,
     task TEXT,
     meta TEXT NOT NULL,
     n_frames INTEGER NOT NULL,
@@ -69,27 +74,69 @@ CREATE TABLE IF NOT EXISTS clips (
 """
 
 
-@dataclass
+def demonstrator_argument(
+    demonstrator: str | None, embodiment: str | None, stacklevel: int = 3
+) -> str | None:
+    """``demonstrator``, or the value given under its deprecated name ``embodiment`` (with a
+    DeprecationWarning); TypeError when both are given."""
+    if embodiment is None:
+        return demonstrator
+    if demonstrator is not None:
+        raise TypeError("give demonstrator= only (embodiment= is its deprecated name), not both")
+    warnings.warn("embodiment= is deprecated; use demonstrator=", DeprecationWarning, stacklevel=stacklevel)
+    return embodiment
+
+
+@dataclass(init=False)
 class NewClip:
-    """A clip to insert; ``embeddings`` any array-like ``[T, D]`` (rows are normalised on insert)."""
+    """A clip to insert; ``embeddings`` any array-like ``[T, D]`` (rows are normalised on insert).
+
+    ``embodiment=`` is accepted as the deprecated name of ``demonstrator=``.
+    """
 
     embeddings: Any
     clip_id: str | None = None
     task: str | None = None
-    embodiment: str | None = None
+    demonstrator: str | None = None  # who recorded the clip, e.g. "sphere-easy"
     meta: dict[str, Any] = field(default_factory=dict)
+
+    def __init__(
+        self,
+        embeddings: Any,
+        clip_id: str | None = None,
+        task: str | None = None,
+        demonstrator: str | None = None,
+        meta: dict[str, Any] | None = None,
+        *,
+        embodiment: str | None = None,
+    ) -> None:
+        self.embeddings = embeddings
+        self.clip_id = clip_id
+        self.task = task
+        self.demonstrator = demonstrator_argument(demonstrator, embodiment)
+        self.meta = {} if meta is None else meta
+
+    @property
+    def embodiment(self) -> str | None:
+        """Deprecated name of ``demonstrator``."""
+        return self.demonstrator
 
 
 @dataclass(frozen=True)
 class ClipRecord:
     clip_id: str
     task: str | None
-    embodiment: str | None
+    demonstrator: str | None
     meta: dict[str, Any]
     n_frames: int
     dim: int
     created_at: float
     embeddings: np.ndarray | None  # float32 [n_frames, dim], unit rows
+
+    @property
+    def embodiment(self) -> str | None:
+        """Deprecated name of ``demonstrator``."""
+        return self.demonstrator
 
 
 def check_clip_id(clip_id: str) -> str:
@@ -141,6 +188,10 @@ class ClipStore:
             with self._conn:
                 self._conn.executescript(_SCHEMA)
         meta = self._read_meta()
+        if not read_only:
+            self._upgrade(meta)
+        # A read-only open of a version-1 store reads its column under the old name.
+        self._demonstrator_column = "embodiment" if "embodiment" in self._clip_columns() else "demonstrator"
         self.dim = self._settle("dim", dim, meta)
         self.frames_per_clip = (
             self._settle("frames_per_clip", frames_per_clip, meta) or DEFAULT_FRAMES_PER_CLIP
@@ -207,6 +258,28 @@ class ClipStore:
             return {}
         return dict(rows)
 
+    def _clip_columns(self) -> set[str]:
+        return {row[1] for row in self._conn.execute("PRAGMA table_info(clips)")}
+
+    def _upgrade(self, meta: dict[str, str]) -> None:
+        """Migrate a store written by an older schema to ``SCHEMA_VERSION``, in one transaction."""
+        legacy = "embodiment" in self._clip_columns()  # version 1's name of the demonstrator column
+        # No schema_version yet: a new store (written below), or version 1 if it has the old column.
+        version = int(meta.get("schema_version", 1 if legacy else SCHEMA_VERSION))
+        if version >= SCHEMA_VERSION:
+            return
+        conn = self._conn
+        conn.execute("BEGIN IMMEDIATE")
+        try:
+            if version < 2 and legacy:
+                conn.execute("ALTER TABLE clips RENAME COLUMN embodiment TO demonstrator")
+            self._write_meta({"schema_version": SCHEMA_VERSION})
+            conn.execute("COMMIT")
+        except BaseException:
+            conn.execute("ROLLBACK")
+            raise
+        meta["schema_version"] = str(SCHEMA_VERSION)
+
     def _write_meta(self, values: dict[str, Any]) -> None:
         self._conn.executemany(
             "INSERT OR REPLACE INTO store_meta (key, value) VALUES (?, ?)",
@@ -236,7 +309,7 @@ class ClipStore:
         self.index.reserve(max(count, 1))
         frames, dim = self.frames_per_clip, self.dim
         cursor = self._conn.execute(
-            "SELECT key, clip_id, task, embodiment, n_frames, "
+            f"SELECT key, clip_id, task, {self._demonstrator_column}, n_frames, "
             "CASE WHEN resampled IS NULL THEN embeddings ELSE resampled END FROM clips ORDER BY key"
         )
         with tqdm(
@@ -246,7 +319,8 @@ class ClipStore:
                 blob = b"".join(r[5] for r in rows)
                 arr = np.frombuffer(blob, dtype=np.float32).reshape(len(rows), frames, dim)
                 infos = [
-                    ClipInfo(key=r[0], clip_id=r[1], task=r[2], embodiment=r[3], n_frames=r[4]) for r in rows
+                    ClipInfo(key=r[0], clip_id=r[1], task=r[2], demonstrator=r[3], n_frames=r[4])
+                    for r in rows
                 ]
                 self.index.add(arr, infos)
                 bar.update(len(rows))
@@ -258,11 +332,15 @@ class ClipStore:
         embeddings: Any,
         clip_id: str | None = None,
         task: str | None = None,
-        embodiment: str | None = None,
+        demonstrator: str | None = None,
         meta: dict[str, Any] | None = None,
+        *,
+        embodiment: str | None = None,
     ) -> str:
-        """Insert one clip; returns its id once the row is durable."""
-        return self.add_many([NewClip(embeddings, clip_id, task, embodiment, meta or {})])[0]
+        """Insert one clip; returns its id once the row is durable (``embodiment=``: deprecated
+        name of ``demonstrator=``)."""
+        demonstrator = demonstrator_argument(demonstrator, embodiment)
+        return self.add_many([NewClip(embeddings, clip_id, task, demonstrator, meta or {})])[0]
 
     def add_many(self, clips: Sequence[NewClip]) -> list[str]:
         """Insert clips atomically (all or none); returns their ids in order once durable."""
@@ -300,7 +378,9 @@ class ClipStore:
                 self.index = ClipIndex(dim, self.frames_per_clip)
             resampled = np.stack([p[3] if p[3] is not None else p[2] for p in prepared])
             infos = [
-                ClipInfo(key=k, clip_id=p[0], n_frames=len(p[2]), task=p[1].task, embodiment=p[1].embodiment)
+                ClipInfo(
+                    key=k, clip_id=p[0], n_frames=len(p[2]), task=p[1].task, demonstrator=p[1].demonstrator
+                )
                 for k, p in zip(keys, prepared, strict=True)
             ]
             self.index.add(resampled, infos)
@@ -317,7 +397,7 @@ class ClipStore:
         resampled = None
         if len(emb) != self.frames_per_clip:
             resampled = resample_frames(emb, self.frames_per_clip)  # the rule queries are resampled by
-        for name in ("task", "embodiment"):
+        for name in ("task", "demonstrator"):
             value = getattr(clip, name)
             if value is not None and (not isinstance(value, str) or len(value) > 256):
                 raise InvalidEmbeddings(f"{label}{name} must be a string of at most 256 characters")
@@ -339,11 +419,11 @@ class ClipStore:
                 scored = resampled if resampled is not None else emb
                 centroid = scored.mean(axis=0, dtype=np.float64).astype(np.float32)
                 cur = conn.execute(
-                    "INSERT INTO clips (clip_id, embodiment, task, meta, n_frames, embeddings, resampled, "
+                    "INSERT INTO clips (clip_id, demonstrator, task, meta, n_frames, embeddings, resampled, "
                     "centroid, created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
                     (
                         clip_id,
-                        clip.embodiment,
+                        clip.demonstrator,
                         clip.task,
                         meta_json,
                         len(emb),
@@ -396,7 +476,7 @@ class ClipStore:
         return len(self.index)
 
     def get(self, clip_id: str, with_embeddings: bool = True) -> ClipRecord:
-        cols = "clip_id, task, embodiment, meta, n_frames, created_at" + (
+        cols = f"clip_id, task, {self._demonstrator_column}, meta, n_frames, created_at" + (
             ", embeddings" if with_embeddings else ""
         )
         row = self._reader().execute(f"SELECT {cols} FROM clips WHERE clip_id = ?", (clip_id,)).fetchone()
@@ -409,7 +489,7 @@ class ClipStore:
         return ClipRecord(
             clip_id=row[0],
             task=row[1],
-            embodiment=row[2],
+            demonstrator=row[2],
             meta=json.loads(row[3]),
             n_frames=row[4],
             dim=dim,

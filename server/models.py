@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, Json
+from pydantic import BaseModel, ConfigDict, Field, Json, model_validator
 
 from retrieval.distances.ot import MIN_REG
 from retrieval.imagine import MAX_FRAMES_PER_SEGMENT, MAX_SEGMENTS
@@ -27,13 +27,44 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
-class ClipIn(_Strict):
+DEMONSTRATOR_DOC = "Who recorded the clip, e.g. sphere-easy or human."
+EMBODIMENT_IN_DOC = "Deprecated name of demonstrator, still accepted; give one of the two."
+EMBODIMENT_OUT_DOC = "Deprecated: the same value as demonstrator, kept for older clients."
+
+
+class _DemonstratorIn(_Strict):
+    """Takes ``demonstrator``, or ``embodiment`` (its deprecated name); 422 when both differ."""
+
+    @model_validator(mode="after")
+    def _merge_embodiment(self) -> Any:
+        old = self.__dict__.get("embodiment")  # not the attribute: reading it warns (deprecated)
+        if old is not None:
+            if self.demonstrator is not None and self.demonstrator != old:
+                raise ValueError(
+                    f"demonstrator {self.demonstrator!r} and embodiment {old!r} (its deprecated "
+                    "name) differ: give demonstrator only"
+                )
+            self.demonstrator = old
+        return self
+
+
+class _DemonstratorOut(BaseModel):
+    """Answers carry ``demonstrator`` and, for older clients, ``embodiment`` with the same value."""
+
+    @model_validator(mode="after")
+    def _copy_to_embodiment(self) -> Any:
+        self.__dict__["embodiment"] = self.demonstrator
+        return self
+
+
+class ClipIn(_DemonstratorIn):
     embeddings: Embeddings
     id: str | None = Field(
         None, description="Clip id (1-128 of letters, digits, ._:@-); generated when absent."
     )
     task: str | None = Field(None, max_length=256)
-    embodiment: str | None = Field(None, max_length=256)
+    demonstrator: str | None = Field(None, max_length=256, description=DEMONSTRATOR_DOC)
+    embodiment: str | None = Field(None, max_length=256, deprecated=True, description=EMBODIMENT_IN_DOC)
     meta: dict[str, Any] | None = Field(None, description="Free JSON object stored with the clip.")
 
 
@@ -49,10 +80,11 @@ class ClipBatchOut(BaseModel):
     ids: list[str] = Field(description="The new clips' ids, in request order.")
 
 
-class ClipOut(BaseModel):
+class ClipOut(_DemonstratorOut):
     id: str
     task: str | None
-    embodiment: str | None
+    demonstrator: str | None = Field(description=DEMONSTRATOR_DOC)
+    embodiment: str | None = Field(None, deprecated=True, description=EMBODIMENT_OUT_DOC)
     meta: dict[str, Any]
     n_frames: int
     dim: int
@@ -89,16 +121,17 @@ class ImagineIn(ImagineOptions):
     embeddings: Embeddings
 
 
-class ClipVideoFields(_Strict):
+class ClipVideoFields(_DemonstratorIn):
     """Form fields of a ``POST /clips`` video upload beside the ``video`` file."""
 
     id: str | None = None
     task: str | None = Field(None, max_length=256)
-    embodiment: str | None = Field(None, max_length=256)
+    demonstrator: str | None = Field(None, max_length=256, description=DEMONSTRATOR_DOC)
+    embodiment: str | None = Field(None, max_length=256, deprecated=True, description=EMBODIMENT_IN_DOC)
     meta: Json[dict[str, Any]] | None = Field(None, description="A JSON object, as text.")
 
 
-class SegmentOut(BaseModel):
+class SegmentOut(_DemonstratorOut):
     start: int
     end: int
     clip_id: str
@@ -106,7 +139,8 @@ class SegmentOut(BaseModel):
     candidates_scored: int
     certified: bool = Field(description="True when the answer provably equals the exhaustive top-1.")
     task: str | None
-    embodiment: str | None
+    demonstrator: str | None = Field(description=DEMONSTRATOR_DOC)
+    embodiment: str | None = Field(None, deprecated=True, description=EMBODIMENT_OUT_DOC)
     clip_frames: int
 
 

@@ -15,7 +15,7 @@ import pytest
 from retrieval_fixtures import free_port
 from typer.testing import CliRunner
 
-from client import AsyncRhymeClient, Retry, RhymeAPIError, RhymeClient, RhymeConnectionError
+from client import AsyncRhymeClient, Clip, Retry, RhymeAPIError, RhymeClient, RhymeConnectionError, Segment
 from client.cli import app as client_app
 
 pytestmark = pytest.mark.slow  # a real server process or the whole pipeline (fast lane: -m 'not slow')
@@ -79,8 +79,9 @@ def test_video_clip_is_embedded_like_the_library(server: ActServer, prompt_video
         clip = c.get_clip(cid)
         assert clip.n_frames == len(prompt_video.frames)
         np.testing.assert_allclose(clip.embeddings, local, atol=1e-4)
-        mp4_id = c.add_clip(video=prompt_video.mp4, embodiment="sphere-easy")
-        assert c.get_clip(mp4_id, embeddings=False).n_frames == len(prompt_video.frames)
+        mp4_id = c.add_clip(video=prompt_video.mp4, demonstrator="sphere-easy")
+        mp4_clip = c.get_clip(mp4_id, embeddings=False)
+        assert mp4_clip.n_frames == len(prompt_video.frames) and mp4_clip.demonstrator == "sphere-easy"
         by_video = c.imagine(video=prompt_video.npz, segments=2, frames_per_segment=10)
         by_embeddings = c.imagine(local, segments=2, frames_per_segment=10)
     assert by_video.clip_ids == by_embeddings.clip_ids
@@ -88,6 +89,54 @@ def test_video_clip_is_embedded_like_the_library(server: ActServer, prompt_video
         [s.distance for s in by_video.segments], [s.distance for s in by_embeddings.segments], atol=1e-4
     )
     assert {"decode", "encode", "search"} <= set(by_video.timings_ms)
+
+
+def test_embodiment_is_a_deprecated_name_of_demonstrator(server: ActServer) -> None:
+    rng = np.random.default_rng(2)
+    with RhymeClient(server.url) as c:
+        with pytest.warns(DeprecationWarning, match="use demonstrator") as caught:
+            cid = c.add_clip(rng.standard_normal((8, 256)), embodiment="sphere-hard")
+        assert caught[0].filename == __file__  # the warning names the caller's line
+        clip = c.get_clip(cid, embeddings=False)
+        assert clip.demonstrator == clip.embodiment == "sphere-hard"
+        with pytest.raises(TypeError, match="not both"):
+            c.add_clip(rng.standard_normal((8, 256)), demonstrator="a", embodiment="b")
+        with pytest.warns(DeprecationWarning):
+            (bid,) = c.add_clips([{"embeddings": rng.standard_normal((8, 256)), "embodiment": "human"}])
+        assert c.get_clip(bid, embeddings=False).demonstrator == "human"
+        seg = c.imagine(rng.standard_normal((8, 256)), segments=1, frames_per_segment=8).segments[0]
+        assert seg.embodiment == seg.demonstrator
+    # An older server's answers name it embodiment.
+    old = {
+        "id": "x",
+        "task": None,
+        "embodiment": "human",
+        "meta": {},
+        "n_frames": 1,
+        "dim": 2,
+        "created_at": 0.0,
+    }
+    assert Clip.from_json(old).demonstrator == "human"
+    seg_doc = {
+        "start": 0,
+        "end": 4,
+        "clip_id": "x",
+        "distance": 0.1,
+        "candidates_scored": 3,
+        "certified": True,
+    }
+    assert Segment.from_json(
+        {**seg_doc, "task": None, "embodiment": "human", "clip_frames": 30}
+    ).demonstrator == ("human")
+
+    async def deprecated_async() -> str:
+        async with AsyncRhymeClient(server.url) as ac:
+            return await ac.add_clip(rng.standard_normal((8, 256)), embodiment="sphere-easy")
+
+    with pytest.warns(DeprecationWarning):
+        aid = asyncio.run(deprecated_async())
+    with RhymeClient(server.url) as c:
+        assert c.get_clip(aid, embeddings=False).demonstrator == "sphere-easy"
 
 
 def test_bad_uploads_get_4xx_with_a_clear_detail(server: ActServer, tmp_path: Path) -> None:
@@ -173,9 +222,17 @@ def test_rhyme_client_command(server: ActServer, tmp_path: Path, prompt_video: P
             "b": rng.standard_normal((6, 256)),
         },
     )
-    r = runner.invoke(client_app, [*base, "add-clips", str(npz), "--task", "cli", "--keys-as-ids"])
+    r = runner.invoke(
+        client_app,
+        [*base, "add-clips", str(npz), "--task", "cli", "--keys-as-ids", "--demonstrator", "sphere-easy"],
+    )
     assert r.exit_code == 0, r.output
     assert json.loads(r.output)["ids"] == ["play:sphere-easy:clip_000000", "b"]
+    r = runner.invoke(client_app, [*base, "add-clips", str(npz), "--embodiment", "human"])  # deprecated name
+    assert r.exit_code == 0, r.output
+    with RhymeClient(server.url) as c:
+        assert c.get_clip("b", embeddings=False).demonstrator == "sphere-easy"
+        assert c.get_clip(json.loads(r.output)["ids"][0], embeddings=False).demonstrator == "human"
     r = runner.invoke(client_app, [*base, "imagine", "--video", str(prompt_video.mp4), "--segments", "2"])
     assert r.exit_code == 0, r.output
     assert len(json.loads(r.output)["segments"]) == 2
@@ -208,7 +265,7 @@ def test_a_folder_of_videos_goes_into_the_store_once(server: ActServer, tmp_path
         str(folder),
         "--labels",
         str(labels),
-        "--embodiment",
+        "--demonstrator",
         "human",
     ]
     runner = CliRunner()
@@ -224,5 +281,5 @@ def test_a_folder_of_videos_goes_into_the_store_once(server: ActServer, tmp_path
 
         data = (folder / "h1.mp4").read_bytes()
         clip = c.get_clip("v-" + hashlib.sha256(data).hexdigest()[:40])
-    assert clip.task == "microwave + kettle" and clip.embodiment == "human"
+    assert clip.task == "microwave + kettle" and clip.demonstrator == "human"
     assert clip.meta == {"source": "h1.mp4", "tasks": ["microwave", "kettle"]}

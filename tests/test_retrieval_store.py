@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import sqlite3
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -10,19 +12,19 @@ from retrieval_fixtures import small_clips, small_episodes, unit_rows
 
 from retrieval.errors import DimensionMismatch, DuplicateClip, InvalidEmbeddings, ReadOnlyStore, UnknownClip
 from retrieval.imagine import imagine_demo
-from retrieval.store import ClipStore, NewClip
+from retrieval.store import DB_NAME, SCHEMA_VERSION, ClipStore, NewClip
 
 
 def test_clips_survive_reopen_with_metadata_and_normalised_rows(tmp_path):
     rng = np.random.default_rng(0)
     raw = rng.standard_normal((12, 8)) * 3.0  # not unit: normalised on insert
     with ClipStore(tmp_path) as store:
-        cid = store.add(raw, task="kettle", embodiment="sphere-easy", meta={"episode": 3})
+        cid = store.add(raw, task="kettle", demonstrator="sphere-easy", meta={"episode": 3})
         other = store.add(unit_rows(rng, 30, 8), clip_id="fixed-id")
     with ClipStore(tmp_path) as store:
         assert len(store) == 2 and store.dim == 8
         rec = store.get(cid)
-        assert (rec.task, rec.embodiment, rec.meta, rec.n_frames) == (
+        assert (rec.task, rec.demonstrator, rec.meta, rec.n_frames) == (
             "kettle",
             "sphere-easy",
             {"episode": 3},
@@ -33,6 +35,107 @@ def test_clips_survive_reopen_with_metadata_and_normalised_rows(tmp_path):
         )
         assert store.get(other).n_frames == 30
         assert store.clip_ids() == [cid, "fixed-id"]
+
+
+def test_embodiment_is_a_deprecated_name_of_demonstrator(tmp_path):
+    rng = np.random.default_rng(0)
+    with pytest.warns(DeprecationWarning, match="demonstrator="):
+        clip = NewClip(unit_rows(rng, 5, 8), task="kettle", embodiment="sphere-easy")
+    assert clip.demonstrator == clip.embodiment == "sphere-easy"
+    with pytest.raises(TypeError, match="not both"):
+        NewClip(unit_rows(rng, 5, 8), demonstrator="a", embodiment="b")
+    with ClipStore(tmp_path) as store:
+        with pytest.warns(DeprecationWarning):
+            cid = store.add(unit_rows(rng, 5, 8), embodiment="human")
+        rec = store.get(cid)
+        assert rec.demonstrator == rec.embodiment == "human"
+        result = imagine_demo(store, unit_rows(rng, 4, 8), segments=1, frames_per_segment=4)
+        assert result.segments[0].demonstrator == "human"
+        assert result.to_dict()["segments"][0]["demonstrator"] == "human"
+
+
+# The schema as version 1 wrote it (the demonstrator column was named ``embodiment``).
+_SCHEMA_V1 = """
+CREATE TABLE IF NOT EXISTS store_meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS clips (
+    key INTEGER PRIMARY KEY AUTOINCREMENT,
+    clip_id TEXT NOT NULL UNIQUE,
+    embodiment TEXT,
+    task TEXT,
+    meta TEXT NOT NULL,
+    n_frames INTEGER NOT NULL,
+    embeddings BLOB NOT NULL,
+    resampled BLOB,
+    centroid BLOB NOT NULL,
+    created_at REAL NOT NULL
+);
+"""
+
+
+def _version_1_store(directory, emb: np.ndarray) -> None:
+    directory.mkdir()
+    conn = sqlite3.connect(directory / DB_NAME)
+    with conn:
+        conn.executescript(_SCHEMA_V1)
+        conn.executemany(
+            "INSERT INTO store_meta (key, value) VALUES (?, ?)",
+            [("dim", str(emb.shape[1])), ("frames_per_clip", str(len(emb))), ("schema_version", "1")],
+        )
+        conn.execute(
+            "INSERT INTO clips (clip_id, embodiment, task, meta, n_frames, embeddings, resampled, "
+            "centroid, created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            (
+                "old",
+                "sphere-easy",
+                "kettle",
+                '{"episode": 1}',
+                len(emb),
+                emb.tobytes(),
+                None,
+                emb.mean(axis=0).astype(np.float32).tobytes(),
+                time.time(),
+            ),
+        )
+    conn.close()
+
+
+def _schema_of(directory) -> tuple[str, set[str]]:
+    conn = sqlite3.connect(directory / DB_NAME)
+    try:
+        version = conn.execute("SELECT value FROM store_meta WHERE key = 'schema_version'").fetchone()[0]
+        return version, {row[1] for row in conn.execute("PRAGMA table_info(clips)")}
+    finally:
+        conn.close()
+
+
+def test_a_version_1_store_is_migrated_on_open_and_reopen_is_idempotent(tmp_path):
+    rng = np.random.default_rng(4)
+    emb = unit_rows(rng, 10, 8)
+    path = tmp_path / "v1"
+    _version_1_store(path, emb)
+    with ClipStore(path, read_only=True) as store:  # read-only: read as it is, not migrated
+        assert store.get("old").demonstrator == "sphere-easy"
+    version, columns = _schema_of(path)
+    assert version == "1" and "embodiment" in columns and "demonstrator" not in columns
+    for _ in range(2):  # the second open finds version 2 and changes nothing
+        with ClipStore(path) as store:
+            rec = store.get("old")
+            assert (rec.demonstrator, rec.task, rec.meta, rec.n_frames) == (
+                "sphere-easy",
+                "kettle",
+                {"episode": 1},
+                10,
+            )
+            np.testing.assert_allclose(rec.embeddings, emb)
+            result = imagine_demo(store, emb, segments=1, frames_per_segment=10)
+            assert result.segments[0].clip_id == "old"
+            assert result.segments[0].demonstrator == "sphere-easy"
+        version, columns = _schema_of(path)
+        assert version == str(SCHEMA_VERSION) == "2"
+        assert "demonstrator" in columns and "embodiment" not in columns
+    with ClipStore(path) as store:  # and the migrated store takes new clips
+        store.add(unit_rows(rng, 10, 8), clip_id="new", demonstrator="human")
+        assert store.get("new").demonstrator == "human" and len(store) == 2
 
 
 def test_dimension_is_fixed_by_first_clip_or_dim(tmp_path):

@@ -95,6 +95,49 @@ def test_imagine_answers_per_contract(filled):
     assert all(s["candidates_scored"] == 5 for s in approx["segments"])
 
 
+def test_demonstrator_takes_embodiment_as_its_deprecated_name(client):
+    import warnings
+
+    from fastapi.exceptions import RequestValidationError
+
+    from server.models import ClipVideoFields
+    from server.routes._body import validate_fields
+
+    emb = np.random.default_rng(5).standard_normal((6, DIM)).tolist()
+    for i, extra in enumerate(
+        [
+            {"demonstrator": "sphere-easy"},
+            {"embodiment": "sphere-easy"},
+            {"demonstrator": "sphere-easy", "embodiment": "sphere-easy"},
+        ]
+    ):
+        r = client.post("/clips", json={"embeddings": emb, "id": f"d{i}", **extra})
+        assert r.status_code == 201, r.text
+        got = client.get(f"/clips/d{i}", params={"embeddings": "false"}).json()
+        assert got["demonstrator"] == got["embodiment"] == "sphere-easy"  # embodiment: for older clients
+    r = client.post("/clips", json={"embeddings": emb, "demonstrator": "sphere-easy", "embodiment": "human"})
+    assert r.status_code == 422 and "demonstrator 'sphere-easy' and embodiment 'human'" in r.text
+    r = client.post("/clips/batch", json={"clips": [{"embeddings": emb, "id": "d3", "embodiment": "human"}]})
+    assert r.status_code == 201 and client.get("/clips/d3").json()["demonstrator"] == "human"
+    answer = client.post("/imagine", json={"embeddings": emb, "segments": 1, "frames_per_segment": 6}).json()
+    seg = answer["segments"][0]
+    assert seg["demonstrator"] == seg["embodiment"] and seg["demonstrator"] in {"sphere-easy", "human"}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the routes never read the deprecated attribute
+        assert validate_fields(ClipVideoFields, {"embodiment": "human"}).demonstrator == "human"
+    with pytest.raises(RequestValidationError):
+        validate_fields(ClipVideoFields, {"embodiment": "human", "demonstrator": "robot"})
+    spec = client.get("/openapi.json").json()
+    schemas = spec["components"]["schemas"]
+    for name in ("ClipOut", "SegmentOut"):
+        assert schemas[name]["properties"]["embodiment"]["deprecated"] is True
+        assert "deprecated" not in schemas[name]["properties"]["demonstrator"]
+    body = spec["paths"]["/clips"]["post"]["requestBody"]["content"]
+    for media in ("application/json", "multipart/form-data"):
+        props = body[media]["schema"]["properties"]
+        assert props["embodiment"]["deprecated"] is True and "demonstrator" in props
+
+
 NAN_BODY = b'{"embeddings": [[NaN' + b", 0.5" * (DIM - 1) + b"]]}"
 INF_BODY = b'{"embeddings": [[1.0' + b", Infinity" * (DIM - 1) + b"]]}"
 

@@ -40,7 +40,7 @@ def _checked_id(clip_id: str | None) -> str | None:
 
 
 def _new_clip(body: ClipIn) -> NewClip:
-    return NewClip(body.embeddings, _checked_id(body.id), body.task, body.embodiment, body.meta or {})
+    return NewClip(body.embeddings, _checked_id(body.id), body.task, body.demonstrator, body.meta or {})
 
 
 @router.post(
@@ -56,7 +56,7 @@ async def add_clip(request: Request) -> ClipFromVideo | ClipCreated:
 
     JSON: the clip's embeddings. Multipart (needs a loaded encoder): a ``video`` file
     (MP4, WebM, GIF or .npz of frames) embedded with phi, plus the optional text fields
-    ``id``, ``task``, ``embodiment`` and ``meta`` (a JSON object).
+    ``id``, ``task``, ``demonstrator`` (``embodiment``: its deprecated name) and ``meta`` (a JSON object).
     """
     state = get_state(request)
     if not is_multipart(request):
@@ -68,7 +68,7 @@ async def add_clip(request: Request) -> ClipFromVideo | ClipCreated:
         request, "POST /clips", lambda f: validate_fields(ClipVideoFields, f)
     )
     clip = NewClip(
-        encoded.embeddings, _checked_id(fields.id), fields.task, fields.embodiment, fields.meta or {}
+        encoded.embeddings, _checked_id(fields.id), fields.task, fields.demonstrator, fields.meta or {}
     )
     t0 = time.perf_counter()
     clip_id = (await run_in_threadpool(state.store.add_many, [clip]))[0]
@@ -115,7 +115,7 @@ def get_clip(
     return ClipOut(
         id=record.clip_id,
         task=record.task,
-        embodiment=record.embodiment,
+        demonstrator=record.demonstrator,
         meta=record.meta,
         n_frames=record.n_frames,
         dim=record.dim,

@@ -46,7 +46,7 @@ def build_play_store(encoder_run: str | Path, data_dir: str | Path, demonstrator
             z,
             clip_id_of(path),
             task="+".join(labels.get(path, [])),
-            embodiment=demonstrator,
+            demonstrator=demonstrator,
             meta={"path": path},
         )
         for path, z in sorted(embeddings.items())
