@@ -93,3 +93,54 @@ def test_unknown_demonstrator_is_a_clean_error(tiny_dataset, tmp_path):
     result = runner.invoke(app, [*args, "--out", str(tmp_path / "r"), "--quiet"])
     assert result.exit_code == 2
     assert "unknown demonstrator" in result.output
+
+
+def test_paired_shares_are_nested_subsets():
+    from training.encoder.data import paired_subset
+
+    keys = [f"ep_{i:06d}" for i in range(40)]
+    subsets = [paired_subset(keys, s) for s in (0.0, 0.1, 0.25, 0.5, 1.0)]
+    assert [len(s) for s in subsets] == [0, 4, 10, 20, 40]
+    assert all(a <= b for a, b in zip(subsets, subsets[1:], strict=False))
+    assert paired_subset(list(reversed(keys)), 0.25) == subsets[2]  # order of the input is irrelevant
+    assert len(paired_subset(keys[:3], 0.01)) == 1  # a share > 0 keeps at least one episode
+    with pytest.raises(ValueError, match="paired share"):
+        paired_subset(keys, 1.5)
+
+
+def test_q5_fine_tunes_one_run_per_share_from_the_same_weights(run, tiny_dataset, tmp_path):
+    import torch
+
+    out, curve_json, png = tmp_path / "q5", tmp_path / "q5.json", tmp_path / "q5.png"
+    args = [
+        "encoder",
+        "q5",
+        "--encoder",
+        str(run),
+        "--data",
+        str(tiny_dataset),
+        "--demonstrator",
+        "sphere-easy",
+    ]
+    args += ["--out", str(out), "--shares", "0,0.5,1", "--steps", "2", "--json", str(curve_json)]
+    result = runner.invoke(app, [*args, "--figure", str(png), "--quiet"])
+    assert result.exit_code == 0, result.output
+    curve = json.loads(curve_json.read_text())
+    assert curve["shares"] == [0.0, 0.5, 1.0] and curve["steps"] == 2
+    assert len(curve["ot"]) == 3 and all(0.0 <= v <= 1.0 for v in curve["ot"])
+    assert curve["command"].startswith("rhyme encoder q5 ")
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    base = torch.load(run / "checkpoints" / "step_000003.pt", weights_only=False)
+    for name, weight, paired in (("share-000", 0.0, 0), ("share-050", 1.0, 0.5), ("share-100", 1.0, 1.0)):
+        cfg = json.loads((out / name / "config.json").read_text())
+        assert (cfg["task_weight"], cfg["paired_share"]) == (weight, paired)
+        assert cfg["init"].endswith("step_000003.pt")
+        tuned = torch.load(out / name / "checkpoints" / "step_000002.pt", weights_only=False)
+        assert tuned["step"] == 2
+        rows = [json.loads(line) for line in (out / name / "metrics.jsonl").read_text().splitlines()]
+        assert (rows[-1]["task"] > 0) == (weight > 0)
+        # Started from the base weights: close to them after 2 steps, not a fresh initialisation.
+        drift = max((tuned["model"][k] - v).abs().max().item() for k, v in base["model"].items())
+        assert drift < 0.1
+    bad = runner.invoke(app, [*args[:-2], "--shares", "0,2", "--quiet"])
+    assert bad.exit_code == 2 and "within [0, 1]" in bad.output

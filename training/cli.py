@@ -134,6 +134,42 @@ def encoder_eval(
         typer.echo(f"{demo}: {accs}  ({r['queries']} queries, {r['clips']} clips)")
 
 
+@encoder_app.command("q5")
+def encoder_q5(
+    encoder: Path = typer.Option(..., "--encoder", help="The unpaired encoder run to fine-tune."),
+    data: Path = typer.Option(..., "--data", help="Dataset directory (with paired episodes)."),
+    demonstrator: str = typer.Option(..., "--demonstrator", help="Whose paired episodes to fine-tune on."),
+    out: Path = typer.Option(..., "--out", help="Folder for one fine-tuned run per share (resumed)."),
+    shares: str = typer.Option("0,0.1,0.25,0.5,1", help="Comma-separated shares of the paired episodes."),
+    steps: int = typer.Option(500, help="Fine-tuning steps per share (the same for every share)."),
+    task_weight: float = typer.Option(1.0, help="Weight of the OT task-alignment loss when a share > 0."),
+    max_queries: int | None = typer.Option(None, help="Evaluate a random subset of queries."),
+    json_out: Path | None = typer.Option(None, "--json", help="Write the curve as JSON here."),
+    figure: Path | None = typer.Option(None, help="Write the curve as a PNG here."),
+    quiet: bool = typer.Option(False, "--quiet", help="No progress bars."),
+) -> None:
+    """The paper's Q5: retrieval accuracy against the share of paired clips used to fine-tune."""
+    from training.encoder.q5 import paired_share_curve
+
+    try:
+        values = tuple(float(v) for v in shares.split(",") if v.strip())
+        curve = paired_share_curve(
+            encoder, data, demonstrator, out, values, steps, task_weight, max_queries, figure, not quiet
+        )
+    except (ValueError, FileNotFoundError) as exc:
+        fail(str(exc))
+    curve["command"] = (
+        f"rhyme encoder q5 --encoder {encoder} --data {data} --demonstrator {demonstrator} --out {out} "
+        f"--shares {shares} --steps {steps} --task-weight {task_weight:g}"
+        + (f" --max-queries {max_queries}" if max_queries else "")
+    )
+    text = json.dumps(curve, indent=2)
+    if json_out is not None:
+        json_out.parent.mkdir(parents=True, exist_ok=True)
+        json_out.write_text(text + "\n")
+    typer.echo(text)
+
+
 policy_app = typer.Typer(help="The prompt-conditioned policy: train, evaluate, report.", no_args_is_help=True)
 
 

@@ -63,6 +63,9 @@ class EncoderConfig(Config):
     tcn_space: str = "scores"
     # --- optional task alignment (paired snippets; off when weight is 0) ----------------
     task_weight: float = 0.0
+    # Share of the paired episodes the task loss may use (a fixed nested subset: the paper's
+    # Q5 varies it; data.paired_subset).
+    paired_share: float = 1.0
     task_pairs: int = 8  # paired snippets per step
     task_frames: int = 16  # frames per snippet (resampled)
     task_temperature: float = 0.1
@@ -108,6 +111,10 @@ class EncoderConfig(Config):
             raise ValueError(f"unknown augment_per {self.augment_per!r}; choose sequence or window")
         if self.augment_per == "window" and self.sampling != "spread":
             raise ValueError("augment_per='window' needs sampling='spread' (windows share frames otherwise)")
+        if not 0.0 <= self.paired_share <= 1.0:
+            raise ValueError(f"paired_share must be within [0, 1], got {self.paired_share}")
+        if self.task_weight > 0 and self.paired_share == 0:
+            raise ValueError("task_weight > 0 needs paired data: paired_share is 0")
         if self.tcn_space not in TCN_SPACES:
             raise ValueError(f"unknown tcn_space {self.tcn_space!r}; choose one of {list(TCN_SPACES)}")
 

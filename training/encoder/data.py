@@ -60,15 +60,36 @@ def load_videos(ds: KitchenDataset, split: str, demonstrator: str | None = None)
     return out
 
 
-def load_paired(ds: KitchenDataset, demonstrator: str, robot: VideoSet) -> PairedSnippets:
-    """Snippet pairs: the same task's segment in ``robot/ep_i`` and ``paired/<demo>/ep_i``."""
+PAIRED_ORDER_SEED = 0  # fixes which paired episodes a share takes, the same for every run
+
+
+def paired_subset(keys: list[str], share: float) -> set[str]:
+    """The first ``share`` of ``keys`` in one fixed random order (at least one when ``share > 0``).
+
+    The order depends only on the sorted keys, so the subsets are nested: the 10 % a run
+    fine-tunes on lies inside the 25 %, which lies inside the 50 % (the paper's Q5 curve then
+    adds pairs rather than swapping them).
+    """
+    if not 0.0 <= share <= 1.0:
+        raise ValueError(f"paired share must be within [0, 1], got {share}")
+    ordered = sorted(keys)
+    order = np.random.default_rng(PAIRED_ORDER_SEED).permutation(len(ordered))
+    count = 0 if share == 0 else max(1, int(round(share * len(ordered))))
+    return {ordered[i] for i in order[:count]}
+
+
+def load_paired(ds: KitchenDataset, demonstrator: str, robot: VideoSet, share: float = 1.0) -> PairedSnippets:
+    """Snippet pairs: the same task's segment in ``robot/ep_i`` and ``paired/<demo>/ep_i``, for
+    the ``share`` of the paired episodes that ``paired_subset`` picks."""
     robot_index = {name.rsplit("/", 1)[-1]: i for i, name in enumerate(robot.names)}
     robot_segments = {ep.path.rsplit("/", 1)[-1]: ep.segments for ep in ds.episodes("robot")}
+    episodes = [ep for ep in ds.episodes("paired", demonstrator) if ep.path.rsplit("/", 1)[-1] in robot_index]
+    keep = paired_subset([ep.path.rsplit("/", 1)[-1] for ep in episodes], share)
     demo = VideoSet()
     pairs: list[tuple[int, int, int, int, int, int]] = []
-    for ep in ds.episodes("paired", demonstrator):
+    for ep in episodes:
         key = ep.path.rsplit("/", 1)[-1]
-        if key not in robot_index:
+        if key not in keep:
             continue
         d_idx = len(demo)
         demo.names.append(ep.path)
@@ -82,8 +103,11 @@ def load_paired(ds: KitchenDataset, demonstrator: str, robot: VideoSet) -> Paire
     return PairedSnippets(robot, demo, pairs)
 
 
-def load_training_data(data_dir: str | Path, demonstrator: str, paired: bool = False) -> TrainingData:
-    """Robot videos plus ``demonstrator``'s play videos (and paired snippets if ``paired``)."""
+def load_training_data(
+    data_dir: str | Path, demonstrator: str, paired: bool = False, paired_share: float = 1.0
+) -> TrainingData:
+    """Robot videos plus ``demonstrator``'s play videos (and, if ``paired``, the snippets of
+    ``paired_share`` of the paired episodes)."""
     ds = KitchenDataset(data_dir)
     if demonstrator not in ds.demonstrators:
         raise ValueError(f"unknown demonstrator {demonstrator!r}; this dataset has {ds.demonstrators}")
@@ -93,9 +117,12 @@ def load_training_data(data_dir: str | Path, demonstrator: str, paired: bool = F
         raise ValueError(
             f"{data_dir}: need robot episodes and {demonstrator} play clips (found {len(robot)}, {len(demo)})"
         )
-    snippets = load_paired(ds, demonstrator, robot) if paired else None
+    snippets = load_paired(ds, demonstrator, robot, paired_share) if paired else None
     if paired and not snippets.pairs:
-        raise ValueError(f"{data_dir}: no paired {demonstrator} snippets for the task-alignment loss")
+        raise ValueError(
+            f"{data_dir}: no paired {demonstrator} snippets for the task-alignment loss"
+            + (f" (paired share {paired_share})" if paired_share < 1 else "")
+        )
     return TrainingData(robot, demo, demonstrator, snippets)
 
 

@@ -151,3 +151,23 @@ def plot_ot_costs(
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+
+
+def plot_paired_share(
+    shares: list[float], accuracy: dict[str, list[float]], path: str | Path, title: str = ""
+) -> None:
+    """Top-1 retrieval accuracy of each method against the share of paired clips (Q5)."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(5, 3.5), dpi=100)
+    percent = [100 * s for s in shares]
+    for method, values in accuracy.items():
+        ax.plot(percent, values, marker="o", lw=1.4, label=method)
+    ax.set_xlabel("paired clips used to fine-tune (%)")
+    ax.set_ylabel("top-1 task accuracy")
+    ax.set_ylim(0, 1)
+    ax.set_title(title, fontsize=9)
+    ax.legend(frameon=False)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

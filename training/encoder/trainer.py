@@ -248,11 +248,14 @@ def train(
     progress: bool = True,
     data: TrainingData | None = None,
     probe: AlignmentProbe | None = None,
+    init: str | Path | None = None,
 ) -> Path:
     """Train (or resume) an encoder run in ``out``; returns the last checkpoint's path.
 
     ``data`` / ``probe`` replace what would be read from ``data_dir`` (tests); without a
-    probe and with ``data`` given, no alignment diagnostics are logged.
+    probe and with ``data`` given, no alignment diagnostics are logged. ``init`` (an encoder
+    run or checkpoint of the same architecture) gives a new run its starting weights, for
+    fine-tuning; the optimiser and the step count start afresh.
 
     A run directory that already holds checkpoints is resumed from its latest one with its
     saved config; only ``steps`` and ``max_minutes`` are taken from ``cfg`` (to extend a run).
@@ -272,15 +275,27 @@ def train(
     meta = json.loads((run / CONFIG).read_text()) if (run / CONFIG).is_file() else {}
     if meta and meta.get("demonstrator") not in (None, demonstrator):
         raise ValueError(f"{run} was trained for demonstrator {meta['demonstrator']!r}, not {demonstrator!r}")
-    (run / CONFIG).write_text(
-        json.dumps({**cfg.to_dict(), "data": str(data_dir), "demonstrator": demonstrator}, indent=2) + "\n"
-    )
+    start = None
+    if state is None and init is not None:
+        start = Path(init) if Path(init).is_file() else latest_checkpoint(init)
+        if start is None:
+            raise FileNotFoundError(f"{init}: no encoder checkpoint to start from")
+    elif state is not None:
+        start = meta.get("init")
+    run_meta = {"data": str(data_dir), "demonstrator": demonstrator, "init": str(start) if start else None}
+    (run / CONFIG).write_text(json.dumps({**cfg.to_dict(), **run_meta}, indent=2) + "\n")
     from_dataset = data is None
     if data is None:
-        data = load_training_data(data_dir, demonstrator, paired=cfg.task_weight > 0)
+        data = load_training_data(data_dir, demonstrator, cfg.task_weight > 0, cfg.paired_share)
     trainer = EncoderTrainer(cfg, data)
     if state is not None:
         trainer.load_state(state)
+    elif start is not None:
+        weights = torch.load(start, map_location="cpu", weights_only=False)["model"]
+        try:
+            trainer.model.load_state_dict(weights)
+        except RuntimeError as exc:
+            raise ValueError(f"{start}: not an encoder of this run's architecture ({exc})") from exc
     metrics_path, alignment_path = run / METRICS, run / ALIGNMENT
     for path in (metrics_path, alignment_path):  # drop rows past the checkpoint we resume from
         rows = read_metrics(path, upto=trainer.step)
