@@ -9,7 +9,7 @@ import torch
 
 from training.policy.alignment import SkillAlignmentTransformer
 from training.policy.config import PolicyConfig, preset
-from training.policy.data import PolicyData, sample_batch, skill_targets, snapshot_indices
+from training.policy.data import PolicyData, sample_batch, skill_targets, snapshot_indices, start_weights
 from training.policy.diffusion import NoiseSchedule, cosine_alpha_bars
 from training.policy.features import ObservationFeatures
 from training.policy.model import PromptPolicy
@@ -151,6 +151,32 @@ def test_batch_windows_are_clamped_slices_of_one_episode():
         assert obs[:, 0].tolist() == [e, e] and obs[:, 1].tolist() == [max(t - 1, 0), t]
         assert act[:, 0].tolist() == [e] * 16 and act[:, 1].tolist() == [min(t + k, last) for k in range(16)]
     assert batch["snapshot"].shape == (8, 4, 4)
+
+
+def test_start_weights_lift_rare_first_tasks_to_an_even_share():
+    # 3 episodes start with "a" (10 first-segment steps each), 1 with "b" (6), 1 unlabelled
+    firsts = [("a", 10)] * 3 + [("b", 6), None]
+    lengths = np.array([20, 20, 20, 12, 8])
+    w = start_weights(firsts, lengths, 1.0)
+    assert [len(x) for x in w] == lengths.tolist()
+    assert np.all(w[0] == 1) and np.all(w[4] == 1)  # common start and unlabelled: unchanged
+    assert w[3][:6].sum() == pytest.approx((30 + 6) / 2) and np.all(w[3][6:] == 1)
+    assert all(np.all(x == 1) for x in start_weights(firsts, lengths, 0.0))
+    with pytest.raises(ValueError, match="start_balance"):
+        PolicyConfig(start_balance=1.5)
+
+
+def test_weighted_batches_follow_the_step_weights():
+    states = [np.zeros((10, 30), np.float32) + e for e in range(2)]
+    skills = [np.stack([np.full(10, e), np.arange(10)], 1).astype(np.float32) for e in range(2)]
+    weights = [np.ones(10), np.r_[np.full(2, 9.0), np.zeros(8)]]  # episode 1: only steps 0-1
+    data = PolicyData(
+        ["a", "b"], states, [s[:, :9] for s in states], skills, {"robot": skills}, None, weights
+    )
+    rows = sample_batch(data, 4000, 2, 4, 2, np.random.default_rng(0), snapshot_rows=2)["skill"].numpy()
+    from_b = rows[rows[:, 0] == 1]
+    assert set(from_b[:, 1].tolist()) <= {0.0, 1.0}
+    assert len(from_b) / len(rows) == pytest.approx(18 / 28, abs=0.03)
 
 
 def test_warmup_cosine():

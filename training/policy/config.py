@@ -64,6 +64,12 @@ class PolicyConfig(Config):
     # not where it goes; a later window does (docs/BENCHMARKS.md, "Policy heads").
     skill_lookahead: int = 0
     noisy_episodes: bool = True  # train on the DART-noisy robot episodes too (docs/DATASETS.md)
+    # Oversample the first segment of episodes whose first task is rare: each first task's
+    # first-segment steps get at least start_balance x an even share of all first-segment
+    # steps (common ones are never down-weighted; 0: uniform over steps). At the start every
+    # episode is in the same state and only the skill tells the tasks apart, so a task that
+    # rarely starts an episode is otherwise outvoted there (data.start_weights).
+    start_balance: float = 0.0
     # What of the observation the head reads: "all" (robot and objects) or "robot" (the 9 robot
     # joints and their velocity only; the objects then reach it only through the skill z).
     head_features: str = "all"
@@ -109,6 +115,8 @@ class PolicyConfig(Config):
             raise ValueError(f"predicted_skill_share must be within [0, 1], got {self.predicted_skill_share}")
         if not 0.0 <= self.peer_prompt_share <= 1.0:
             raise ValueError(f"peer_prompt_share must be within [0, 1], got {self.peer_prompt_share}")
+        if not 0.0 <= self.start_balance <= 1.0:
+            raise ValueError(f"start_balance must be within [0, 1], got {self.start_balance}")
         if self.skill_lookahead < 0:
             raise ValueError(f"skill_lookahead must be >= 0 steps, got {self.skill_lookahead}")
         if self.skill_noise < 0:
@@ -164,6 +172,7 @@ PRESETS: dict[str, PolicyConfig] = {
         predicted_skill_share=0.25,
         skill_noise=0.1,
         skill_lookahead=16,
+        start_balance=1.0,
         sat_width=32,
         sat_layers=1,
         sat_heads=2,
@@ -191,6 +200,7 @@ PRESETS: dict[str, PolicyConfig] = {
         predicted_skill_share=0.125,
         skill_noise=0.3,
         skill_lookahead=16,
+        start_balance=1.0,
         unet_dims=(32, 64, 128),
         timestep_dim=32,
         batch_size=256,

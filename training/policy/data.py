@@ -1,7 +1,7 @@
 """Training windows for the policy: observation history, action chunk, skill target, prompts.
 
 A sample is a robot episode ``e`` and a step ``t`` (uniform over all steps of all
-episodes). It holds the observations at ``t - obs_horizon + 1 .. t`` and the actions at
+episodes, or weighted by ``PolicyData.step_weights``: ``start_weights``). It holds the observations at ``t - obs_horizon + 1 .. t`` and the actions at
 ``t .. t + pred_horizon - 1`` (indices clamped to the episode, i.e. the first observation
 and the last action are repeated at the edges, as Diffusion Policy pads), the robot's own
 embedding ``z_t`` as the skill target, and, for the first ``snapshot_rows`` rows (the ones
@@ -32,6 +32,8 @@ class PolicyData:
     # Per episode, the other episodes of the same composition (for peer prompts); empty lists
     # when unknown.
     peers: list[list[int]] | None = None
+    # Per episode, a sampling weight per step (start_weights); None: uniform over all steps.
+    step_weights: list[np.ndarray] | None = None
 
     @property
     def lengths(self) -> np.ndarray:
@@ -49,6 +51,13 @@ class PolicyData:
             offsets,
             lengths,
         )
+
+    @functools.cached_property
+    def step_cdf(self) -> np.ndarray | None:
+        """Cumulative sampling weight over the flat steps (None: uniform)."""
+        if self.step_weights is None:
+            return None
+        return np.cumsum(np.concatenate(self.step_weights), dtype=np.float64)
 
 
 POLICY_ARRAYS = ("states", "actions")  # what a robot episode needs for either head
@@ -100,6 +109,31 @@ def skill_targets(z: np.ndarray, lookahead: int) -> np.ndarray:
     return z[np.minimum(np.arange(len(z)) + lookahead, len(z) - 1)]
 
 
+def start_weights(
+    first_segments: list[tuple[str, int] | None], lengths: np.ndarray, balance: float
+) -> list[np.ndarray]:
+    """Per-step sampling weights that lift rare first tasks to a share of the episode starts.
+
+    ``first_segments[e]`` is ``(task, end)`` of episode ``e``'s first segment (None when
+    unlabelled: weight 1 throughout). With ``S_k`` the first-segment steps of the episodes
+    whose first task is ``k``, ``S = sum_k S_k`` and ``K`` first tasks, those steps get weight
+    ``max(1, balance * (S / K) / S_k)``: each first task then holds at least ``balance`` of an
+    even share of the start, and no task is sampled less than under uniform sampling.
+    """
+    steps: dict[str, int] = {}
+    for seg in first_segments:
+        if seg is not None:
+            steps[seg[0]] = steps.get(seg[0], 0) + seg[1]
+    even = sum(steps.values()) / max(1, len(steps))
+    weights = []
+    for seg, length in zip(first_segments, lengths, strict=True):
+        w = np.ones(int(length))
+        if seg is not None and balance > 0 and steps[seg[0]] > 0:
+            w[: seg[1]] = max(1.0, balance * even / steps[seg[0]])
+        weights.append(w)
+    return weights
+
+
 def composition_peers(tasks: list[tuple[str, ...]]) -> list[list[int]]:
     """For each episode, the indices of the other episodes with the same task sequence."""
     by_comp: dict[tuple[str, ...], list[int]] = {}
@@ -133,7 +167,11 @@ def sample_batch(
     snapshot_rows = batch if snapshot_rows is None else snapshot_rows
     robot_source = list(data.prompts).index("robot") if "robot" in data.prompts else -1
     states, actions, skills, offsets, lengths = data.flat
-    flat = rng.integers(0, lengths.sum(), size=batch)
+    cdf = data.step_cdf
+    if cdf is None:
+        flat = rng.integers(0, lengths.sum(), size=batch)
+    else:
+        flat = np.minimum(np.searchsorted(cdf, rng.random(batch) * cdf[-1], side="right"), len(cdf) - 1)
     ep_idx = np.searchsorted(np.cumsum(lengths), flat, side="right")
     t_idx = flat - offsets[ep_idx]
     start, last = offsets[ep_idx][:, None], (lengths[ep_idx] - 1)[:, None]

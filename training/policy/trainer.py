@@ -34,6 +34,7 @@ from training.policy.data import (
     robot_dims,
     sample_batch,
     skill_targets,
+    start_weights,
 )
 from training.policy.model import PromptPolicy
 from training.policy.prompts import mode_prompts
@@ -153,10 +154,21 @@ def prepare_data(
         cfg.imagine_frames,
         progress,
     )
-    tasks = {ep.path: tuple(ep.tasks) for ep in KitchenDataset(data_dir).episodes("robot")}
-    peers = composition_peers([tasks[n] for n in names])
+    episodes = {ep.path: ep for ep in KitchenDataset(data_dir).episodes("robot")}
+    peers = composition_peers([tuple(episodes[n].tasks) for n in names])
+    firsts = [
+        (episodes[n].segments[0][0], episodes[n].segments[0][2]) if episodes[n].segments else None
+        for n in names
+    ]
+    weights = start_weights(firsts, np.array([len(s) for s in states]), cfg.start_balance)
     return PolicyData(
-        names, states, actions, skills, {k: [v[n] for n in names] for k, v in sources.items()}, peers
+        names,
+        states,
+        actions,
+        skills,
+        {k: [v[n] for n in names] for k, v in sources.items()},
+        peers,
+        weights if cfg.start_balance > 0 else None,
     )
 
 
