@@ -188,11 +188,13 @@ def evaluate_run(
     frames: int = 30,
     max_queries: int | None = None,
     progress: bool = False,
+    diagnostics: bool = True,
 ) -> dict[str, dict[str, Any]]:
     """``{demonstrator: {"ot", "tcc", "frame_centroid", "frame_best", "queries", ...}}``.
 
     With ``figures`` (a path prefix), writes ``<prefix>tsne-<demo>.png`` and
-    ``<prefix>ot-<demo>.png`` per demonstrator.
+    ``<prefix>ot-<demo>.png`` per demonstrator. ``diagnostics=False`` leaves out the
+    alignment diagnostics (and so the embedding of the paired episodes they need).
     """
     from training.encoder.embed import load_embeddings
     from training.encoder.plots import plot_ot_costs
@@ -203,8 +205,9 @@ def evaluate_run(
     for demo in demonstrators:
         play = load_embeddings(run, data_dir, "play", demo, progress=progress)
         result, extra = evaluate_demonstrator(ds, robot, play, demo, frames, max_queries)
-        paired = load_embeddings(run, data_dir, "paired", demo, progress=progress)
-        result.update(alignment_of_run(run, ds, robot, play, paired, demo))
+        if diagnostics:
+            paired = load_embeddings(run, data_dir, "paired", demo, progress=progress)
+            result.update(alignment_of_run(run, ds, robot, play, paired, demo))
         out[demo] = result
         if figures is not None:
             prefix = str(figures)

@@ -61,7 +61,9 @@ def paired_share_curve(
         )
         run = share_run(out, share)
         train(cfg, data_dir, demonstrator, run, progress=progress, init=start)
-        result = evaluate_run(run, data_dir, [demonstrator], None, max_queries=max_queries, progress=progress)
+        result = evaluate_run(
+            run, data_dir, [demonstrator], None, max_queries=max_queries, progress=progress, diagnostics=False
+        )
         for m in METHODS:
             curve[m].append(round(float(result[demonstrator][m]), 4))
         curve["queries"] = result[demonstrator]["queries"]
