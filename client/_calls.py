@@ -24,7 +24,10 @@ def health() -> Call[Health]:
 def demonstrator_argument(
     demonstrator: str | None, embodiment: str | None, stacklevel: int = 3
 ) -> str | None:
-    """``demonstrator``, or the value given under its deprecated name ``embodiment`` (with a
+    """(The SDK's own copy of ``retrieval.store.demonstrator_argument``: the client depends on
+    httpx and numpy only, not on the retrieval engine's FAISS and POT.)
+
+    ``demonstrator``, or the value given under its deprecated name ``embodiment`` (with a
     DeprecationWarning pointing ``stacklevel`` frames up); TypeError when both are given."""
     if embodiment is None:
         return demonstrator

@@ -50,8 +50,8 @@ def paired_share_curve(
     if start is None:
         raise FileNotFoundError(f"{base}: no encoder checkpoint to fine-tune")
     _, base_cfg, base_step = load_encoder(base)
-    curve: dict[str, Any] = {"shares": list(shares), **{m: [] for m in METHODS}}
-    for share in sorted(shares):
+    curve: dict[str, Any] = {"shares": sorted(shares), **{m: [] for m in METHODS}}
+    for share in curve["shares"]:
         cfg = base_cfg.replace(
             steps=steps,
             max_minutes=0.0,
@@ -67,7 +67,6 @@ def paired_share_curve(
         for m in METHODS:
             curve[m].append(round(float(result[demonstrator][m]), 4))
         curve["queries"] = result[demonstrator]["queries"]
-    curve["shares"] = sorted(shares)
     curve.update(
         demonstrator=demonstrator,
         base=str(base),

@@ -156,11 +156,13 @@ def prepare_data(
     )
     episodes = {ep.path: ep for ep in KitchenDataset(data_dir).episodes("robot")}
     peers = composition_peers([tuple(episodes[n].tasks) for n in names])
-    firsts = [
-        (episodes[n].segments[0][0], episodes[n].segments[0][2]) if episodes[n].segments else None
-        for n in names
-    ]
-    weights = start_weights(firsts, np.array([len(s) for s in states]), cfg.start_balance)
+    weights = None
+    if cfg.start_balance > 0:
+        firsts = [
+            (episodes[n].segments[0][0], episodes[n].segments[0][2]) if episodes[n].segments else None
+            for n in names
+        ]
+        weights = start_weights(firsts, np.array([len(s) for s in states]), cfg.start_balance)
     return PolicyData(
         names,
         states,
@@ -168,7 +170,7 @@ def prepare_data(
         skills,
         {k: [v[n] for n in names] for k, v in sources.items()},
         peers,
-        weights if cfg.start_balance > 0 else None,
+        weights,
     )
 
 
