@@ -9,7 +9,10 @@ import torch.nn.functional as F
 
 from retrieval.distances.ot import sinkhorn_distances
 from training.encoder.losses import (
+    adversary_scale,
     balanced_codes,
+    embodiment_adversary_loss,
+    reverse_gradient,
     sinkhorn_assignments,
     sinkhorn_ot,
     swav_loss,
@@ -162,3 +165,46 @@ def test_the_trainer_balances_each_embodiment_separately(monkeypatch):
         assert seen[-1] == expected
     with pytest.raises(ValueError, match="swav_balance"):
         preset("tiny", swav_balance="per-frame")
+
+
+def test_reverse_gradient_flips_and_scales_the_gradient_only():
+    x = torch.randn(5, 3, requires_grad=True)
+    y = reverse_gradient(x, 0.5)
+    assert torch.equal(y, x)
+    y.sum().backward()
+    assert torch.allclose(x.grad, torch.full_like(x, -0.5))
+
+
+def test_adversary_scale_ramps_from_zero_to_one():
+    assert adversary_scale(0, 500) == 0.0
+    assert 0.0 < adversary_scale(100, 500) < adversary_scale(250, 500) < 1.0
+    assert adversary_scale(500, 500) == pytest.approx(2 / (1 + np.exp(-10)) - 1)
+    assert adversary_scale(10_000, 500) == adversary_scale(500, 500)
+    assert adversary_scale(3, 0) == 1.0
+
+
+def test_the_critic_learns_the_embodiment_while_the_encoder_unlearns_it():
+    """A critic behind the reversal separates two shifted clouds; the reversed gradient moves
+    the clouds together (their mean gap shrinks) while the critic keeps minimising its loss."""
+    gen = torch.Generator().manual_seed(0)
+    robot = torch.randn(64, 4, generator=gen) + torch.tensor([2.0, 0, 0, 0])
+    demo = torch.randn(64, 4, generator=gen) - torch.tensor([2.0, 0, 0, 0])
+    labels = torch.cat([torch.zeros(64), torch.ones(64)])
+    critic = torch.nn.Linear(4, 1)
+    # The critic alone: it learns to tell the two apart.
+    first, last = _optimise(
+        list(critic.parameters()),
+        lambda: embodiment_adversary_loss(critic(torch.cat([robot, demo])).squeeze(-1), labels),
+    )
+    assert last < first and last < 0.2
+    # Encoder-side features behind the reversal: the loss gradient pushes them to confuse it.
+    shift = torch.zeros(1, 4, requires_grad=True)
+    gap_before = float((robot.mean(0) - demo.mean(0)).norm())
+    opt = torch.optim.SGD([shift], lr=0.5)
+    for _ in range(30):
+        opt.zero_grad()
+        moved = torch.cat([robot + shift, demo])
+        embodiment_adversary_loss(critic(reverse_gradient(moved, 1.0)).squeeze(-1), labels).backward()
+        opt.step()
+    gap_after = float(((robot + shift).mean(0) - demo.mean(0)).norm())
+    assert gap_after < 0.5 * gap_before

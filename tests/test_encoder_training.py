@@ -115,3 +115,36 @@ def test_last_step_is_always_logged(tmp_path, data):
     steps = [json.loads(line)["step"] for line in (tmp_path / "metrics.jsonl").read_text().splitlines()]
     assert steps == [1, 2, 3]
     assert [p.name for p in checkpoint_paths(tmp_path)] == ["step_000003.pt"]
+
+
+def test_the_adversarial_term_trains_a_critic_and_round_trips(tmp_path, data):
+    cfg = preset("tiny", steps=3, checkpoint_every=3, adversary_weight=0.5, adversary_warmup=2)
+    run = tmp_path / "adv"
+    train(cfg, "unused", "synthetic", run, progress=False, data=data)
+    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    assert all(0.0 < r["adversary"] < 5.0 for r in rows)  # a cross-entropy is logged every step
+    model, loaded, _ = load_encoder(run)
+    assert loaded.adversary_weight == 0.5 and hasattr(model, "critic")
+    assert not hasattr(
+        EncoderTrainer(preset("tiny"), data).model, "critic"
+    )  # off by default: checkpoints without a critic are unchanged
+    with pytest.raises(ValueError, match="adversary_weight"):
+        preset("tiny", adversary_weight=-1.0)
+
+
+def test_cosine_schedule_decays_to_a_hundredth_and_is_a_function_of_the_step(data):
+    trainer = EncoderTrainer(preset("tiny", steps=10, lr_schedule="cosine"), data)
+    rates = []
+    for step in range(11):
+        trainer.step = step
+        rates.append(trainer.learning_rate())
+    assert rates[0] == pytest.approx(trainer.cfg.lr) and rates[-1] == pytest.approx(0.01 * trainer.cfg.lr)
+    assert all(a > b for a, b in zip(rates, rates[1:], strict=False))
+    trainer.step = 0
+    trainer.train_step()
+    assert trainer.optim.param_groups[0]["lr"] == pytest.approx(trainer.cfg.lr)
+    assert (
+        EncoderTrainer(preset("tiny"), data).learning_rate() == preset("tiny").lr
+    )  # constant: the reference
+    with pytest.raises(ValueError, match="lr_schedule"):
+        preset("tiny", lr_schedule="step")

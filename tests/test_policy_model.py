@@ -9,7 +9,14 @@ import torch
 
 from training.policy.alignment import SkillAlignmentTransformer
 from training.policy.config import PolicyConfig, preset
-from training.policy.data import PolicyData, sample_batch, skill_targets, snapshot_indices, start_weights
+from training.policy.data import (
+    PolicyData,
+    episode_skill_targets,
+    sample_batch,
+    skill_targets,
+    snapshot_indices,
+    start_weights,
+)
 from training.policy.diffusion import NoiseSchedule, cosine_alpha_bars
 from training.policy.features import ObservationFeatures
 from training.policy.model import PromptPolicy
@@ -283,3 +290,18 @@ def test_runner_loads_ema_weights_and_overrides_inference_steps(tmp_path):
     ):
         with pytest.raises(ValueError, match=field):
             PolicyRunner.load(tmp_path, execution=bad)
+
+
+def test_skill_targets_stop_at_the_end_of_the_current_segment():
+    z = np.arange(20, dtype=np.float32)[:, None]
+    clamped = skill_targets(z, 4, segment_ends=[6, 12, 20])
+    # frame 1 -> 5 (inside [0, 6)); frame 3 -> 5 (its segment's last frame, not 7); 10 -> 11; 18 -> 19
+    assert clamped[[1, 3, 5, 6, 10, 18], 0].tolist() == [5, 5, 5, 10, 11, 19]
+    # frames after the last recorded end fall back to the episode's end
+    assert skill_targets(z, 4, segment_ends=[10])[[8, 12, 17], 0].tolist() == [9, 16, 19]
+
+    # an episode's rule: its recorded segments' ends only when the policy asks for the clamp
+    segments = [("kettle", 0, 6), ("microwave", 6, 12), ("light switch", 12, 20)]
+    assert episode_skill_targets(z, segments, 4, True)[3, 0] == 5
+    assert episode_skill_targets(z, segments, 4, False)[3, 0] == 7
+    assert PolicyConfig().lookahead_within_segment is False

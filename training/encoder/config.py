@@ -15,6 +15,7 @@ from sim.configs import preset as lookup_preset
 SWAV_BALANCE = ("embodiment", "batch")
 TCN_SPACES = ("scores", "embedding")
 SAMPLINGS = ("windows", "spread")
+LR_SCHEDULES = ("constant", "cosine")
 
 
 @dataclass(frozen=True)
@@ -71,6 +72,14 @@ class EncoderConfig(Config):
     task_temperature: float = 0.1
     task_ot_reg: float = 0.05
     task_ot_iters: int = 20
+    # --- optional embodiment-adversarial term (off when weight is 0) ---------------------
+    # A critic MLP tells robot from demonstrator embeddings; the encoder gets its gradient
+    # reversed (DANN), so z keeps what SwAV and TCN need but not which body made the frame.
+    # Not in the reference: a CPU-scale remedy for the embodiments' separate clusters
+    # (docs/BENCHMARKS.md, "Encoder"). Uses embodiment labels only, no pairs.
+    adversary_weight: float = 0.0
+    adversary_width: int = 128
+    adversary_warmup: int = 500  # steps of DANN's ramp of the reversal weight from 0 to 1
     # --- augmentation -------------------------------------------------------------------
     jitter: tuple[float, float, float, float] = (0.4, 0.4, 0.1, 0.1)  # brightness, contrast, saturation, hue
     jitter_p: float = 0.8
@@ -88,6 +97,9 @@ class EncoderConfig(Config):
     # window, as the reference does (spread sampling only).
     augment_per: str = "sequence"
     lr: float = 3e-4
+    # "constant" (the reference) or "cosine": lr * (0.01 + 0.99 * (1 + cos(pi * step / steps)) / 2),
+    # so the last checkpoints of a short run differ little from each other.
+    lr_schedule: str = "constant"
     weight_decay: float = 1e-6
     steps: int = 3000
     max_minutes: float = 28.0  # stop (and checkpoint) once training has run this long; 0 = no limit
@@ -115,6 +127,10 @@ class EncoderConfig(Config):
             raise ValueError(f"paired_share must be within [0, 1], got {self.paired_share}")
         if self.task_weight > 0 and self.paired_share == 0:
             raise ValueError("task_weight > 0 needs paired data: paired_share is 0")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"unknown lr_schedule {self.lr_schedule!r}; choose one of {list(LR_SCHEDULES)}")
+        if self.adversary_weight < 0:
+            raise ValueError(f"adversary_weight must be >= 0, got {self.adversary_weight}")
         if self.tcn_space not in TCN_SPACES:
             raise ValueError(f"unknown tcn_space {self.tcn_space!r}; choose one of {list(TCN_SPACES)}")
 

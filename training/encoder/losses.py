@@ -1,4 +1,5 @@
-"""Encoder losses: SwAV, time-contrastive (TCN) and the optional OT task-alignment InfoNCE.
+"""Encoder losses: SwAV, time-contrastive (TCN), the optional OT task-alignment InfoNCE and
+the optional embodiment-adversarial term.
 
 All functions are pure: tensors in, scalar loss out.
 """
@@ -183,3 +184,38 @@ def task_alignment_loss(
     logits = -sinkhorn_ot(costs, reg, iters) / temperature  # [P, P]
     target = torch.arange(len(robot))
     return 0.5 * (F.cross_entropy(logits, target) + F.cross_entropy(logits.t(), target))
+
+
+class _ReverseGradient(torch.autograd.Function):
+    """Identity forward; the gradient times ``-scale`` backward (Ganin & Lempitsky's GRL)."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, scale: float) -> torch.Tensor:  # type: ignore[override]
+        ctx.scale = scale
+        return x.view_as(x)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):  # type: ignore[override]
+        return -ctx.scale * grad, None
+
+
+def reverse_gradient(x: torch.Tensor, scale: float) -> torch.Tensor:
+    return _ReverseGradient.apply(x, scale)
+
+
+def adversary_scale(step: int, warmup: int) -> float:
+    """The reversal's weight at ``step``: ``2 / (1 + exp(-10 p)) - 1`` with ``p = step / warmup``
+    (capped at 1), DANN's ramp, so the critic learns before it pushes the encoder."""
+    if warmup <= 0:
+        return 1.0
+    return 2.0 / (1.0 + math.exp(-10.0 * min(1.0, step / warmup))) - 1.0
+
+
+def embodiment_adversary_loss(logits: torch.Tensor, is_demonstrator: torch.Tensor) -> torch.Tensor:
+    """Binary cross-entropy of a critic's embodiment logits ``[N]`` against labels ``[N]`` (0/1).
+
+    The critic minimises it; the encoder, behind ``reverse_gradient``, maximises it, i.e.
+    removes from ``z`` what tells the robot from the demonstrator. Only the embodiment is
+    used, never a pairing, so the encoder stays unpaired.
+    """
+    return F.binary_cross_entropy_with_logits(logits, is_demonstrator.to(logits.dtype))

@@ -75,6 +75,16 @@ class Encoder(nn.Module):
         self.norm = nn.LayerNorm(cfg.width)
         self.head = nn.Linear(cfg.width, cfg.dim)
         self.prototypes = nn.Parameter(F.normalize(torch.randn(cfg.prototypes, cfg.dim), dim=1))
+        # The embodiment critic of the optional adversarial term (training only; absent when
+        # its weight is 0, so such checkpoints load as before).
+        if cfg.adversary_weight > 0:
+            self.critic = nn.Sequential(
+                nn.Linear(cfg.dim, cfg.adversary_width),
+                nn.ReLU(inplace=True),
+                nn.Linear(cfg.adversary_width, cfg.adversary_width),
+                nn.ReLU(inplace=True),
+                nn.Linear(cfg.adversary_width, 1),
+            )
 
     def frame_features(self, images: torch.Tensor) -> torch.Tensor:
         """``[N, 3, crop, crop]`` -> ``[N, width]``."""

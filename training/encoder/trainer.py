@@ -41,7 +41,14 @@ from training.encoder.data import (
     sample_snippets,
     sample_spread,
 )
-from training.encoder.losses import swav_loss, task_alignment_loss, time_contrastive_loss
+from training.encoder.losses import (
+    adversary_scale,
+    embodiment_adversary_loss,
+    reverse_gradient,
+    swav_loss,
+    task_alignment_loss,
+    time_contrastive_loss,
+)
 from training.encoder.model import Encoder
 from training.encoder.plots import plot_alignment
 from training.encoder.probe import ALIGNMENT, ALIGNMENT_PLOT, AlignmentProbe
@@ -101,6 +108,7 @@ class StepResult:
     swav: float
     tcn: float
     task: float
+    adversary: float = 0.0  # the critic's cross-entropy (ln 2 = it cannot tell the bodies apart)
 
 
 class EncoderTrainer:
@@ -211,7 +219,17 @@ class EncoderTrainer:
         if cfg.task_weight > 0 and self.data.paired is not None:
             task = self.task_loss()
             total = total + cfg.task_weight * task
-        return total, StepResult(*(float(v.detach()) for v in (total, swav, tcn, task)))
+        adversary = torch.zeros(())
+        if cfg.adversary_weight > 0:
+            z_all = torch.cat([flat1, flat2])
+            is_demo = torch.zeros(len(flat1), dtype=torch.bool)
+            is_demo[n_robot * frames :] = True  # robot rows first, as in the SwAV groups
+            scale = adversary_scale(self.step, cfg.adversary_warmup)
+            logits = self.model.critic(reverse_gradient(z_all, scale)).squeeze(-1)
+            adversary = embodiment_adversary_loss(logits, torch.cat([is_demo, is_demo]))
+            total = total + cfg.adversary_weight * adversary
+        values = (total, swav, tcn, task, adversary)
+        return total, StepResult(*(float(v.detach()) for v in values))
 
     def task_loss(self) -> torch.Tensor:
         cfg = self.cfg
@@ -227,9 +245,19 @@ class EncoderTrainer:
         demo = self.model.from_features(feats[2], feats[3]).view(p, f, -1)
         return task_alignment_loss(robot, demo, cfg.task_temperature, cfg.task_ot_reg, cfg.task_ot_iters)
 
+    def learning_rate(self) -> float:
+        """The rate of the coming step (``lr_schedule``; a function of the step, so resuming needs no state)."""
+        cfg = self.cfg
+        if cfg.lr_schedule == "constant":
+            return cfg.lr
+        progress = min(1.0, self.step / max(1, cfg.steps))
+        return cfg.lr * (0.01 + 0.99 * 0.5 * (1.0 + math.cos(math.pi * progress)))
+
     def train_step(self) -> StepResult:
         self.model.train()
         start = time.perf_counter()
+        for group in self.optim.param_groups:
+            group["lr"] = self.learning_rate()
         total, result = self.losses()
         self.optim.zero_grad(set_to_none=True)
         total.backward()

@@ -42,7 +42,7 @@ from sim.tasks import TASK_NAMES
 from training.encoder.embed import load_embeddings
 from training.evaluation.evaluate import BASE_SEED, evaluate_policy
 from training.evaluation.metrics import diagnostics, summarise, task_imprecision, task_recall
-from training.policy.data import skill_targets, snapshot_indices
+from training.policy.data import episode_skill_targets, snapshot_indices
 from training.policy.runner import DEFAULT_MAX_STEPS, Execution, PolicyRunner, rollout
 
 ARM = slice(0, 7)
@@ -63,6 +63,11 @@ def expert_steps(task: str, seed: int) -> int:
     return int(segment.end)
 
 
+def skill_rule(cfg) -> tuple[int, bool]:
+    """How a policy's skill targets are read off an episode's embeddings (``episode_skill_targets``)."""
+    return cfg.skill_lookahead, cfg.lookahead_within_segment
+
+
 def open_loop_errors(
     runner: PolicyRunner, data_dir: str | Path, encoder_run: str | Path, stride: int = 4
 ) -> dict[str, float]:
@@ -79,7 +84,7 @@ def open_loop_errors(
         snap = np.broadcast_to(z[snapshot_indices(n, cfg.snapshot)], (len(ts), cfg.snapshot, z.shape[1]))
         obs_t = torch.from_numpy(obs)
         with torch.no_grad():
-            skill = skill_targets(z, cfg.skill_lookahead)[ts]
+            skill = episode_skill_targets(z, ep.segments, *skill_rule(cfg))[ts]
             direct = model.act_with_skill(obs_t, torch.from_numpy(skill), gen).numpy()
             prompted = model.act(obs_t, torch.from_numpy(np.ascontiguousarray(snap)), gen)[0].numpy()
         for i, t in enumerate(ts):
@@ -114,11 +119,11 @@ _WORKER: dict = {}  # per process: where the references are, their oracles, the 
 
 
 def demonstration_references(
-    data_dir: str | Path, encoder_run: str | Path, demonstration: str, lookahead: int
+    data_dir: str | Path, encoder_run: str | Path, demonstration: str, rule: tuple[int, bool]
 ) -> list:
     """``[(states, skills, segments)]`` of one held-out robot video (``eval/robot/...``).
 
-    ``skills`` are its embeddings ``lookahead`` steps on (the policy's skill targets), the
+    ``skills`` are the policy's skill targets (``rule``: ``skill_rule``), the
     segments where each task is the current one by the success test."""
     from training.evaluation.true_skill import progress_segments
 
@@ -129,10 +134,12 @@ def demonstration_references(
     if ep is None:
         raise ValueError(f"{data_dir} has no robot eval episode {demonstration!r}")
     states = ep["states"]
-    return [(states, skill_targets(emb[ep.path], lookahead), progress_segments(states, ep.tasks))]
+    return [
+        (states, episode_skill_targets(emb[ep.path], ep.segments, *rule), progress_segments(states, ep.tasks))
+    ]
 
 
-def training_references(data_dir: str | Path, encoder_run: str | Path, lookahead: int) -> list:
+def training_references(data_dir: str | Path, encoder_run: str | Path, rule: tuple[int, bool]) -> list:
     """``[(tasks, (states, skills, segments))]`` of every robot training episode (same form)."""
     from training.evaluation.true_skill import progress_segments
 
@@ -140,7 +147,8 @@ def training_references(data_dir: str | Path, encoder_run: str | Path, lookahead
     out = []
     for ep in KitchenDataset(data_dir).episodes("robot"):
         states = ep["states"]
-        reference = (states, skill_targets(emb[ep.path], lookahead), progress_segments(states, ep.tasks))
+        skills = episode_skill_targets(emb[ep.path], ep.segments, *rule)
+        reference = (states, skills, progress_segments(states, ep.tasks))
         out.append((tuple(ep.tasks), reference))
     return out
 
@@ -162,19 +170,19 @@ def _init_worker(data_dir: str, encoder_run: str) -> None:
     _WORKER["references"] = (data_dir, encoder_run)
 
 
-def _oracle(job: SkillTrial, lookahead: int):
-    """The skill oracle of a trial (built once per demonstration and lookahead)."""
+def _oracle(job: SkillTrial, rule: tuple[int, bool]):
+    """The skill oracle of a trial (built once per demonstration and skill rule)."""
     from training.evaluation.true_skill import SkillOracle
 
-    key = ("oracle", job.demonstration or job.tasks[0], lookahead)
+    key = ("oracle", job.demonstration or job.tasks[0], rule)
     if key not in _WORKER:
         data_dir, encoder_run = _WORKER["references"]
         if job.demonstration:
-            refs = demonstration_references(data_dir, encoder_run, job.demonstration, lookahead)
+            refs = demonstration_references(data_dir, encoder_run, job.demonstration, rule)
         else:  # the training episodes' references are shared by every task's oracle
-            training_key = ("training", lookahead)
+            training_key = ("training", rule)
             if training_key not in _WORKER:
-                _WORKER[training_key] = training_references(data_dir, encoder_run, lookahead)
+                _WORKER[training_key] = training_references(data_dir, encoder_run, rule)
             refs = first_task_references(_WORKER[training_key], job.tasks[0])
         _WORKER[key] = SkillOracle.from_references(refs)
     return _WORKER[key]
@@ -189,7 +197,7 @@ def run_skill_trial(job: SkillTrial) -> dict:
         )
         _WORKER["path"] = job.checkpoint
     runner = _WORKER["runner"]
-    oracle = _oracle(job, runner.cfg.skill_lookahead)
+    oracle = _oracle(job, skill_rule(runner.cfg))
     controller = TrueSkillController(runner, oracle, list(job.tasks), seed=job.seed)
     result = rollout(controller, runner.cfg.obs_horizon, job.seed, job.max_steps)
     return {

@@ -63,6 +63,10 @@ class PolicyConfig(Config):
     # covers frames t .. t + slide, which at the start of a motion shows the arm setting off,
     # not where it goes; a later window does (docs/BENCHMARKS.md, "Policy heads").
     skill_lookahead: int = 0
+    # Clamp that look-ahead at the end of the current task segment: late in a task the skill
+    # is the task's end, not the way to the next one (which differs between episodes, so
+    # mid-contact states were trained on conflicting skills).
+    lookahead_within_segment: bool = False
     noisy_episodes: bool = True  # train on the DART-noisy robot episodes too (docs/DATASETS.md)
     # Oversample the first segment of episodes whose first task is rare: each first task's
     # first-segment steps get at least start_balance x an even share of all first-segment

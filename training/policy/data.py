@@ -14,6 +14,7 @@ sees both the robot video and the imagined demo) at the cost of one transformer 
 from __future__ import annotations
 
 import functools
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -102,11 +103,31 @@ def load_robot_episodes(
     return names, states, actions, skills
 
 
-def skill_targets(z: np.ndarray, lookahead: int) -> np.ndarray:
-    """The skill of each step of an episode: ``z[min(t + lookahead, T - 1)]`` for ``z [T, D]``."""
+def skill_targets(z: np.ndarray, lookahead: int, segment_ends: Sequence[int] | None = None) -> np.ndarray:
+    """The skill of each step of an episode: ``z[min(t + lookahead, cap_t)]`` for ``z [T, D]``.
+
+    ``cap_t = T - 1``, or with ``segment_ends`` (the exclusive ends of the episode's
+    consecutive task segments) the last frame of the segment that holds ``t``: the skill of
+    a step late in a task is then that task's end, never the way to the next task.
+    """
     if lookahead <= 0:
         return z
-    return z[np.minimum(np.arange(len(z)) + lookahead, len(z) - 1)]
+    t = np.arange(len(z))
+    cap = np.full(len(z), len(z) - 1)
+    if segment_ends is not None and len(segment_ends):
+        ends = np.asarray(sorted(segment_ends))
+        seg = np.searchsorted(ends, t, side="right")  # the segment whose end is the first > t
+        inside = seg < len(ends)
+        cap[inside] = np.minimum(ends[seg[inside]] - 1, len(z) - 1)
+    return z[np.minimum(t + lookahead, cap)]
+
+
+def episode_skill_targets(
+    z: np.ndarray, segments: Sequence[tuple], lookahead: int, within_segment: bool
+) -> np.ndarray:
+    """``skill_targets`` of one episode under a policy's rule (``segments``: its recorded
+    ``(task, start, end)``, used when ``within_segment``)."""
+    return skill_targets(z, lookahead, [int(s[2]) for s in segments] if within_segment else None)
 
 
 def start_weights(

@@ -30,10 +30,10 @@ from training.policy.config import PolicyConfig
 from training.policy.data import (
     PolicyData,
     composition_peers,
+    episode_skill_targets,
     load_robot_episodes,
     robot_dims,
     sample_batch,
-    skill_targets,
     start_weights,
 )
 from training.policy.model import PromptPolicy
@@ -139,7 +139,11 @@ def prepare_data(
     """Robot windows plus the mode's prompt sources, everything embedded by ``encoder_run``."""
     robot = load_embeddings(encoder_run, data_dir, "robot", progress=progress)
     names, states, actions, skills = load_robot_episodes(data_dir, robot, noisy=cfg.noisy_episodes)
-    skills = [skill_targets(z, cfg.skill_lookahead) for z in skills]
+    episodes = {ep.path: ep for ep in KitchenDataset(data_dir).episodes("robot")}
+    skills = [
+        episode_skill_targets(z, episodes[n].segments, cfg.skill_lookahead, cfg.lookahead_within_segment)
+        for n, z in zip(names, skills, strict=True)
+    ]
     robot = {n: robot[n] for n in names}
     sources = mode_prompts(
         cfg.mode,
@@ -154,7 +158,6 @@ def prepare_data(
         cfg.imagine_frames,
         progress,
     )
-    episodes = {ep.path: ep for ep in KitchenDataset(data_dir).episodes("robot")}
     peers = composition_peers([tuple(episodes[n].tasks) for n in names])
     weights = None
     if cfg.start_balance > 0:
