@@ -9,10 +9,8 @@ import os
 # Headless offscreen rendering: must be chosen before mujoco is first imported.
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from gymnasium.envs.registration import register, registry  # noqa: E402
+from rhyme_gym import ENV_ID, MAX_EPISODE_STEPS, register_env  # noqa: E402
 
-ENV_ID = "rhyme/FrankaKitchen-v0"
-MAX_EPISODE_STEPS = 280
+register_env()
 
-if ENV_ID not in registry:
-    register(id=ENV_ID, entry_point="sim.env:FrankaKitchenEnv", max_episode_steps=MAX_EPISODE_STEPS)
+__all__ = ["ENV_ID", "MAX_EPISODE_STEPS"]

@@ -94,6 +94,37 @@ def test_a_fresh_interpreter_makes_the_env_by_module_and_id() -> None:
     assert out.stdout.split() == ["(30,)", str(sim.MAX_EPISODE_STEPS)]
 
 
+def test_a_fresh_interpreter_makes_the_env_by_id_alone() -> None:
+    """The installed ``rhyme_gym.pth`` registers the kitchen when Gymnasium loads, and loads
+    nothing heavy before: neither ``sim`` nor MuJoCo is imported until ``gym.make``."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; import gymnasium as gym; print('sim' in sys.modules, 'mujoco' in sys.modules);"
+        "env = gym.make('rhyme/FrankaKitchen-v0', tasks=['kettle']);"
+        "obs, _ = env.reset(seed=0); print(obs.shape, env.spec.max_episode_steps)"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True, cwd="/"
+    )
+    assert out.stdout.split() == ["False", "False", "(30,)", str(sim.MAX_EPISODE_STEPS)]
+
+
+def test_the_registration_hook_is_one_shot_and_idempotent() -> None:
+    import sys
+
+    import rhyme_gym
+
+    rhyme_gym.install()  # gymnasium is loaded here: registers at once, installs no finder
+    rhyme_gym.install()
+    rhyme_gym.register_env()
+    import gymnasium
+
+    assert rhyme_gym.ENV_ID in gymnasium.registry and sim.ENV_ID == rhyme_gym.ENV_ID
+    assert not any(type(f).__name__ == "_RegisterAfterGymnasium" for f in sys.meta_path)
+
+
 def test_the_domain_constants_are_the_model_and_the_env() -> None:
     from sim.assets import build_model
     from sim.constants import ACTION_DIM, CONTROL_HZ, FRAME_SKIP, OBS_DIM, PHYSICS_TIMESTEP
