@@ -1,7 +1,8 @@
 """Encoder configuration: one dataclass, three presets (``tiny``, ``small``, ``paper``).
 
 The reference implementation's values (docs/REFERENCE_VALUES.md) are the defaults; the CPU presets shrink only the
-model width/depth, the batch and the step count, never the loss definitions.
+model width/depth, the batch and the step count, never the loss definitions (and ``small`` decays its
+learning rate, for a short run's last checkpoints).
 """
 
 from __future__ import annotations
@@ -151,8 +152,10 @@ PRESETS: dict[str, EncoderConfig] = {
         log_every=1,
         threads=1,
     ),
-    # Fits 30 minutes per demonstrator on 2 CPU cores (64 px).
-    "small": EncoderConfig(preset="small"),
+    # Fits 30 minutes per demonstrator on 2 CPU cores (64 px). A cosine-decayed rate: over
+    # 3000 steps the constant one leaves the last checkpoints 0.18 apart in OT top-1, the
+    # cosine 0.04 apart and higher (docs/BENCHMARKS.md, "Encoder").
+    "small": EncoderConfig(preset="small", lr_schedule="cosine"),
     # The reference sizes (GPU welcome).
     "paper": EncoderConfig(
         preset="paper",
