@@ -8,6 +8,7 @@ import pytest
 from training.encoder.diagnostics import (
     corresponding_frame,
     knn_purity,
+    linear_probe_r2,
     paired_match,
     prototype_overlap,
     prototype_span,
@@ -64,3 +65,18 @@ def test_paired_match_counts_the_own_pair_within_the_window():
     assert paired_match(robot, shifted, window=3) == pytest.approx((17 + 20) / 40)  # 3 frames wrapped round
     with pytest.raises(ValueError, match="as many paired"):
         paired_match(robot, demo[:1])
+
+
+def test_linear_probe_r2_reads_a_linear_target_and_not_noise():
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(2000, 8))
+    y = np.stack([x @ rng.normal(size=8), rng.normal(size=2000), 0.5 * x[:, 0] + rng.normal(size=2000)], 1)
+    r2 = linear_probe_r2(x, y, ridge=1e-4)
+    assert r2[0] > 0.99  # an exact linear map
+    assert abs(r2[1]) < 0.02  # independent noise: nothing to explain
+    assert 0.15 < r2[2] < 0.25  # a quarter of the variance (0.25 / 1.25 = 0.2)
+    # fit on one set, scored on another: the same map transfers, a shifted one does not
+    x2 = rng.normal(size=(500, 8))
+    w = rng.normal(size=(8, 1))
+    assert linear_probe_r2(x, x @ w, ridge=1e-6, scored=(x2, x2 @ w))[0] > 0.999
+    assert linear_probe_r2(x, x @ w, ridge=1e-6, scored=(x2, -(x2 @ w)))[0] < -3

@@ -16,6 +16,9 @@ not. All are pure functions of unit embeddings (numpy arrays):
   task segment, at the same fraction of it). Chance is about ``(2 window + 1) / frames``.
 * ``prototype_span(z, prototypes)``: the mean share of ``||z||^2`` inside the span of the
   prototypes; SwAV's scores, and so its gradient, only see this part.
+* ``linear_probe_r2(x, y)``: how much of ``y`` (e.g. the object joints a task moves) a ridge
+  regression on ``x`` explains on held-out rows, per column. The tasks *are* object states,
+  so an embedding that explains little of them cannot retrieve by task, however mixed.
 """
 
 from __future__ import annotations
@@ -100,3 +103,35 @@ def paired_match(
             hits += int(owner[j] == i and abs(int(local[j]) - target) <= window)
             total += 1
     return hits / max(1, total)
+
+
+def linear_probe_r2(
+    x: np.ndarray,
+    y: np.ndarray,
+    ridge: float = 1e-2,
+    holdout: float = 0.5,
+    seed: int = 0,
+    scored: tuple[np.ndarray, np.ndarray] | None = None,
+) -> np.ndarray:
+    """Held-out R^2 per column of ``y [N, m]`` of a ridge regression on ``x [N, d]``.
+
+    Rows are shuffled and split (``holdout`` of them scored); the fit minimises
+    ``||(x - mu_x) W - (y - mu_y)||^2 + ridge * n_fit * ||W||^2`` on the rest, and each
+    column scores ``1 - SSE / SST`` on the held-out rows (1: fully explained, 0: no better
+    than their mean, below 0: worse). With ``scored = (x2, y2)`` the fit uses every row of
+    ``x`` and the score is on ``x2`` (e.g. a map fit on one embodiment read on the other).
+    """
+    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+    if scored is None:
+        order = np.random.default_rng(seed).permutation(len(x))
+        n_fit = len(x) - max(1, int(round(holdout * len(x))))
+        x_fit, y_fit, x_test, y_test = x[order[:n_fit]], y[order[:n_fit]], x[order[n_fit:]], y[order[n_fit:]]
+    else:
+        x_fit, y_fit = x, y
+        x_test, y_test = (np.asarray(a, np.float64) for a in scored)
+    mx, my = x_fit.mean(0), y_fit.mean(0)
+    xc = x_fit - mx
+    w = np.linalg.solve(xc.T @ xc + ridge * len(x_fit) * np.eye(x.shape[1]), xc.T @ (y_fit - my))
+    residual = ((x_test - mx) @ w + my - y_test) ** 2
+    total = ((y_test - y_test.mean(0)) ** 2).sum(0)
+    return 1.0 - residual.sum(0) / np.maximum(total, 1e-12)
