@@ -152,10 +152,12 @@ PRESETS: dict[str, EncoderConfig] = {
         log_every=1,
         threads=1,
     ),
-    # Fits 30 minutes per demonstrator on 2 CPU cores (64 px). A cosine-decayed rate: over
-    # 3000 steps the constant one leaves the last checkpoints 0.18 apart in OT top-1, the
-    # cosine 0.04 apart and higher (docs/BENCHMARKS.md, "Encoder").
-    "small": EncoderConfig(preset="small", lr_schedule="cosine"),
+    # Fits 30 minutes per demonstrator on 2 CPU cores (64 px). The reference's sampling
+    # (frames spread over whole videos, each window augmented on its own): its time-contrastive
+    # negatives lie far apart in time, where only the object state, not the arm's pose,
+    # tells frames apart (OT top-1 0.26 -> 0.66). A cosine-decayed rate keeps the last
+    # checkpoints together (docs/BENCHMARKS.md, "Encoder").
+    "small": EncoderConfig(preset="small", sampling="spread", augment_per="window", lr_schedule="cosine"),
     # The reference sizes (GPU welcome).
     "paper": EncoderConfig(
         preset="paper",
