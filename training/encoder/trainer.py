@@ -8,8 +8,10 @@ Run directory layout::
     RUN/losses.png                  the loss curves
     RUN/alignment.jsonl, .png       alignment diagnostics every ``probe_every`` steps (probe.py)
 
-Each step draws ``batch_episodes`` sequences (half robot, half demonstrator play) of
-``frames_per_episode + slide`` consecutive frames, makes two augmented views, embeds every
+Each step draws ``batch_episodes`` sequences (half robot, half demonstrator play): with
+``sampling="spread"`` (the ``small`` and reference choice) ``frames_per_episode`` sorted random
+frames over each whole video and their ``+slide`` partners, with ``"windows"``
+``frames_per_episode + slide`` consecutive frames; makes two augmented views, embeds every
 anchor frame (with its ``+slide`` partner) and minimises
 
     L = w_swav SwAV(z1, z2) + w_tcn (TCN(s1) + TCN(s2)) / 2 + w_task Task(paired snippets)
