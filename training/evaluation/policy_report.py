@@ -371,8 +371,9 @@ def _measure_head(
     out["trials"] = robot["trials"]
 
     emb = load_embeddings(encoder_run, data_dir, "eval", "robot")
-    out["train_minutes"] = round(float(state["elapsed"]) / 60, 2)
-    out["seconds_per_step"] = round(float(state["elapsed"]) / max(1, int(state["step"])), 4)
+    # Significant digits, not decimals: a test-sized run trains in well under a second.
+    out["train_minutes"] = float(f"{float(state['elapsed']) / 60:.4g}")
+    out["seconds_per_step"] = float(f"{float(state['elapsed']) / max(1, int(state['step'])):.4g}")
     out["act_ms_per_chunk"] = round(act_ms_per_chunk(runner, emb[prompts[0].path]), 2)
     return out
 
