@@ -2,7 +2,7 @@
 
 Gymnasium 1.0 dropped the entry-point plugins through which a package could register its
 environments without being imported, so ``gym.make("rhyme/FrankaKitchen-v0")`` would need
-an ``import sim`` first. The install adds ``rhyme_gym.pth`` (see ``setup.py``), whose one
+an ``import sim`` first. The install writes ``rhyme_gym.pth`` (``setup.py``), whose one
 line calls ``install()`` at interpreter start-up: a one-shot import hook that registers the
 environment right after ``gymnasium`` itself has loaded. Nothing else is imported at
 start-up (not MuJoCo, not ``sim``, whose import sets ``MUJOCO_GL``); the entry point is a

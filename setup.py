@@ -10,7 +10,7 @@ from setuptools.command.build_py import build_py
 from setuptools.command.editable_wheel import editable_wheel
 
 PTH = "rhyme_gym.pth"
-SOURCE = str(Path(__file__).resolve().parent / PTH)  # the build may run from elsewhere
+PTH_LINE = "import rhyme_gym; rhyme_gym.install()\n"  # a .pth line that starts with "import" runs
 
 
 class build_py_with_pth(build_py):
@@ -19,7 +19,7 @@ class build_py_with_pth(build_py):
     def run(self) -> None:
         super().run()
         if not self.editable_mode:
-            self.copy_file(SOURCE, str(Path(self.build_lib) / PTH))
+            (Path(self.build_lib) / PTH).write_text(PTH_LINE)
 
     def get_outputs(self, include_bytecode: bool = True) -> list[str]:
         extra = [] if self.editable_mode else [str(Path(self.build_lib) / PTH)]
@@ -34,7 +34,7 @@ class editable_wheel_with_pth(editable_wheel):
 
         path = super()._create_wheel_file(bdist_wheel)
         with WheelFile(path, "a") as wheel:
-            wheel.write(SOURCE, PTH)
+            wheel.writestr(PTH, PTH_LINE)
         return path
 
 

@@ -18,7 +18,7 @@ ENV PIP_EXTRA_INDEX_URL=${PIP_EXTRA_INDEX_URL} \
 
 WORKDIR /app
 # Dependencies first (a layer that survives code edits), then the code.
-COPY pyproject.toml setup.py README.md rhyme_cli.py rhyme_gym.py rhyme_gym.pth ./
+COPY pyproject.toml setup.py README.md rhyme_cli.py rhyme_gym.py ./
 COPY scripts/ scripts/
 COPY sim/ sim/
 COPY training/ training/

@@ -1,8 +1,8 @@
 """Encoder configuration: one dataclass, three presets (``tiny``, ``small``, ``paper``).
 
 The reference implementation's values (docs/REFERENCE_VALUES.md) are the defaults; the CPU presets shrink only the
-model width/depth, the batch and the step count, never the loss definitions (and ``small`` decays its
-learning rate, for a short run's last checkpoints).
+model width/depth, the batch and the step count, never the loss definitions. (``small`` also samples
+frames as the reference does, ``sampling="spread"``, and decays its learning rate.)
 """
 
 from __future__ import annotations
@@ -155,8 +155,8 @@ PRESETS: dict[str, EncoderConfig] = {
     # Fits 30 minutes per demonstrator on 2 CPU cores (64 px). The reference's sampling
     # (frames spread over whole videos, each window augmented on its own): its time-contrastive
     # negatives lie far apart in time, where only the object state, not the arm's pose,
-    # tells frames apart (OT top-1 0.26 -> 0.66). A cosine-decayed rate keeps the last
-    # checkpoints together (docs/BENCHMARKS.md, "Encoder").
+    # tells frames apart; with a cosine-decayed rate, which keeps the last checkpoints together,
+    # OT top-1 on sphere-easy went 0.26 -> 0.71 (docs/BENCHMARKS.md, "Encoder").
     "small": EncoderConfig(preset="small", sampling="spread", augment_per="window", lr_schedule="cosine"),
     # The reference sizes (GPU welcome).
     "paper": EncoderConfig(

@@ -42,7 +42,7 @@ from sim.tasks import TASK_NAMES
 from training.encoder.embed import load_embeddings
 from training.evaluation.evaluate import BASE_SEED, evaluate_policy
 from training.evaluation.metrics import diagnostics, summarise, task_imprecision, task_recall
-from training.policy.data import episode_skill_targets, snapshot_indices
+from training.policy.data import episode_skill_targets, skill_rule, snapshot_indices
 from training.policy.runner import DEFAULT_MAX_STEPS, Execution, PolicyRunner, rollout
 
 ARM = slice(0, 7)
@@ -61,11 +61,6 @@ def expert_steps(task: str, seed: int) -> int:
     if not segment.success:
         raise RuntimeError(f"the scripted expert does not complete {task!r} from seed {seed}")
     return int(segment.end)
-
-
-def skill_rule(cfg) -> tuple[int, bool]:
-    """How a policy's skill targets are read off an episode's embeddings (``episode_skill_targets``)."""
-    return cfg.skill_lookahead, cfg.lookahead_within_segment
 
 
 def open_loop_errors(

@@ -122,6 +122,12 @@ def skill_targets(z: np.ndarray, lookahead: int, segment_ends: Sequence[int] | N
     return z[np.minimum(t + lookahead, cap)]
 
 
+def skill_rule(cfg) -> tuple[int, bool]:
+    """``(lookahead, within_segment)``: how a policy's config reads its skill targets off an
+    episode's embeddings (``episode_skill_targets``); hashable, so oracles cache by it."""
+    return cfg.skill_lookahead, cfg.lookahead_within_segment
+
+
 def episode_skill_targets(
     z: np.ndarray, segments: Sequence[tuple], lookahead: int, within_segment: bool
 ) -> np.ndarray:

@@ -34,6 +34,7 @@ from training.policy.data import (
     load_robot_episodes,
     robot_dims,
     sample_batch,
+    skill_rule,
     start_weights,
 )
 from training.policy.model import PromptPolicy
@@ -141,7 +142,7 @@ def prepare_data(
     names, states, actions, skills = load_robot_episodes(data_dir, robot, noisy=cfg.noisy_episodes)
     episodes = {ep.path: ep for ep in KitchenDataset(data_dir).episodes("robot")}
     skills = [
-        episode_skill_targets(z, episodes[n].segments, cfg.skill_lookahead, cfg.lookahead_within_segment)
+        episode_skill_targets(z, episodes[n].segments, *skill_rule(cfg))
         for n, z in zip(names, skills, strict=True)
     ]
     robot = {n: robot[n] for n in names}
