@@ -1,6 +1,7 @@
 """Where a certified Imagine-Demo query spends its time, on the synthetic store of ``bench_retrieval``.
 
-Three phases per segment (``retrieval.search``): the FAISS k-NN over clip centroids,
+Three phases per segment (``retrieval.search``): the distances to every clip centroid
+(one scan for all of a query's segments, ``retrieval.knn``),
 the sliced lower bounds of the candidates the centroid bound leaves in play, and the
 Sinkhorn scoring of those the bounds cannot rule out (gather + cost GEMM + solve).
 Phase times are summed thread time, so the breakdown runs on one kernel thread; the
@@ -76,12 +77,12 @@ def main() -> None:
         score_fn = search.ot_scores
         search.ot_scores = _timed(acc, "score", search.ot_scores)
         index.sliced_bounds = _timed(acc, "sliced_bounds", index.sliced_bounds)
-        index.nearest_centroids = _timed(acc, "faiss_knn", index.nearest_centroids)
+        index.centroid_sq_distances = _timed(acc, "centroid_scan", index.centroid_sq_distances)
         t = time.perf_counter()
         hits = [h for q in queries for h in search.certified_ot(index, q, cfg)]
         total = time.perf_counter() - t
         search.ot_scores = score_fn
-        del index.sliced_bounds, index.nearest_centroids  # back to the class methods
+        del index.sliced_bounds, index.centroid_sq_distances  # back to the class methods
         per_seg = {k: v / n_segments * 1e3 for k, v in acc.items()}
         per_seg["other"] = total / n_segments * 1e3 - sum(per_seg.values())
         scored = np.array([h.candidates_scored for h in hits])
@@ -127,29 +128,30 @@ def main() -> None:
         out["wall_ms_per_segment_p50"] = out["wall_ms_per_query_p50"] / 4
         out["thread_scaling"] = out["one_thread_ms_per_query"] / float(np.mean(walls) * 1e3)
 
-        # The centroid pass alone, 8 searches one after another and then 2 at a time.
-        from concurrent.futures import ThreadPoolExecutor
+        # The centroid pass alone: FAISS once per segment (k = 8192, the old prefetch) against
+        # one scan for all of a query's segments, on one thread and then on --threads.
+        centroids = [search._centroids(q) for q in queries]
 
-        centroids = np.concatenate([search._centroids(q) for q in queries[:2]])
+        def faiss_per_segment(c: np.ndarray) -> None:
+            for row in c:
+                index.nearest_centroids(row[None], 8192)
 
-        def knn(i: int):
-            return index.nearest_centroids(centroids[i : i + 1], cfg.prefetch)
-
-        knn(0)
-        t = time.perf_counter()
-        for i in range(len(centroids)):
-            knn(i)
-        serial = time.perf_counter() - t
-        with ThreadPoolExecutor(args.threads) as pool:
+        def timed_queries(fn) -> float:
+            fn(centroids[0])
             t = time.perf_counter()
-            list(pool.map(knn, range(len(centroids))))
-            concurrent = time.perf_counter() - t
-        out["faiss_knn_concurrency"] = {
-            "searches": len(centroids),
-            "serial_ms": serial * 1e3,
-            "concurrent_ms": concurrent * 1e3,
-            "speedup": serial / concurrent,
-        }
+            for c in centroids:
+                fn(c)
+            return (time.perf_counter() - t) / len(centroids) * 1e3
+
+        passes = {}
+        for threads in (1, args.threads):
+            parallel._pool = None
+            os.environ["RHYME_THREADS"] = str(threads)
+            passes[f"{threads}_threads"] = {
+                "faiss_per_segment_ms_per_query": timed_queries(faiss_per_segment),
+                "one_scan_ms_per_query": timed_queries(index.centroid_sq_distances),
+            }
+        out["centroid_pass"] = passes
 
         schedules = {}
         for first_batch, growth in ((16, 2), (16, 1), (64, 1), (128, 1)):

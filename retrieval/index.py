@@ -26,6 +26,7 @@ import numpy as np
 from retrieval.distances import _kernels
 from retrieval.distances.bounds import query_quantiles
 from retrieval.errors import DimensionMismatch
+from retrieval.knn import sq_l2_matrix, squared_norms
 from retrieval.locks import ReadWriteLock
 from retrieval.parallel import configure_native_threads
 from retrieval.resample import resample_frames
@@ -71,6 +72,7 @@ class ClipIndex:
         capacity = max(1, int(capacity))
         self._emb = np.empty((capacity, self.frames_per_clip, self.dim), dtype=np.float32)
         self._centroids = np.empty((capacity, self.dim), dtype=np.float32)
+        self._centroid_sq = np.empty(capacity, dtype=np.float32)  # |centroid|^2, for the batched scan
         self._infos: list[ClipInfo] = []
         self._slot_of: dict[int, int] = {}
         self._faiss = faiss.IndexIDMap2(faiss.IndexFlatL2(self.dim))
@@ -119,7 +121,9 @@ class ClipIndex:
         emb[:size] = self._emb[:size]
         cen = np.empty((capacity, self.dim), dtype=np.float32)
         cen[:size] = self._centroids[:size]
-        self._emb, self._centroids = emb, cen
+        cen_sq = np.empty(capacity, dtype=np.float32)
+        cen_sq[:size] = self._centroid_sq[:size]
+        self._emb, self._centroids, self._centroid_sq = emb, cen, cen_sq
         if self.directions is not None:
             r = self.directions.shape[1]
             sp = np.empty((capacity, self.frames_per_clip, r), dtype=np.float32)
@@ -183,6 +187,7 @@ class ClipIndex:
                 self._grow_to(max(need, int(len(self._emb) * 1.5) + 1))
             self._emb[size:need] = resampled
             self._centroids[size:need] = centroids
+            self._centroid_sq[size:need] = squared_norms(centroids)
             self._faiss.add_with_ids(centroids, np.arange(size, need, dtype=np.int64))
             if self.directions is not None:
                 sp, cp = self._sketch(resampled, centroids)
@@ -212,6 +217,7 @@ class ClipIndex:
                 moved = self._infos[last]
                 self._emb[slot] = self._emb[last]
                 self._centroids[slot] = self._centroids[last]
+                self._centroid_sq[slot] = self._centroid_sq[last]
                 if self.directions is not None:
                     self._sorted_proj[slot] = self._sorted_proj[last]
                     self._centroid_proj[slot] = self._centroid_proj[last]
@@ -251,6 +257,15 @@ class ClipIndex:
         d2, slots = self._faiss.search(np.ascontiguousarray(queries, dtype=np.float32), k)
         return d2, slots
 
+    def centroid_sq_distances(self, queries: np.ndarray) -> np.ndarray:
+        """Squared L2 from each query ``[Q, D]`` to every centroid, ``[Q, N]`` in slot order.
+
+        One pass over the centroids for all queries (``retrieval.knn``), the certified
+        search's candidate list; FAISS (``nearest_centroids``) reads them once per query.
+        """
+        size = len(self._infos)
+        return sq_l2_matrix(queries, self._centroids[:size], self._centroid_sq[:size])
+
     def sliced_bounds(
         self, query: np.ndarray, centroid_d2: np.ndarray, slots: np.ndarray
     ) -> np.ndarray | None:
@@ -282,6 +297,7 @@ class ClipIndex:
         return int(
             self._emb.nbytes
             + self._centroids.nbytes
+            + self._centroid_sq.nbytes
             + self._faiss.ntotal * self.dim * 4
             + self._sorted_proj.nbytes
             + self._centroid_proj.nbytes

@@ -4,14 +4,13 @@ All modes take the query segments already resampled (``[S, n, D]``, unit rows) a
 an index held for reading, and return one ``SegmentHit`` per segment. Segments run
 in parallel on the kernel pool, each single-threaded.
 
-* ``certified_ot``: an exact FAISS k-NN over clip centroids lists candidates in
-  ascending order of the centroid lower bound (``distances.bounds``). The nearest few
-  are scored first; candidates whose centroid bound cannot beat that answer are
-  dropped, the rest get the tighter sliced bound and are scored in order of it, in
-  growing batches, while their bound is below the best distance found. If the
-  centroid bound of the last fetched neighbour (a bound for every clip not fetched)
-  is still below the best, the k-NN is widened and the loop goes on. The answer is
-  the exhaustive top-1: every clip not scored has a certified bound above it.
+* ``certified_ot``: the squared distances from each segment's centroid to every clip
+  centroid, for all segments in one pass over the centroids (``retrieval.knn``), give
+  each clip the centroid lower bound (``distances.bounds``). The nearest few clips are
+  scored first; every clip whose centroid bound cannot beat that answer is dropped, the
+  rest get the tighter sliced bound and are scored in order of it, in growing batches,
+  while their bound is below the best distance found. The answer is the exhaustive
+  top-1: every clip not scored has a certified bound above it.
 * ``approximate_ot``: a fixed number of nearest-centroid candidates is scored. The hit
   says whether the answer happens to be certified anyway (the next bound already
   exceeds it); the share of exact answers is measured in the benchmarks and can be
@@ -33,13 +32,18 @@ import numpy as np
 
 from retrieval.cancel import charge_ot_work, checkpoint
 from retrieval.distances import _kernels
-from retrieval.distances.bounds import certified, certified_bound
+from retrieval.distances.bounds import FLOAT_SLACK, certified, certified_bound
 from retrieval.distances.ot import DEFAULT_MAX_ITER, DEFAULT_REG, DEFAULT_TOL, check_reg, solve_sims
 from retrieval.distances.tcc import DEFAULT_TEMPERATURE, CycleError, check_temperature
 from retrieval.index import ClipIndex
+from retrieval.knn import smallest
 from retrieval.parallel import parallel_map, run_chunks
 
 Metric = Literal["ot", "tcc"]
+
+# Largest [segments, clips] float32 centroid-distance matrix a certified search holds at once
+# (4 segments of 1M clips take 16 MB; longer queries are scanned in groups).
+SCAN_BYTES = 64 << 20
 
 
 @dataclass(frozen=True)
@@ -51,7 +55,6 @@ class SearchConfig:
     max_iter: int = DEFAULT_MAX_ITER
     first_batch: int = 16  # candidates scored in the first round of a certified search
     growth: int = 2  # each later round scores this many times more
-    prefetch: int = 8192  # centroid neighbours fetched up front per segment (one FAISS pass either way)
     approx_candidates: int = 64  # candidates scored per segment in approximate mode
     temperature: float = DEFAULT_TEMPERATURE  # TCC
     cycle_error: CycleError = "embedding"  # TCC
@@ -113,17 +116,21 @@ def _centroids(queries: np.ndarray) -> np.ndarray:
 def certified_ot(index: ClipIndex, queries: np.ndarray, config: SearchConfig) -> list[SegmentHit]:
     """Exhaustive-equal top-1 per segment by bound pruning (see module docstring).
 
-    Segments run in parallel on the pool, each single-threaded: its own FAISS search
-    (a full pass over the centroids), then scoring in bound order.
+    The centroid distances of all segments come from one pass over the centroids
+    (``ClipIndex.centroid_sq_distances``); the segments are then scored in parallel on
+    the pool, each single-threaded.
     """
     centroids = _centroids(queries)
-    k0 = min(len(index), max(config.prefetch, config.first_batch))
+    group = max(1, SCAN_BYTES // (4 * max(1, len(index))))
+    hits: list[SegmentHit] = []
+    for g0 in range(0, len(queries), group):
+        rows = index.centroid_sq_distances(centroids[g0 : g0 + group])
 
-    def one(s: int) -> SegmentHit:
-        prefetched = index.nearest_centroids(centroids[s : s + 1], k0)
-        return _certified_segment(index, queries[s], centroids[s : s + 1], prefetched, config)
+        def one(s: int, g0: int = g0, rows: np.ndarray = rows) -> SegmentHit:
+            return _certified_segment(index, queries[g0 + s], rows[s], config)
 
-    return parallel_map(one, len(queries))
+        hits += parallel_map(one, len(rows))
+    return hits
 
 
 def _score_into(
@@ -147,72 +154,52 @@ def _score_into(
 
 
 def _certified_segment(
-    index: ClipIndex,
-    query: np.ndarray,
-    centroid: np.ndarray,
-    prefetched: tuple[np.ndarray, np.ndarray],
-    config: SearchConfig,
+    index: ClipIndex, query: np.ndarray, centroid_d2: np.ndarray, config: SearchConfig
 ) -> SegmentHit:
-    """Score the fetched candidates in order of their tightest bound until none left can win.
+    """Score candidates in order of their tightest bound until none left can win.
 
-    Invariant: every clip not scored has a certified bound above the best distance when
-    we stop: fetched ones by their own (sliced or centroid) bound, the others by the
-    centroid bound of the last fetched neighbour (FAISS returns neighbours in order).
+    ``centroid_d2 [N]`` are the squared centroid distances of every clip. The nearest
+    ``first_batch`` are scored first; every other clip whose certified centroid bound is
+    above that answer is out for good (the best only decreases). The rest get the
+    sliced bound and are scored in its order, in growing batches, while their bound is
+    below the best. Invariant when we stop: every clip not scored has a certified bound
+    above the best distance.
     """
-    n_clips = len(index)
-    d2, slots = prefetched[0][0], prefetched[1][0]
-    decided = np.zeros(n_clips, dtype=bool)  # scored, or ruled out by a bound
     best_d, best_key, best_slot = np.inf, np.iinfo(np.int64).max, -1
-    scored = unconverged = bounded = 0
-    batch = config.first_batch
-    while True:
-        fresh = ~decided[slots]
-        cand, cand_d2 = slots[fresh], d2[fresh]
-        bounds = certified_bound(cand_d2, config.tol)  # ascending: FAISS order
-        if best_slot < 0:  # a first answer from the nearest centroids, to prune against
-            take = cand[: config.first_batch]
-            best_d, best_key, best_slot, n_bad = _score_into(
-                index, query, take, config, best_d, best_key, best_slot
-            )
-            scored += len(take)
-            unconverged += n_bad
-            decided[take] = True
-            cand, cand_d2, bounds = cand[len(take) :], cand_d2[len(take) :], bounds[len(take) :]
-        # Only candidates whose centroid bound does not already rule them out need the sliced bound.
-        cut = int(np.searchsorted(bounds, best_d, side="right"))
-        decided[cand[cut:]] = True
-        cand, cand_d2, bounds = cand[:cut], cand_d2[:cut], bounds[:cut]
-        sliced = index.sliced_bounds(query, cand_d2, cand) if len(cand) else None
-        if sliced is not None:
-            bounds = np.maximum(bounds, certified(sliced, config.tol))
-        bounded += len(cand)
-        order = np.argsort(bounds, kind="stable")
-        cand, bounds = cand[order], bounds[order]
-        pos = 0
-        while pos < len(cand) and bounds[pos] <= best_d:
-            checkpoint()  # a round can score thousands of clips: stop between rounds if asked
-            take = cand[pos : pos + batch]
-            take = take[bounds[pos : pos + batch] <= best_d]
-            pos += batch
-            batch *= config.growth
-            best_d, best_key, best_slot, n_bad = _score_into(
-                index, query, take, config, best_d, best_key, best_slot
-            )
-            scored += len(take)
-            unconverged += n_bad
-        decided[cand] = True  # scored, or bound above the best (which only decreases)
-        # Every clip beyond the fetched list has a centroid bound at least that of the last one fetched.
-        if len(slots) >= n_clips or certified_bound(d2[-1], config.tol) > best_d:
-            break
-        d2_more, slots_more = index.nearest_centroids(centroid, min(n_clips, len(slots) * 4))
-        d2, slots = d2_more[0], slots_more[0]
+    first = smallest(centroid_d2, config.first_batch)
+    best_d, best_key, best_slot, unconverged = _score_into(
+        index, query, first, config, best_d, best_key, best_slot
+    )
+    scored = len(first)
+    # certified_bound(d2) <= best  <=>  d2 <= 2 (best + tol + slack); rounded up, so none is lost.
+    limit = np.nextafter(np.float32(2.0 * (best_d + config.tol + FLOAT_SLACK)), np.float32(np.inf))
+    cand = np.setdiff1d(np.flatnonzero(centroid_d2 <= limit), first, assume_unique=True)
+    cand_d2 = centroid_d2[cand]
+    bounds = certified_bound(cand_d2, config.tol)
+    sliced = index.sliced_bounds(query, cand_d2, cand) if len(cand) else None
+    if sliced is not None:
+        bounds = np.maximum(bounds, certified(sliced, config.tol))
+    order = np.argsort(bounds, kind="stable")
+    cand, bounds = cand[order], bounds[order]
+    pos, batch = 0, config.first_batch
+    while pos < len(cand) and bounds[pos] <= best_d:
+        checkpoint()  # a round can score thousands of clips: stop between rounds if asked
+        take = cand[pos : pos + batch]
+        take = take[bounds[pos : pos + batch] <= best_d]
+        pos += batch
+        batch *= config.growth
+        best_d, best_key, best_slot, n_bad = _score_into(
+            index, query, take, config, best_d, best_key, best_slot
+        )
+        scored += len(take)
+        unconverged += n_bad
     return SegmentHit(
         slot=best_slot,
         distance=best_d,
         candidates_scored=scored,
         certified=True,
         unconverged=unconverged,
-        stats={"bounded": bounded, "fetched": len(slots)},
+        stats={"bounded": len(cand)},
     )
 
 
