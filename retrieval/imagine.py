@@ -202,7 +202,7 @@ def imagine_demo(
         clip_embeddings = None
         if include_embeddings:
             if isinstance(source, ClipIndex):
-                clip_embeddings = np.concatenate([index.embeddings[h.slot] for h in hits])
+                clip_embeddings = np.concatenate([index.embeddings[h.slot] for h in hits]).astype(np.float32)
             else:
                 clip_embeddings = np.concatenate(source.fetch_embeddings([i.clip_id for i in infos]))
     matches = [
@@ -256,7 +256,9 @@ def _approximate_tcc(index: ClipIndex, queries: np.ndarray, config: SearchConfig
     hits = []
     for query, slots in zip(queries, slots_all, strict=True):
         checkpoint()
-        dist = tcc_distances(query, index.embeddings[slots], config.temperature, config.cycle_error)
+        dist = tcc_distances(
+            query, index.embeddings[slots].astype(np.float32), config.temperature, config.cycle_error
+        )
         keys = index.slot_keys(slots)
         i = int(np.lexsort((keys, dist))[0])
         hits.append(

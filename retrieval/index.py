@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -30,6 +31,7 @@ from retrieval.knn import sq_l2_matrix, squared_norms
 from retrieval.locks import ReadWriteLock
 from retrieval.parallel import configure_native_threads
 from retrieval.resample import resample_frames
+from retrieval.rows import Rows
 
 
 @dataclass(frozen=True)
@@ -48,6 +50,9 @@ class ClipInfo:
         return self.demonstrator
 
 
+# How the resampled clips are stored: float16 halves the largest array; distances and bounds
+# are computed from the stored (rounded) rows, so search stays exact for what is stored.
+STORAGES = {"float32": np.float32, "float16": np.float16}
 SKETCH_FIT_AT = 512  # clips needed before the sliced-bound directions are fitted
 SKETCH_DIRECTIONS = 32
 _FIT_SAMPLE = 4096
@@ -60,6 +65,8 @@ class ClipIndex:
         frames_per_clip: int = 30,
         capacity: int = 1024,
         sketch_directions: int = SKETCH_DIRECTIONS,
+        storage: str = "float32",
+        directory: Path | None = None,
     ) -> None:
         import faiss
 
@@ -70,7 +77,17 @@ class ClipIndex:
         self.frames_per_clip = int(frames_per_clip)
         self.lock = ReadWriteLock()
         capacity = max(1, int(capacity))
-        self._emb = np.empty((capacity, self.frames_per_clip, self.dim), dtype=np.float32)
+        if storage not in STORAGES:
+            raise ValueError(f"unknown storage {storage!r}; choose one of {list(STORAGES)}")
+        self.storage = storage
+        self.directory = Path(directory) if directory is not None else None
+        self._clips = Rows(
+            (self.frames_per_clip, self.dim), STORAGES[storage], capacity, self._file("clips.bin")
+        )
+        # mean_i |x_i|^2 - 1 of each stored clip: 0 up to rounding for float32, up to ~1e-3 for
+        # float16; the bounds subtract it (distances.bounds), so they stay exact for stored rows.
+        self._norm_excess = np.empty(capacity, dtype=np.float32)
+        self.norm_excess_max = 0.0  # over every clip ever added (a safe upper bound after removals)
         self._centroids = np.empty((capacity, self.dim), dtype=np.float32)
         self._centroid_sq = np.empty(capacity, dtype=np.float32)  # |centroid|^2, for the batched scan
         self._infos: list[ClipInfo] = []
@@ -78,7 +95,7 @@ class ClipIndex:
         self._faiss = faiss.IndexIDMap2(faiss.IndexFlatL2(self.dim))
         self.sketch_directions = max(0, min(int(sketch_directions), self.dim))
         self.directions: np.ndarray | None = None  # [D, r] orthonormal, once fitted
-        self._sorted_proj = np.empty((0, self.frames_per_clip, 0), dtype=np.float32)  # [cap, F, r]
+        self._sketches: Rows | None = None  # sorted projections [cap, F, r], once fitted
         self._centroid_proj = np.empty((0, 0), dtype=np.float32)  # [cap, r]
 
     # -- building -------------------------------------------------------------------------
@@ -113,28 +130,28 @@ class ClipIndex:
         with self.lock.write():
             self._grow_to(capacity)
 
+    def _file(self, name: str) -> Path | None:
+        return self.directory / name if self.directory is not None else None
+
+    @property
+    def capacity(self) -> int:
+        return self._clips.capacity
+
     def _grow_to(self, capacity: int) -> None:
-        if capacity <= len(self._emb):
+        if capacity <= self.capacity:
             return
         size = len(self._infos)
-        emb = np.empty((capacity, self.frames_per_clip, self.dim), dtype=np.float32)
-        emb[:size] = self._emb[:size]
-        cen = np.empty((capacity, self.dim), dtype=np.float32)
-        cen[:size] = self._centroids[:size]
-        cen_sq = np.empty(capacity, dtype=np.float32)
-        cen_sq[:size] = self._centroid_sq[:size]
-        self._emb, self._centroids, self._centroid_sq = emb, cen, cen_sq
-        if self.directions is not None:
-            r = self.directions.shape[1]
-            sp = np.empty((capacity, self.frames_per_clip, r), dtype=np.float32)
-            sp[:size] = self._sorted_proj[:size]
-            cp = np.empty((capacity, r), dtype=np.float32)
-            cp[:size] = self._centroid_proj[:size]
-            self._sorted_proj, self._centroid_proj = sp, cp
+        self._clips.grow(capacity, keep=size)
+        self._centroids = _grown(self._centroids, capacity, size)
+        self._centroid_sq = _grown(self._centroid_sq, capacity, size)
+        self._norm_excess = _grown(self._norm_excess, capacity, size)
+        if self._sketches is not None:
+            self._sketches.grow(capacity, keep=size)
+            self._centroid_proj = _grown(self._centroid_proj, capacity, size)
 
     def _sketch(self, resampled: np.ndarray, centroids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         assert self.directions is not None
-        proj = np.sort(resampled @ self.directions, axis=1)
+        proj = np.sort(np.asarray(resampled, dtype=np.float32) @ self.directions, axis=1)
         return proj.astype(np.float32), (centroids @ self.directions).astype(np.float32)
 
     def _fit_directions(self) -> None:
@@ -143,19 +160,21 @@ class ClipIndex:
         if self.sketch_directions == 0 or size < SKETCH_FIT_AT:
             return
         step = max(1, size // _FIT_SAMPLE)
-        sample = self._emb[:size:step]
-        dev = (sample - sample.mean(axis=1, keepdims=True)).reshape(-1, self.dim).astype(np.float64)
+        sample = np.asarray(self.embeddings[:size:step], dtype=np.float64)
+        dev = (sample - sample.mean(axis=1, keepdims=True)).reshape(-1, self.dim)
         # Eigenvectors of the D x D scatter matrix: the principal directions, without an SVD of the sample.
         _, vecs = np.linalg.eigh(dev.T @ dev)
         vt = vecs[:, ::-1].T
         self.directions = np.ascontiguousarray(vt[: self.sketch_directions].T, dtype=np.float32)
         r = self.directions.shape[1]
-        self._sorted_proj = np.empty((len(self._emb), self.frames_per_clip, r), dtype=np.float32)
-        self._centroid_proj = np.empty((len(self._emb), r), dtype=np.float32)
+        self._sketches = Rows(
+            (self.frames_per_clip, r), np.float32, self.capacity, self._file("sketches.bin")
+        )
+        self._centroid_proj = np.empty((self.capacity, r), dtype=np.float32)
         for start in range(0, size, 8192):
             stop = min(size, start + 8192)
-            sp, cp = self._sketch(self._emb[start:stop], self._centroids[start:stop])
-            self._sorted_proj[start:stop] = sp
+            sp, cp = self._sketch(self.embeddings[start:stop], self._centroids[start:stop])
+            self._sketches.write(start, sp)
             self._centroid_proj[start:stop] = cp
 
     def prepare(self, embeddings: np.ndarray) -> np.ndarray:
@@ -176,22 +195,29 @@ class ClipIndex:
             resampled = np.asarray(clips, dtype=np.float32)
         else:
             resampled = np.stack([self.prepare(np.asarray(c)) for c in clips])
-        centroids = resampled.mean(axis=1, dtype=np.float64).astype(np.float32)
+        # What is stored is what every distance and bound is computed from (float16 rounds here).
+        stored = resampled.astype(self._clips.dtype, copy=False).astype(np.float32, copy=False)
+        centroids = stored.mean(axis=1, dtype=np.float64).astype(np.float32)
+        excess = (
+            np.einsum("bfd,bfd->b", stored, stored, dtype=np.float64) / self.frames_per_clip - 1.0
+        ).astype(np.float32)
         with self.lock.write():
             for info in infos:
                 if info.key in self._slot_of:
                     raise ValueError(f"key {info.key} is already in the index")
             size = len(self._infos)
             need = size + len(infos)
-            if need > len(self._emb):
-                self._grow_to(max(need, int(len(self._emb) * 1.5) + 1))
-            self._emb[size:need] = resampled
+            if need > self.capacity:
+                self._grow_to(max(need, int(self.capacity * 1.5) + 1))
+            self._clips.write(size, stored)
             self._centroids[size:need] = centroids
             self._centroid_sq[size:need] = squared_norms(centroids)
+            self._norm_excess[size:need] = excess
+            self.norm_excess_max = max(self.norm_excess_max, float(excess.max()))
             self._faiss.add_with_ids(centroids, np.arange(size, need, dtype=np.int64))
-            if self.directions is not None:
-                sp, cp = self._sketch(resampled, centroids)
-                self._sorted_proj[size:need] = sp
+            if self._sketches is not None:
+                sp, cp = self._sketch(stored, centroids)
+                self._sketches.write(size, sp)
                 self._centroid_proj[size:need] = cp
             for offset, info in enumerate(infos):
                 self._slot_of[info.key] = size + offset
@@ -215,11 +241,12 @@ class ClipIndex:
             self._faiss.remove_ids(np.array([slot, last] if slot != last else [slot], dtype=np.int64))
             if slot != last:
                 moved = self._infos[last]
-                self._emb[slot] = self._emb[last]
+                self._clips.copy_row(last, slot)
                 self._centroids[slot] = self._centroids[last]
                 self._centroid_sq[slot] = self._centroid_sq[last]
-                if self.directions is not None:
-                    self._sorted_proj[slot] = self._sorted_proj[last]
+                self._norm_excess[slot] = self._norm_excess[last]
+                if self._sketches is not None:
+                    self._sketches.copy_row(last, slot)
                     self._centroid_proj[slot] = self._centroid_proj[last]
                 self._infos[slot] = moved
                 self._slot_of[moved.key] = slot
@@ -239,7 +266,7 @@ class ClipIndex:
     @property
     def embeddings(self) -> np.ndarray:
         """Dense view ``[N, F, D]`` of every clip's resampled copy, slot order."""
-        return self._emb[: len(self._infos)]
+        return self._clips.data[: len(self._infos)]
 
     @property
     def centroids(self) -> np.ndarray:
@@ -247,6 +274,10 @@ class ClipIndex:
 
     def info(self, slot: int) -> ClipInfo:
         return self._infos[slot]
+
+    def norm_excess_of(self, slots: np.ndarray) -> np.ndarray:
+        """Each stored clip's ``mean |x_i|^2 - 1`` (``distances.bounds``), float64."""
+        return self._norm_excess[: len(self._infos)][slots].astype(np.float64)
 
     def slot_keys(self, slots: np.ndarray) -> np.ndarray:
         return np.fromiter((self._infos[s].key for s in slots), dtype=np.int64, count=len(slots))
@@ -271,17 +302,17 @@ class ClipIndex:
     ) -> np.ndarray | None:
         """The sliced lower bound (``distances.bounds``) for one query segment and clips at ``slots``.
 
-        ``centroid_d2`` are the squared centroid distances FAISS returned for those slots.
+        ``centroid_d2`` are the squared centroid distances of those slots.
         None until the directions are fitted.
         """
-        if self.directions is None:
+        if self._sketches is None or self.directions is None:
             return None
         u = self.directions.astype(np.float64)
         q_centroid = query.mean(axis=0, dtype=np.float64) @ u
         q_quant = query_quantiles(query, u, self.frames_per_clip)
         out = np.empty(len(slots))
         _kernels.sliced_bound_kernel(
-            self._sorted_proj,
+            np.asarray(self._sketches.data),
             self._centroid_proj,
             np.ascontiguousarray(slots, dtype=np.int64),
             np.ascontiguousarray(q_quant),
@@ -293,12 +324,28 @@ class ClipIndex:
         return out * (1.0 - 1e-4)
 
     def nbytes(self) -> int:
-        """Memory held by the arrays and the FAISS copy of the centroids."""
+        """Bytes held in RAM: arrays, the FAISS copy of the centroids (not a memory-mapped file's rows)."""
+        small = self._centroids.nbytes + self._centroid_sq.nbytes + self._norm_excess.nbytes
+        sketches = 0
+        if self._sketches is not None:
+            sketches = self._sketches.nbytes_resident(self.capacity) + self._centroid_proj.nbytes
         return int(
-            self._emb.nbytes
-            + self._centroids.nbytes
-            + self._centroid_sq.nbytes
-            + self._faiss.ntotal * self.dim * 4
-            + self._sorted_proj.nbytes
-            + self._centroid_proj.nbytes
+            self._clips.nbytes_resident(self.capacity) + small + sketches + self._faiss.ntotal * self.dim * 4
         )
+
+    def file_bytes(self) -> int:
+        """Bytes of the memory-mapped files (0 when the index lives in RAM)."""
+        files = [self._clips] + ([self._sketches] if self._sketches is not None else [])
+        return int(sum(f.capacity * f.row_bytes for f in files if f.mapped))
+
+    def close(self) -> None:
+        """Release the memory-mapped files (the index is unusable afterwards)."""
+        self._clips.close()
+        if self._sketches is not None:
+            self._sketches.close()
+
+
+def _grown(array: np.ndarray, capacity: int, keep: int) -> np.ndarray:
+    out = np.empty((capacity, *array.shape[1:]), dtype=array.dtype)
+    out[:keep] = array[:keep]
+    return out

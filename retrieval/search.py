@@ -32,7 +32,7 @@ import numpy as np
 
 from retrieval.cancel import charge_ot_work, checkpoint
 from retrieval.distances import _kernels
-from retrieval.distances.bounds import FLOAT_SLACK, certified, certified_bound
+from retrieval.distances.bounds import FLOAT_SLACK, certified, certified_bound, norm_excess
 from retrieval.distances.ot import DEFAULT_MAX_ITER, DEFAULT_REG, DEFAULT_TOL, check_reg, solve_sims
 from retrieval.distances.tcc import DEFAULT_TEMPERATURE, CycleError, check_temperature
 from retrieval.index import ClipIndex
@@ -102,7 +102,7 @@ def ot_scores(
     Runs in the calling thread: searches parallelise over segments instead.
     """
     charge_ot_work(len(slots) * index.frames_per_clip * len(query))
-    cands = index.embeddings[slots]  # [B, F, D] copy
+    cands = index.embeddings[slots].astype(np.float32, copy=False)  # [B, F, D] copy
     n_pairs, frames, dim = cands.shape
     sims = (cands.reshape(n_pairs * frames, dim) @ query.T).reshape(n_pairs, frames, len(query))
     res = solve_sims(sims, config.reg, config.tol, config.max_iter, parallel=False)
@@ -171,14 +171,18 @@ def _certified_segment(
         index, query, first, config, best_d, best_key, best_slot
     )
     scored = len(first)
-    # certified_bound(d2) <= best  <=>  d2 <= 2 (best + tol + slack); rounded up, so none is lost.
-    limit = np.nextafter(np.float32(2.0 * (best_d + config.tol + FLOAT_SLACK)), np.float32(np.inf))
+    # certified_bound(d2) <= best  <=>  d2 <= 2 (best + tol + slack) + nu_clip + nu_query, with
+    # the largest nu_clip and rounded up, so none that could win is lost.
+    nu_query = norm_excess(query)
+    limit = 2.0 * (best_d + config.tol + FLOAT_SLACK) + index.norm_excess_max + nu_query
+    limit = np.nextafter(np.float32(limit), np.float32(np.inf))
     cand = np.setdiff1d(np.flatnonzero(centroid_d2 <= limit), first, assume_unique=True)
     cand_d2 = centroid_d2[cand]
-    bounds = certified_bound(cand_d2, config.tol)
+    excess = index.norm_excess_of(cand) + nu_query
+    bounds = certified_bound(cand_d2, config.tol, norm_excess=excess)
     sliced = index.sliced_bounds(query, cand_d2, cand) if len(cand) else None
     if sliced is not None:
-        bounds = np.maximum(bounds, certified(sliced, config.tol))
+        bounds = np.maximum(bounds, certified(sliced, config.tol, norm_excess=excess))
     order = np.argsort(bounds, kind="stable")
     cand, bounds = cand[order], bounds[order]
     pos, batch = 0, config.first_batch
@@ -216,11 +220,13 @@ def approximate_ot(index: ClipIndex, queries: np.ndarray, config: SearchConfig) 
         keys = index.slot_keys(slots[:k])
         i = _argbest(dist, keys)
         best = float(dist[i])
+        unseen_excess = index.norm_excess_max + norm_excess(queries[s])
         return SegmentHit(
             slot=int(slots[i]),
             distance=best,
             candidates_scored=k,
-            certified=k >= n_clips or bool(certified_bound(d2[k], config.tol) > best),
+            certified=k >= n_clips
+            or bool(certified_bound(d2[k], config.tol, norm_excess=unseen_excess) > best),
             unconverged=int((err >= config.tol).sum()),
         )
 
@@ -261,7 +267,7 @@ def _score_block(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Distances ``[S, stop - start]`` from every segment to clips ``start:stop``, in the calling thread."""
     n_segments, n, dim = queries.shape
-    block = index.embeddings[start:stop]
+    block = np.asarray(index.embeddings[start:stop], dtype=np.float32)
     b, frames = len(block), index.frames_per_clip
     flat_queries = np.ascontiguousarray(queries.reshape(n_segments * n, dim), dtype=np.float32)
     # One GEMM for all segments: [b * F, S * n].

@@ -30,9 +30,22 @@ in L1 of uniform. Moving that much mass changes a transport cost by at most
 :math:`\max C \cdot \lVert a' - a \rVert_1 / 2 \le` ``tol`` (costs lie in [0, 2]), and an
 entropic plan costs at least the EMD of its own marginals, so every Sinkhorn distance
 we report is at least ``EMD - tol``. ``certified`` subtracts ``tol`` and ``FLOAT_SLACK``
-(float32 rounding in FAISS distances, GEMM costs and :math:`|x|^2 = 1`, each about
+(float32 rounding in centroid distances, GEMM costs and :math:`|x|^2 = 1`, each about
 1e-6) from a bound: a candidate whose certified bound exceeds the best distance
 found cannot beat it.
+
+**Rows not exactly unit** (clips stored as float16, rounded by up to ~5e-4 per entry).
+Our cost is :math:`C_{ij} = 1 - \langle x_i, y_j \rangle`, and for any rows
+
+.. math::
+    C_{ij} = \tfrac12 \lVert x_i - y_j \rVert^2 - \tfrac12 (\lVert x_i \rVert^2 - 1)
+    - \tfrac12 (\lVert y_j \rVert^2 - 1),
+
+so under uniform marginals :math:`\langle P, C \rangle` is the squared-distance transport cost
+(which both bounds above bound, for any rows) minus :math:`(\nu_x + \nu_y) / 2`, with
+:math:`\nu_x = \mathrm{mean}_i \lVert x_i \rVert^2 - 1` the clip's *norm excess*. The index keeps
+:math:`\nu` per stored clip and ``certified`` subtracts the pair's; the bounds then hold
+for the stored rows exactly as before, with no extra slack.
 """
 
 from __future__ import annotations
@@ -57,18 +70,37 @@ def centroid_lower_bound(x: Any, y: Any) -> float:
     return float(diff @ diff) / 2.0
 
 
-def certified(bound: Any, marginal_tol: float, float_slack: float = FLOAT_SLACK) -> np.ndarray:
-    """A lower bound on the EMD turned into one on our Sinkhorn distances (see module docstring)."""
-    return np.asarray(bound, dtype=np.float64) - marginal_tol - float_slack
+def certified(
+    bound: Any, marginal_tol: float, float_slack: float = FLOAT_SLACK, norm_excess: Any = 0.0
+) -> np.ndarray:
+    """A lower bound on the squared-distance EMD turned into one on our Sinkhorn distances.
+
+    ``norm_excess`` is the pair's ``nu_x + nu_y`` (0 for unit rows; module docstring).
+    """
+    return (
+        np.asarray(bound, dtype=np.float64)
+        - marginal_tol
+        - float_slack
+        - 0.5 * np.asarray(norm_excess, dtype=np.float64)
+    )
 
 
 def certified_bound(
-    centroid_sq_dist: Any, marginal_tol: float, float_slack: float = FLOAT_SLACK
+    centroid_sq_dist: Any, marginal_tol: float, float_slack: float = FLOAT_SLACK, norm_excess: Any = 0.0
 ) -> np.ndarray:
     """Certified lower bound from the squared centroid distance ``||x̄ - ȳ||^2``."""
     return certified(
-        0.5 * np.maximum(np.asarray(centroid_sq_dist, dtype=np.float64), 0.0), marginal_tol, float_slack
+        0.5 * np.maximum(np.asarray(centroid_sq_dist, dtype=np.float64), 0.0),
+        marginal_tol,
+        float_slack,
+        norm_excess,
     )
+
+
+def norm_excess(rows: Any) -> float:
+    """``mean_i |x_i|^2 - 1`` of one clip or query ``[n, D]`` (its norm excess)."""
+    x = np.asarray(to_numpy(rows), dtype=np.float64)
+    return float(np.einsum("ij,ij->", x, x) / len(x) - 1.0)
 
 
 def block_average_matrix(n: int, m: int) -> np.ndarray:

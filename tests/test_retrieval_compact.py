@@ -1,0 +1,102 @@
+"""Compact storage: float16 clips, memory-mapped files, and bounds that stay exact for them."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from retrieval_fixtures import small_clips, small_episodes, unit_rows
+
+from retrieval.distances import emd_distance, sinkhorn_distances
+from retrieval.distances.bounds import centroid_lower_bound, certified, norm_excess, sliced_lower_bound
+from retrieval.imagine import prepare_query
+from retrieval.index import SKETCH_FIT_AT, ClipIndex, ClipInfo
+from retrieval.rows import Rows
+from retrieval.search import SearchConfig, approximate_ot, certified_ot, scan
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    st.integers(0, 2**31 - 1),
+    st.integers(1, 10),
+    st.integers(1, 10),
+    st.floats(0.9, 1.1),
+    st.floats(0.9, 1.1),
+)
+def test_bounds_with_the_norm_excess_hold_for_rows_that_are_not_unit(seed, n, m, sx, sy):
+    rng = np.random.default_rng(seed)
+    x = unit_rows(rng, n, 6) * np.float32(sx)
+    y = unit_rows(rng, m, 6) * np.float32(sy)
+    emd = emd_distance(x, y)  # of the cost 1 - <x, y>, whatever the norms
+    excess = norm_excess(x) + norm_excess(y)
+    u, _ = np.linalg.qr(rng.standard_normal((6, 2)))
+    assert certified(centroid_lower_bound(x, y), 0.0, 0.0, excess) <= emd + 1e-6
+    assert certified(sliced_lower_bound(x, y, u), 0.0, 0.0, excess) <= emd + 1e-6
+
+
+def test_without_the_norm_excess_the_bound_fails_for_long_rows():
+    """The correction is needed: identical clips with |x| = 1.05 cost less than the plain bound claims."""
+    rng = np.random.default_rng(0)
+    x = unit_rows(rng, 8, 4) * np.float32(1.05)
+    emd = emd_distance(x, x)  # 1 - 1.05^2 < 0 on the diagonal
+    assert certified(centroid_lower_bound(x, x), 0.0, 0.0) > emd
+    assert certified(centroid_lower_bound(x, x), 0.0, 0.0, 2 * norm_excess(x)) <= emd + 1e-9
+
+
+def test_float16_distances_stay_within_1e3_of_float32():
+    world, clips, _ = small_clips(n=300, dim=64, seed=4)
+    query = prepare_query(small_episodes(world, n=1, seed=5)[0], 64, 4, 30)[0][0]
+    d32 = sinkhorn_distances(query, clips)
+    d16 = sinkhorn_distances(query, clips.astype(np.float16).astype(np.float32))
+    # Each entry rounds by <= 2^-11 relative, so |delta <x, y>| <= 2^-11 |x| |y| ~ 4.9e-4.
+    assert np.abs(d16 - d32).max() < 1e-3
+    assert np.argmin(d16) == np.argmin(d32)
+
+
+@pytest.mark.parametrize("mapped", [False, True])
+@pytest.mark.parametrize("storage", ["float16", "float32"])
+def test_certified_equals_the_exhaustive_scan_of_the_stored_rows(tmp_path, storage, mapped):
+    world, clips, tasks = small_clips(n=SKETCH_FIT_AT + 200, dim=32, seed=2)
+    directory = tmp_path / "index" if mapped else None
+    index = ClipIndex(32, 30, capacity=64, storage=storage, directory=directory)  # grows several times
+    infos = [ClipInfo(key=i, clip_id=str(i), n_frames=30, task=tasks[i]) for i in range(len(clips))]
+    for start in range(0, len(clips), 100):
+        index.add(clips[start : start + 100], infos[start : start + 100])
+    index.remove(list(range(0, len(clips), 5)))
+    assert index.embeddings.dtype == np.dtype(storage)
+    if mapped:
+        assert index.file_bytes() > 0 and (directory / "clips.bin").exists()
+    for episode in small_episodes(world, n=2, seed=9):
+        queries, _ = prepare_query(episode, 32, 4, 30)
+        with index.lock.read():
+            got = certified_ot(index, queries, SearchConfig())
+            truth = scan(index, queries, "ot", SearchConfig())
+            approx = approximate_ot(index, queries, SearchConfig(approx_candidates=8))
+        for g, t, a in zip(got, truth, approx, strict=True):
+            assert index.info(g.slot).clip_id == index.info(t.slot).clip_id
+            assert g.distance == pytest.approx(t.distance, abs=1e-6)
+            assert g.candidates_scored < len(index)
+            if a.certified:  # never claimed wrongly
+                assert a.slot == t.slot
+    index.close()
+
+
+def test_file_rows_grow_write_and_copy(tmp_path):
+    rows = Rows((3, 2), np.float16, 2, tmp_path / "r.bin")
+    data = np.arange(12, dtype=np.float32).reshape(2, 3, 2)
+    rows.write(0, data)
+    rows.grow(5, keep=2)
+    rows.write(4, data[:1] + 100)
+    rows.copy_row(4, 2)
+    assert rows.mapped and rows.capacity == 5
+    np.testing.assert_array_equal(rows.data[:2], data)
+    np.testing.assert_array_equal(rows.data[2], data[0] + 100)
+    assert (tmp_path / "r.bin").stat().st_size == 5 * 3 * 2 * 2
+    assert rows.nbytes_resident(5) == 0
+    rows.close()
+
+
+def test_unknown_storage_is_refused():
+    with pytest.raises(ValueError, match="unknown storage"):
+        ClipIndex(8, storage="int8")
