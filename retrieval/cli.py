@@ -34,6 +34,12 @@ def imagine_command(
     exact: bool = typer.Option(True, "--exact/--approx", help="Certified exact (default) or approximate."),
     reg: float = typer.Option(0.05, "--reg", help="Sinkhorn regularisation."),
     candidates: int = typer.Option(64, "--candidates", help="Candidates per segment with --approx."),
+    index_storage: str = typer.Option(
+        "float32", "--index-storage", help="float32 or float16: how the index holds the clips."
+    ),
+    index_on_disk: bool = typer.Option(
+        False, "--index-on-disk/--index-in-ram", help="Memory-map the index's clips (a temporary folder)."
+    ),
 ) -> None:
     """Answer every episode with the same imagine_demo the service runs."""
     import json
@@ -48,7 +54,13 @@ def imagine_command(
     episodes = open_episodes(robot_embeddings)
     results: dict[str, dict] = {}
     imagined: dict[str, np.ndarray] = {}
-    with ClipStore(store, read_only=True, progress=True) as clip_store:
+    try:
+        opened = ClipStore(
+            store, read_only=True, progress=True, index_storage=index_storage, index_on_disk=index_on_disk
+        )
+    except ValueError as exc:  # an unknown --index-storage
+        fail(str(exc))
+    with opened as clip_store:
         try:
             for name, result in imagine_episodes(
                 clip_store,

@@ -9,7 +9,10 @@ stored (float32 ``[n_frames, D]``, unit rows), the resampled copy used for scori
 (``frames_per_clip`` evenly spaced frames; NULL when the clip already has exactly
 that many frames, to not store it twice) and the copy's centroid. On open every
 row's resampled copy is loaded into a ``ClipIndex`` (dense array + exact FAISS
-index over centroids); inserts and deletes update SQLite first, then the index.
+index over centroids); inserts and deletes update SQLite first, then the index. The
+index holds the copies as float32 in RAM by default; ``index_storage="float16"`` halves
+them and ``index_on_disk`` memory-maps them (and their sketches) from files under
+``DIR/index``, rebuilt at every open, so a store can outgrow RAM (docs/BENCHMARKS.md).
 
 One writer per store: opening it for writing takes an exclusive lock on ``DIR/LOCK``
 (``StoreLocked`` if another process, or another open store, holds it); read-only opens
@@ -32,7 +35,9 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 import sqlite3
+import tempfile
 import threading
 import time
 import uuid
@@ -46,11 +51,12 @@ import numpy as np
 
 from retrieval.embeddings import as_embedding_sequence
 from retrieval.errors import DimensionMismatch, DuplicateClip, InvalidEmbeddings, ReadOnlyStore, UnknownClip
-from retrieval.index import ClipIndex, ClipInfo
+from retrieval.index import STORAGES, ClipIndex, ClipInfo
 from retrieval.locks import DirectoryLock
 from retrieval.resample import resample_frames
 
 DB_NAME = "clips.sqlite"
+INDEX_DIR = "index"  # memory-mapped index files of an index_on_disk store (a cache)
 SCHEMA_VERSION = 2  # 2: clips.embodiment renamed to clips.demonstrator
 DEFAULT_FRAMES_PER_CLIP = 30
 MAX_CLIP_FRAMES = 100_000
@@ -158,9 +164,16 @@ class ClipStore:
         frames_per_clip: int | None = None,
         read_only: bool = False,
         progress: bool = False,
+        index_storage: str = "float32",
+        index_on_disk: bool = False,
     ) -> None:
         self.directory = Path(directory)
         self.read_only = read_only
+        if index_storage not in STORAGES:
+            raise ValueError(f"unknown index storage {index_storage!r}; choose one of {list(STORAGES)}")
+        self.index_storage = index_storage
+        self.index_on_disk = index_on_disk
+        self._index_dir: Path | None = None
         self.path = self.directory / DB_NAME
         if read_only:
             if not self.path.exists():
@@ -200,10 +213,24 @@ class ClipStore:
             self._write_meta({"frames_per_clip": self.frames_per_clip, "schema_version": SCHEMA_VERSION})
         self.index: ClipIndex | None = None
         if self.dim is not None:
-            self.index = ClipIndex(self.dim, self.frames_per_clip)
+            self.index = self._new_index(self.dim)
             self._load(progress)
         else:
             self.index = _EmptyIndex(self.frames_per_clip)
+
+    def _new_index(self, dim: int) -> ClipIndex:
+        """The search index; with ``index_on_disk`` its large arrays are memory-mapped files.
+
+        The files are a cache rebuilt from SQLite at every open: under ``DIR/index`` for the
+        writer (its lock covers them), in a private temporary folder for a read-only open.
+        """
+        if self.index_on_disk:
+            if self.read_only:
+                self._index_dir = Path(tempfile.mkdtemp(prefix="rhyme-index-"))
+            else:
+                self._index_dir = self.directory / INDEX_DIR
+                shutil.rmtree(self._index_dir, ignore_errors=True)
+        return ClipIndex(dim, self.frames_per_clip, storage=self.index_storage, directory=self._index_dir)
 
     # -- connections ------------------------------------------------------------------------
 
@@ -240,6 +267,10 @@ class ClipStore:
             self._read_conns.clear()
         with self._write_lock:
             self._conn.close()
+        if self.index is not None:
+            self.index.close()
+        if self._index_dir is not None:
+            shutil.rmtree(self._index_dir, ignore_errors=True)
         if self._owner is not None:
             self._owner.release()
 
@@ -375,7 +406,7 @@ class ClipStore:
             keys = self._insert_rows(prepared, dim, first=self.dim is None)
             if self.dim is None:
                 self.dim = dim
-                self.index = ClipIndex(dim, self.frames_per_clip)
+                self.index = self._new_index(dim)
             resampled = np.stack([p[3] if p[3] is not None else p[2] for p in prepared])
             infos = [
                 ClipInfo(

@@ -71,7 +71,13 @@ def create_app(settings: Settings | None = None, store: ClipStore | None = None)
             torch.set_num_threads(settings.torch_threads)
         encoder, policy = load_models(paths, settings.policy_inference_steps)
         dim = settings.dim if settings.dim is not None else (encoder.dim if encoder else None)
-        opened = store or ClipStore(settings.store_dir, dim=dim, frames_per_clip=settings.frames_per_clip)
+        opened = store or ClipStore(
+            settings.store_dir,
+            dim=dim,
+            frames_per_clip=settings.frames_per_clip,
+            index_storage=settings.index_storage,
+            index_on_disk=settings.index_on_disk,
+        )
         if encoder is not None and opened.dim is not None and opened.dim != encoder.dim:
             if store is None:
                 opened.close()

@@ -29,6 +29,12 @@ def serve_command(
         None, "--mode", help="Manifest policy: xskill, rhyme-ot (default), rhyme-tcc, oracle."
     ),
     dim: int | None = typer.Option(None, "--dim", help="Embedding dimension of a new store."),
+    index_storage: str | None = typer.Option(
+        None, "--index-storage", help="float32 (default) or float16: how the index holds clips."
+    ),
+    index_on_disk: bool | None = typer.Option(
+        None, "--index-on-disk/--index-in-ram", help="Memory-map the index's clips from STORE/index."
+    ),
     max_body_mb: float | None = typer.Option(None, "--max-body-mb", help="Request body limit (default 64)."),
     reg: float | None = typer.Option(None, "--reg", help="Default Sinkhorn regularisation (0.05)."),
     audit_rate: float | None = typer.Option(
@@ -57,6 +63,8 @@ def serve_command(
     try:
         settings = Settings.from_env(
             dim=dim,
+            index_storage=index_storage,
+            index_on_disk=index_on_disk,
             max_body_bytes=int(max_body_mb * MB) if max_body_mb is not None else None,
             reg=reg,
             audit_rate=audit_rate,

@@ -10,6 +10,7 @@ that names the variable's field.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -26,6 +27,10 @@ class Settings(BaseSettings):
     store_dir: Path = Path("stores/default")
     dim: int | None = None  # fixed at store creation; None = set by the first clip
     frames_per_clip: int = 30  # resampled length clips are scored at (a store property)
+    # How the index holds the resampled clips: float32 or float16 (half the memory; searches
+    # stay exact for the stored rows), in RAM or memory-mapped from files under STORE/index.
+    index_storage: Literal["float32", "float16"] = "float32"
+    index_on_disk: bool = False
     max_body_bytes: int = 64 * MB  # larger request bodies get 413
     header_timeout_s: float = 10.0  # a request's headers must be complete this soon (else 408, closed)
     body_timeout_s: float = 60.0  # a body must arrive this soon after it is first read (else 408)

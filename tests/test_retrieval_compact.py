@@ -100,3 +100,35 @@ def test_file_rows_grow_write_and_copy(tmp_path):
 def test_unknown_storage_is_refused():
     with pytest.raises(ValueError, match="unknown storage"):
         ClipIndex(8, storage="int8")
+
+
+def test_a_float16_on_disk_store_survives_reopen_and_answers_like_ram(tmp_path):
+    from retrieval.imagine import imagine_demo
+    from retrieval.store import INDEX_DIR, ClipStore, NewClip
+
+    world, clips, tasks = small_clips(n=SKETCH_FIT_AT + 50, dim=16, seed=6)
+    episode = small_episodes(world, n=1, seed=2)[0]
+    with ClipStore(tmp_path / "s", dim=16, index_storage="float16", index_on_disk=True) as store:
+        store.add_many([NewClip(c, f"c{i}", str(tasks[i]), None, {}) for i, c in enumerate(clips)])
+        assert (tmp_path / "s" / INDEX_DIR / "clips.bin").exists()
+        first = imagine_demo(store, episode)
+    assert not (tmp_path / "s" / INDEX_DIR).exists()  # the files are a cache, gone with the store
+    with ClipStore(tmp_path / "s", index_storage="float16", index_on_disk=True) as store:
+        again = imagine_demo(store, episode)
+        assert len(store) == len(clips) and store.index.file_bytes() > 0
+    with ClipStore(tmp_path / "s", read_only=True, index_storage="float16", index_on_disk=True) as ro:
+        assert ro.index.directory is not None and ro.index.directory.parent != tmp_path / "s"
+        read_only = imagine_demo(ro, episode)
+    ram = ClipIndex.from_arrays(
+        clips.astype(np.float16).astype(np.float32), clip_ids=[f"c{i}" for i in range(len(clips))]
+    )
+    exact = imagine_demo(ram, episode)
+    assert first.clip_ids == again.clip_ids == read_only.clip_ids
+    assert first.clip_ids == exact.clip_ids
+
+
+def test_unknown_index_storage_is_a_clear_error(tmp_path):
+    from retrieval.store import ClipStore
+
+    with pytest.raises(ValueError, match="unknown index storage 'bf16'"):
+        ClipStore(tmp_path / "s", dim=4, index_storage="bf16")

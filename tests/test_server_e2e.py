@@ -29,10 +29,14 @@ def _clip_body(clip: np.ndarray, clip_id: str, task: int | None = None) -> dict:
     return {"embeddings": clip.tolist(), "id": clip_id, "task": None if task is None else str(task)}
 
 
-def test_service_answers_like_the_library_and_keeps_acknowledged_clips_across_kill_9(tmp_path, data):
+@pytest.mark.parametrize("storage", ["float32", "float16"])
+def test_service_answers_like_the_library_and_keeps_acknowledged_clips_across_kill_9(tmp_path, data, storage):
+    """float16 runs with the index memory-mapped from files (which a kill -9 leaves behind)."""
     world, clips, tasks = data
     store_dir = tmp_path / "store"
-    server = ServerProcess(store_dir, ("--dim", str(DIM)))
+    index_args = ("--index-storage", storage) + (("--index-on-disk",) if storage == "float16" else ())
+    index_kwargs = {"index_storage": storage, "index_on_disk": storage == "float16"}
+    server = ServerProcess(store_dir, ("--dim", str(DIM), *index_args))
     try:
         with httpx.Client(base_url=server.url, timeout=30) as http:
             assert http.get("/healthz").json()["dim"] == DIM
@@ -56,14 +60,14 @@ def test_service_answers_like_the_library_and_keeps_acknowledged_clips_across_ki
             episode = small_episodes(world, 1)[0]
             over_http = http.post("/imagine", json={"embeddings": episode.tolist()}).json()
         # The same store read by the library in this process gives the same answer.
-        with ClipStore(store_dir, read_only=True) as store:
+        with ClipStore(store_dir, read_only=True, **index_kwargs) as store:
             local = imagine_demo(store, episode)
         assert [s["clip_id"] for s in over_http["segments"]] == local.clip_ids
         np.testing.assert_allclose(
             [s["distance"] for s in over_http["segments"]], [s.distance for s in local.segments]
         )
         server.kill_hard()  # no shutdown, no checkpoint
-        server = ServerProcess(store_dir)
+        server = ServerProcess(store_dir, index_args)
         with httpx.Client(base_url=server.url, timeout=30) as http:
             assert http.get("/healthz").json()["clips"] == len(acknowledged)
             for cid in acknowledged:
