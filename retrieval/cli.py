@@ -40,6 +40,8 @@ def imagine_command(
     index_on_disk: bool = typer.Option(
         False, "--index-on-disk/--index-in-ram", help="Memory-map the index's clips (a temporary folder)."
     ),
+    backend: str = typer.Option("local", "--backend", help="local or ray: where the index's shards live."),
+    shards: int = typer.Option(1, "--shards", help="Index shards (clips spread by key)."),
 ) -> None:
     """Answer every episode with the same imagine_demo the service runs."""
     import json
@@ -56,9 +58,15 @@ def imagine_command(
     imagined: dict[str, np.ndarray] = {}
     try:
         opened = ClipStore(
-            store, read_only=True, progress=True, index_storage=index_storage, index_on_disk=index_on_disk
+            store,
+            read_only=True,
+            progress=True,
+            index_storage=index_storage,
+            index_on_disk=index_on_disk,
+            shards=shards,
+            backend=backend,
         )
-    except ValueError as exc:  # an unknown --index-storage
+    except (ValueError, RuntimeError) as exc:  # an unknown --index-storage or --backend, Ray missing
         fail(str(exc))
     with opened as clip_store:
         try:

@@ -27,12 +27,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from retrieval.cancel import checkpoint
 from retrieval.embeddings import as_embedding_sequence
 from retrieval.errors import EmptyStore, InvalidRequest, WorkLimitExceeded
 from retrieval.index import ClipIndex
 from retrieval.resample import resample_frames, segment_bounds
-from retrieval.search import Metric, SearchConfig, SegmentHit, approximate_ot, certified_ot, scan
+from retrieval.search import Metric, SearchConfig, SegmentHit, search_index
+from retrieval.sharded import ShardedIndex
 
 if TYPE_CHECKING:
     from retrieval.store import ClipStore
@@ -128,8 +128,23 @@ class RecallMonitor:
             return self.agreed / self.audited if self.audited else None
 
 
-def _index_of(source: ClipStore | ClipIndex) -> ClipIndex:
-    return source if isinstance(source, ClipIndex) else source.index
+Index = ClipIndex | ShardedIndex
+
+
+def _index_of(source: ClipStore | Index) -> Index:
+    return source if isinstance(source, ClipIndex | ShardedIndex) else source.index
+
+
+def _search(
+    index: Index, queries: np.ndarray, metric: Metric, exact: bool, config: SearchConfig
+) -> list[SegmentHit]:
+    if isinstance(index, ShardedIndex):
+        return index.search(queries, metric, exact, config)
+    return search_index(index, queries, metric, exact, config)
+
+
+def _hit_key(index: Index, hit: SegmentHit) -> int:
+    return hit.info.key if hit.info is not None else index.info(hit.slot).key
 
 
 def prepare_query(
@@ -153,7 +168,7 @@ def prepare_query(
 
 
 def imagine_demo(
-    source: ClipStore | ClipIndex,
+    source: ClipStore | Index,
     embeddings: Any,
     segments: int = 4,
     frames_per_segment: int = 30,
@@ -166,7 +181,7 @@ def imagine_demo(
 ) -> ImagineResult:
     """Retrieve the best clip for each chunk of ``embeddings [T, D]`` and compose them.
 
-    ``source`` is a ``ClipStore`` (durable) or a bare ``ClipIndex``. ``overrides`` replace
+    ``source`` is a ``ClipStore`` (durable) or a bare ``ClipIndex`` / ``ShardedIndex``. ``overrides`` replace
     fields of ``config`` (e.g. ``reg=0.1``, ``approx_candidates=128``). With
     ``include_embeddings`` the result carries the concatenated clip embeddings: the
     stored full sequences for a store, the resampled copies for a bare index.
@@ -190,18 +205,23 @@ def imagine_demo(
         if recall_monitor is not None and metric == "ot" and not exact:
             if recall_monitor.should_audit():
                 try:
-                    truth = certified_ot(index, queries, config)
+                    truth = _search(index, queries, "ot", True, config)
                 except WorkLimitExceeded:  # the audit is the service's cost, never the caller's error
                     truth = None
                 if truth is not None:
                     recall_monitor.record(
-                        sum(h.slot == t.slot for h, t in zip(hits, truth, strict=True)), len(hits)
+                        sum(
+                            _hit_key(index, h) == _hit_key(index, t) for h, t in zip(hits, truth, strict=True)
+                        ),
+                        len(hits),
                     )
             recall = recall_monitor.recall
-        infos = [index.info(h.slot) for h in hits]
+        infos = [h.info if h.info is not None else index.info(h.slot) for h in hits]
         clip_embeddings = None
         if include_embeddings:
-            if isinstance(source, ClipIndex):
+            if isinstance(source, ShardedIndex):
+                clip_embeddings = np.concatenate(source.embeddings_of(infos))
+            elif isinstance(source, ClipIndex):
                 clip_embeddings = np.concatenate([index.embeddings[h.slot] for h in hits]).astype(np.float32)
             else:
                 clip_embeddings = np.concatenate(source.fetch_embeddings([i.clip_id for i in infos]))
@@ -215,7 +235,9 @@ def imagine_demo(
             certified=hit.certified,
             task=info.task,
             demonstrator=info.demonstrator,
-            clip_frames=info.n_frames if not isinstance(source, ClipIndex) else index.frames_per_clip,
+            clip_frames=index.frames_per_clip
+            if isinstance(source, ClipIndex | ShardedIndex)
+            else info.n_frames,
         )
         for (a, b), hit, info in zip(bounds, hits, infos, strict=True)
     ]
@@ -237,38 +259,8 @@ def imagine_demo(
     )
 
 
-def _search(
-    index: ClipIndex, queries: np.ndarray, metric: Metric, exact: bool, config: SearchConfig
-) -> list[SegmentHit]:
-    if metric == "ot":
-        return certified_ot(index, queries, config) if exact else approximate_ot(index, queries, config)
-    if exact:
-        return scan(index, queries, "tcc", config)
-    return _approximate_tcc(index, queries, config)
-
-
-def _approximate_tcc(index: ClipIndex, queries: np.ndarray, config: SearchConfig) -> list[SegmentHit]:
-    from retrieval.distances.tcc import tcc_distances
-
-    k = min(len(index), config.approx_candidates)
-    centroids = queries.mean(axis=1, dtype=np.float64).astype(np.float32)
-    _, slots_all = index.nearest_centroids(centroids, k)
-    hits = []
-    for query, slots in zip(queries, slots_all, strict=True):
-        checkpoint()
-        dist = tcc_distances(
-            query, index.embeddings[slots].astype(np.float32), config.temperature, config.cycle_error
-        )
-        keys = index.slot_keys(slots)
-        i = int(np.lexsort((keys, dist))[0])
-        hits.append(
-            SegmentHit(slot=int(slots[i]), distance=float(dist[i]), candidates_scored=k, certified=False)
-        )
-    return hits
-
-
 def imagine_episodes(
-    source: ClipStore | ClipIndex,
+    source: ClipStore | Index,
     episodes: Mapping[str, Any],
     progress: bool = True,
     **kwargs: Any,

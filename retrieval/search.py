@@ -34,8 +34,8 @@ from retrieval.cancel import charge_ot_work, checkpoint
 from retrieval.distances import _kernels
 from retrieval.distances.bounds import FLOAT_SLACK, certified, certified_bound, norm_excess
 from retrieval.distances.ot import DEFAULT_MAX_ITER, DEFAULT_REG, DEFAULT_TOL, check_reg, solve_sims
-from retrieval.distances.tcc import DEFAULT_TEMPERATURE, CycleError, check_temperature
-from retrieval.index import ClipIndex
+from retrieval.distances.tcc import DEFAULT_TEMPERATURE, CycleError, check_temperature, tcc_distances
+from retrieval.index import ClipIndex, ClipInfo
 from retrieval.knn import smallest
 from retrieval.parallel import parallel_map, run_chunks
 
@@ -83,6 +83,7 @@ class SegmentHit:
     certified: bool  # provably the exhaustive top-1
     unconverged: int = 0  # scored pairs whose Sinkhorn stopped at max_iter
     stats: dict[str, float] = field(default_factory=dict)
+    info: ClipInfo | None = None  # set where slot means nothing to the caller (a sharded index)
 
 
 def _better(d: float, key: int, best_d: float, best_key: int) -> bool:
@@ -102,6 +103,12 @@ def ot_scores(
     Runs in the calling thread: searches parallelise over segments instead.
     """
     charge_ot_work(len(slots) * index.frames_per_clip * len(query))
+    return _ot_solve(index, query, slots, config)
+
+
+def _ot_solve(
+    index: ClipIndex, query: np.ndarray, slots: np.ndarray, config: SearchConfig
+) -> tuple[np.ndarray, np.ndarray]:
     cands = index.embeddings[slots].astype(np.float32, copy=False)  # [B, F, D] copy
     n_pairs, frames, dim = cands.shape
     sims = (cands.reshape(n_pairs * frames, dim) @ query.T).reshape(n_pairs, frames, len(query))
@@ -308,3 +315,53 @@ def _tcc_block(sims: np.ndarray, grams_c: np.ndarray, gram_q: np.ndarray, config
         out,
     )
     return out
+
+
+def search_index(
+    index: ClipIndex, queries: np.ndarray, metric: Metric, exact: bool, config: SearchConfig
+) -> list[SegmentHit]:
+    """The best clip per segment in ``metric``, certified-exact or approximate (index held for reading).
+
+    Each winner's distance is then recomputed on its own (``pair_distance``): a pair scored
+    inside a batch can differ in the last bits (~1e-9) with the batch's GEMM blocking, and
+    the reported distance should not depend on which other clips were scored beside it
+    (a sharded index scores other batches and must report the same number).
+    """
+    if metric == "ot":
+        hits = certified_ot(index, queries, config) if exact else approximate_ot(index, queries, config)
+    elif exact:
+        hits = scan(index, queries, "tcc", config)
+    else:
+        hits = approximate_tcc(index, queries, config)
+    for query, hit in zip(queries, hits, strict=True):
+        hit.distance = pair_distance(index, query, hit.slot, metric, config)
+    return hits
+
+
+def pair_distance(
+    index: ClipIndex, query: np.ndarray, slot: int, metric: Metric, config: SearchConfig
+) -> float:
+    """The distance from one segment to the clip at ``slot``, computed alone (a batch of one)."""
+    if metric == "ot":
+        return float(_ot_solve(index, query, np.array([slot]), config)[0][0])  # not charged: one pair
+    clip = np.asarray(index.embeddings[slot : slot + 1], dtype=np.float32)
+    return float(tcc_distances(query, clip, config.temperature, config.cycle_error)[0])
+
+
+def approximate_tcc(index: ClipIndex, queries: np.ndarray, config: SearchConfig) -> list[SegmentHit]:
+    """TCC over a fixed number of nearest-centroid candidates per segment (no bound exists for TCC)."""
+    k = min(len(index), config.approx_candidates)
+    centroids = queries.mean(axis=1, dtype=np.float64).astype(np.float32)
+    _, slots_all = index.nearest_centroids(centroids, k)
+    hits = []
+    for query, slots in zip(queries, slots_all, strict=True):
+        checkpoint()
+        dist = tcc_distances(
+            query, index.embeddings[slots].astype(np.float32), config.temperature, config.cycle_error
+        )
+        keys = index.slot_keys(slots)
+        i = int(np.lexsort((keys, dist))[0])
+        hits.append(
+            SegmentHit(slot=int(slots[i]), distance=float(dist[i]), candidates_scored=k, certified=False)
+        )
+    return hits

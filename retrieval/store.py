@@ -54,6 +54,7 @@ from retrieval.errors import DimensionMismatch, DuplicateClip, InvalidEmbeddings
 from retrieval.index import STORAGES, ClipIndex, ClipInfo
 from retrieval.locks import DirectoryLock
 from retrieval.resample import resample_frames
+from retrieval.sharded import BACKENDS, ShardedIndex
 
 DB_NAME = "clips.sqlite"
 INDEX_DIR = "index"  # memory-mapped index files of an index_on_disk store (a cache)
@@ -166,6 +167,8 @@ class ClipStore:
         progress: bool = False,
         index_storage: str = "float32",
         index_on_disk: bool = False,
+        shards: int = 1,
+        backend: str = "local",
     ) -> None:
         self.directory = Path(directory)
         self.read_only = read_only
@@ -173,6 +176,11 @@ class ClipStore:
             raise ValueError(f"unknown index storage {index_storage!r}; choose one of {list(STORAGES)}")
         self.index_storage = index_storage
         self.index_on_disk = index_on_disk
+        if shards < 1 or backend not in BACKENDS:
+            raise ValueError(
+                f"shards must be >= 1 and backend one of {list(BACKENDS)}, got {shards}, {backend!r}"
+            )
+        self.shards, self.backend = int(shards), backend
         self._index_dir: Path | None = None
         self.path = self.directory / DB_NAME
         if read_only:
@@ -211,18 +219,20 @@ class ClipStore:
         )
         if not read_only and "frames_per_clip" not in meta:
             self._write_meta({"frames_per_clip": self.frames_per_clip, "schema_version": SCHEMA_VERSION})
-        self.index: ClipIndex | None = None
+        self.index: ClipIndex | ShardedIndex | None = None
         if self.dim is not None:
             self.index = self._new_index(self.dim)
             self._load(progress)
         else:
             self.index = _EmptyIndex(self.frames_per_clip)
 
-    def _new_index(self, dim: int) -> ClipIndex:
+    def _new_index(self, dim: int) -> ClipIndex | ShardedIndex:
         """The search index; with ``index_on_disk`` its large arrays are memory-mapped files.
 
         The files are a cache rebuilt from SQLite at every open: under ``DIR/index`` for the
         writer (its lock covers them), in a private temporary folder for a read-only open.
+        With ``shards > 1`` or ``backend="ray"`` the index is a ``ShardedIndex``
+        (``retrieval.sharded``); SQLite stays the one durable copy either way.
         """
         if self.index_on_disk:
             if self.read_only:
@@ -230,6 +240,15 @@ class ClipStore:
             else:
                 self._index_dir = self.directory / INDEX_DIR
                 shutil.rmtree(self._index_dir, ignore_errors=True)
+        if self.shards > 1 or self.backend != "local":
+            return ShardedIndex(
+                dim,
+                self.frames_per_clip,
+                shards=self.shards,
+                backend=self.backend,  # type: ignore[arg-type]
+                storage=self.index_storage,
+                directory=self._index_dir,
+            )
         return ClipIndex(dim, self.frames_per_clip, storage=self.index_storage, directory=self._index_dir)
 
     # -- connections ------------------------------------------------------------------------

@@ -77,6 +77,8 @@ def create_app(settings: Settings | None = None, store: ClipStore | None = None)
             frames_per_clip=settings.frames_per_clip,
             index_storage=settings.index_storage,
             index_on_disk=settings.index_on_disk,
+            shards=settings.index_shards,
+            backend=settings.index_backend,
         )
         if encoder is not None and opened.dim is not None and opened.dim != encoder.dim:
             if store is None:

@@ -35,6 +35,10 @@ def serve_command(
     index_on_disk: bool | None = typer.Option(
         None, "--index-on-disk/--index-in-ram", help="Memory-map the index's clips from STORE/index."
     ),
+    backend: str | None = typer.Option(
+        None, "--backend", help="local (default) or ray: where the index's shards live."
+    ),
+    shards: int | None = typer.Option(None, "--shards", help="Index shards (default 1; see --backend)."),
     max_body_mb: float | None = typer.Option(None, "--max-body-mb", help="Request body limit (default 64)."),
     reg: float | None = typer.Option(None, "--reg", help="Default Sinkhorn regularisation (0.05)."),
     audit_rate: float | None = typer.Option(
@@ -65,6 +69,8 @@ def serve_command(
             dim=dim,
             index_storage=index_storage,
             index_on_disk=index_on_disk,
+            index_backend=backend,
+            index_shards=shards,
             max_body_bytes=int(max_body_mb * MB) if max_body_mb is not None else None,
             reg=reg,
             audit_rate=audit_rate,

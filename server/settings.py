@@ -31,6 +31,10 @@ class Settings(BaseSettings):
     # stay exact for the stored rows), in RAM or memory-mapped from files under STORE/index.
     index_storage: Literal["float32", "float16"] = "float32"
     index_on_disk: bool = False
+    # "ray": the clips are spread over index_shards Ray actors (retrieval.sharded); "local" with
+    # index_shards > 1 shards them inside this process. SQLite stays the one durable copy.
+    index_backend: Literal["local", "ray"] = "local"
+    index_shards: int = Field(default=1, ge=1, le=1024)
     max_body_bytes: int = 64 * MB  # larger request bodies get 413
     header_timeout_s: float = 10.0  # a request's headers must be complete this soon (else 408, closed)
     body_timeout_s: float = 60.0  # a body must arrive this soon after it is first read (else 408)
