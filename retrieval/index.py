@@ -167,9 +167,9 @@ class ClipIndex:
         vt = vecs[:, ::-1].T
         self.directions = np.ascontiguousarray(vt[: self.sketch_directions].T, dtype=np.float32)
         r = self.directions.shape[1]
-        self._sketches = Rows(
-            (self.frames_per_clip, r), np.float32, self.capacity, self._file("sketches.bin")
-        )
+        # In RAM even for an on-disk index: the sliced bound reads tens of thousands of rows per
+        # segment, each a page fault through a map (3.84 KB per clip here, a quarter of a clip).
+        self._sketches = Rows((self.frames_per_clip, r), np.float32, self.capacity)
         self._centroid_proj = np.empty((self.capacity, r), dtype=np.float32)
         for start in range(0, size, 8192):
             stop = min(size, start + 8192)
@@ -274,6 +274,10 @@ class ClipIndex:
 
     def info(self, slot: int) -> ClipInfo:
         return self._infos[slot]
+
+    def note_clip_reads(self, rows: int, contiguous: bool = False) -> None:
+        """Searches report clips read from ``embeddings``, so a memory-mapped index keeps its RSS bounded."""
+        self._clips.note_reads(rows, contiguous)
 
     def norm_excess_of(self, slots: np.ndarray) -> np.ndarray:
         """Each stored clip's ``mean |x_i|^2 - 1`` (``distances.bounds``), float64."""

@@ -110,6 +110,7 @@ def _ot_solve(
     index: ClipIndex, query: np.ndarray, slots: np.ndarray, config: SearchConfig
 ) -> tuple[np.ndarray, np.ndarray]:
     cands = index.embeddings[slots].astype(np.float32, copy=False)  # [B, F, D] copy
+    index.note_clip_reads(len(slots))
     n_pairs, frames, dim = cands.shape
     sims = (cands.reshape(n_pairs * frames, dim) @ query.T).reshape(n_pairs, frames, len(query))
     res = solve_sims(sims, config.reg, config.tol, config.max_iter, parallel=False)
@@ -275,6 +276,7 @@ def _score_block(
     """Distances ``[S, stop - start]`` from every segment to clips ``start:stop``, in the calling thread."""
     n_segments, n, dim = queries.shape
     block = np.asarray(index.embeddings[start:stop], dtype=np.float32)
+    index.note_clip_reads(stop - start, contiguous=True)
     b, frames = len(block), index.frames_per_clip
     flat_queries = np.ascontiguousarray(queries.reshape(n_segments * n, dim), dtype=np.float32)
     # One GEMM for all segments: [b * F, S * n].

@@ -42,6 +42,7 @@ from retrieval.cancel import SearchGuard, checkpoint, current_guard, guarded
 from retrieval.errors import WorkLimitExceeded
 from retrieval.index import ClipIndex, ClipInfo
 from retrieval.locks import ReadWriteLock
+from retrieval.parallel import worker_count
 from retrieval.search import Metric, SearchConfig, SegmentHit, search_index
 
 Backend = Literal["local", "ray"]
@@ -153,7 +154,7 @@ class ShardedIndex:
         backend: Backend = "local",
         storage: str = "float32",
         directory: Path | None = None,
-        threads_per_shard: int = 1,
+        threads_per_shard: int | None = None,
     ) -> None:
         if shards < 1:
             raise ValueError(f"shards must be at least 1, got {shards}")
@@ -169,8 +170,10 @@ class ShardedIndex:
         if backend == "local":
             self._shards: list[Any] = [IndexShard(dim, frames_per_clip, storage, d) for d in dirs]
         else:
-            actor = _ray_actor_class()
-            self._shards = [actor.remote(dim, frames_per_clip, storage, d, threads_per_shard) for d in dirs]
+            # This machine's cores split over the shards (each actor's kernel pool), as Ray CPUs too.
+            threads = threads_per_shard or max(1, worker_count() // shards)
+            actor = _ray_actor_class().options(num_cpus=threads)
+            self._shards = [actor.remote(dim, frames_per_clip, storage, d, threads) for d in dirs]
             _ray_get([s.size.remote() for s in self._shards])  # fail here if an actor cannot start
 
     # -- calls on every shard ------------------------------------------------------------
@@ -290,12 +293,16 @@ def _ray_actor_class() -> Any:
             "the ray backend needs Ray: pip install 'rhyme[ray]' (or pip install ray)"
         ) from exc
     if not ray.is_initialized():
+        address = os.environ.get("RAY_ADDRESS")
         ray.init(
-            address=os.environ.get("RAY_ADDRESS"),
+            address=address,
             include_dashboard=False,
             log_to_driver=False,
             ignore_reinit_error=True,
             configure_logging=False,
+            # Ray runs workers at nice 15 by default: a shard is the serving path, not background
+            # work (measured: 250 ms instead of 13 ms per shard search beside a busy process).
+            _system_config=None if address else {"worker_niceness": 0},
         )
     return ray.remote(num_cpus=1)(IndexShard)
 

@@ -11,7 +11,7 @@ that many frames, to not store it twice) and the copy's centroid. On open every
 row's resampled copy is loaded into a ``ClipIndex`` (dense array + exact FAISS
 index over centroids); inserts and deletes update SQLite first, then the index. The
 index holds the copies as float32 in RAM by default; ``index_storage="float16"`` halves
-them and ``index_on_disk`` memory-maps them (and their sketches) from files under
+them and ``index_on_disk`` memory-maps them from a file under
 ``DIR/index``, rebuilt at every open, so a store can outgrow RAM (docs/BENCHMARKS.md).
 
 One writer per store: opening it for writing takes an exclusive lock on ``DIR/LOCK``
