@@ -160,7 +160,7 @@ class ClipIndex:
         if self.sketch_directions == 0 or size < SKETCH_FIT_AT:
             return
         step = max(1, size // _FIT_SAMPLE)
-        sample = np.asarray(self.embeddings[:size:step], dtype=np.float64)
+        sample = self.clip_rows(np.arange(0, size, step)).astype(np.float64)
         dev = (sample - sample.mean(axis=1, keepdims=True)).reshape(-1, self.dim)
         # Eigenvectors of the D x D scatter matrix: the principal directions, without an SVD of the sample.
         _, vecs = np.linalg.eigh(dev.T @ dev)
@@ -173,7 +173,7 @@ class ClipIndex:
         self._centroid_proj = np.empty((self.capacity, r), dtype=np.float32)
         for start in range(0, size, 8192):
             stop = min(size, start + 8192)
-            sp, cp = self._sketch(self.embeddings[start:stop], self._centroids[start:stop])
+            sp, cp = self._sketch(self.clip_block(start, stop), self._centroids[start:stop])
             self._sketches.write(start, sp)
             self._centroid_proj[start:stop] = cp
 
@@ -265,7 +265,8 @@ class ClipIndex:
 
     @property
     def embeddings(self) -> np.ndarray:
-        """Dense view ``[N, F, D]`` of every clip's resampled copy, slot order."""
+        """Dense view ``[N, F, D]`` of every clip's resampled copy, slot order (a read-only map of the
+        file for an on-disk index: fine for a look, but searches read with ``clip_rows``)."""
         return self._clips.data[: len(self._infos)]
 
     @property
@@ -275,9 +276,13 @@ class ClipIndex:
     def info(self, slot: int) -> ClipInfo:
         return self._infos[slot]
 
-    def note_clip_reads(self, rows: int, contiguous: bool = False) -> None:
-        """Searches report clips read from ``embeddings``, so a memory-mapped index keeps its RSS bounded."""
-        self._clips.note_reads(rows, contiguous)
+    def clip_rows(self, slots: np.ndarray) -> np.ndarray:
+        """A copy of the stored clips at ``slots`` ``[B, F, D]`` (read from the file for an on-disk index)."""
+        return self._clips.take(slots)
+
+    def clip_block(self, start: int, stop: int) -> np.ndarray:
+        """A copy of the stored clips in slots ``start:stop`` (one read for an on-disk index)."""
+        return self._clips.block(start, stop)
 
     def norm_excess_of(self, slots: np.ndarray) -> np.ndarray:
         """Each stored clip's ``mean |x_i|^2 - 1`` (``distances.bounds``), float64."""
@@ -340,7 +345,7 @@ class ClipIndex:
     def file_bytes(self) -> int:
         """Bytes of the memory-mapped files (0 when the index lives in RAM)."""
         files = [self._clips] + ([self._sketches] if self._sketches is not None else [])
-        return int(sum(f.capacity * f.row_bytes for f in files if f.mapped))
+        return int(sum(f.capacity * f.row_bytes for f in files if f.in_file))
 
     def close(self) -> None:
         """Release the memory-mapped files (the index is unusable afterwards)."""

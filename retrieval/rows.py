@@ -1,54 +1,54 @@
-"""Growable arrays of fixed-shape rows, in RAM or in a memory-mapped file.
+"""Growable arrays of fixed-shape rows, in RAM or in a file read with ``pread``.
 
 ``ClipIndex`` keeps its largest per-clip array (the resampled clips) in ``Rows``. In RAM
-it behaves like a plain array. Backed by a file, reads go through a read-only memory map,
-so a query's working set is the pages it touches (a few thousand candidate clips), not
-the store; writes go through ``os.pwrite``, so building a store does not map every page
-into the process (the OS page cache holds what it can). Growing a file extends it
-(sparse) and maps it again; rows already written stay.
+it behaves like a plain array. Backed by a file, writes go through ``os.pwrite`` and the
+searches read the rows they score with ``pread`` (``take``: a compiled loop, one call per
+row, no Python per row), so the process holds only what a query copies out; the OS page
+cache keeps the hot part of the file. Growing a file extends it (sparse); rows already
+written stay.
 
-Mapped pages that were read stay in the process's resident set until released, and the
-kernel maps up to 64 KB around each page fault; over many queries that would be the
-whole file. So readers report how many rows they read (``note_reads``) and, past
-``map_budget`` bytes, the mapping is dropped from the resident set (``MADV_DONTNEED``;
-the pages stay in the page cache, and the next read maps them again at a minor fault).
-
-The file is a cache of the index's arrays, rebuilt from the SQLite store (the source of
-truth) whenever an index is built; it holds raw rows, C order, no header.
+Why not a memory map: a mapped page that was read stays in the process's resident set,
+and the kernel maps whole page-cache folios around each fault (measured here: one query
+of 4 segments over a 300k-clip file, ~5k rows read, mapped 3.6 GB); over a few queries
+the RSS is the file. ``data`` is still a read-only map of the file, for code that wants
+an array view (tests, small tools); the searches use ``take`` and ``block``.
 """
 
 from __future__ import annotations
 
 import contextlib
-import mmap
+import ctypes
 import os
-import threading
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
-FAULT_AROUND = 64 << 10  # bytes the kernel may map per page fault (fault_around_bytes)
-MAP_BUDGET = 2 << 30  # mapped bytes read before the mapping is released
+_libc = ctypes.CDLL(None, use_errno=True)
+_pread = _libc.pread
+_pread.restype = ctypes.c_ssize_t
+_pread.argtypes = [ctypes.c_int, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_longlong]
+
+
+@njit(nogil=True, cache=True)
+def _pread_rows(fd, slots, row_bytes, out):  # pragma: no cover - compiled
+    """Row ``slots[i]`` of the file into ``out[i]`` (uint8 ``[n, row_bytes]``); the first short read's i, or -1."""
+    for i in range(slots.shape[0]):
+        got = _pread(fd, out[i].ctypes.data, row_bytes, slots[i] * row_bytes)
+        if got != row_bytes:
+            return i
+    return -1
 
 
 class Rows:
     def __init__(
-        self,
-        row_shape: tuple[int, ...],
-        dtype: np.dtype | type,
-        capacity: int,
-        path: Path | None = None,
-        map_budget: int = MAP_BUDGET,
+        self, row_shape: tuple[int, ...], dtype: np.dtype | type, capacity: int, path: Path | None = None
     ) -> None:
         self.row_shape = tuple(int(v) for v in row_shape)
         self.dtype = np.dtype(dtype)
         self.path = Path(path) if path is not None else None
         self.row_bytes = int(np.prod(self.row_shape, dtype=np.int64)) * self.dtype.itemsize
         self._fd: int | None = None
-        self.map_budget = int(map_budget)
-        self._mapped_estimate = 0  # bytes possibly mapped since the last release
-        self._release_lock = threading.Lock()
-        self.releases = 0
         self.capacity = 0
         self.data = np.empty((0, *self.row_shape), self.dtype)
         if self.path is not None:
@@ -57,7 +57,7 @@ class Rows:
         self.grow(capacity, keep=0)
 
     @property
-    def mapped(self) -> bool:
+    def in_file(self) -> bool:
         return self._fd is not None
 
     def grow(self, capacity: int, keep: int) -> None:
@@ -73,24 +73,38 @@ class Rows:
             data = np.memmap(self.path, dtype=self.dtype, mode="r", shape=(capacity, *self.row_shape))
         self.data, self.capacity = data, capacity
 
-    def note_reads(self, rows: int, contiguous: bool = False) -> None:
-        """Count ``rows`` rows read through the map (gathered, or one contiguous run); release past the budget."""
+    def take(self, slots: np.ndarray) -> np.ndarray:
+        """A new array of the rows at ``slots``, ``[len(slots), *row_shape]``."""
+        slots = np.ascontiguousarray(slots, dtype=np.int64)
         if self._fd is None:
-            return
-        per_row = self.row_bytes if contiguous else max(self.row_bytes, FAULT_AROUND)
-        with self._release_lock:
-            self._mapped_estimate += int(rows) * per_row
-            if self._mapped_estimate <= self.map_budget:
-                return
-            self._mapped_estimate = 0
-            self.releases += 1
-        self.release()
+            return self.data[slots]
+        out = np.empty((len(slots), *self.row_shape), self.dtype)
+        if not len(slots):
+            return out
+        raw = out.view(np.uint8).reshape(len(slots), self.row_bytes)
+        short = _pread_rows(self._fd, slots, self.row_bytes, raw)
+        if short >= 0:  # rare (a signal): finish in Python, which retries partial reads
+            for i in range(short, len(slots)):
+                raw[i] = np.frombuffer(self._read(int(slots[i]) * self.row_bytes, self.row_bytes), np.uint8)
+        return out
 
-    def release(self) -> None:
-        """Drop the mapped pages from this process's resident set (readers refault them as needed)."""
-        raw = getattr(self.data, "_mmap", None)
-        if raw is not None:
-            raw.madvise(mmap.MADV_DONTNEED)
+    def block(self, start: int, stop: int) -> np.ndarray:
+        """A new array of rows ``start:stop`` (one read for a file)."""
+        if self._fd is None:
+            return np.array(self.data[start:stop])
+        buf = self._read(start * self.row_bytes, (stop - start) * self.row_bytes)
+        return np.frombuffer(buf, self.dtype).reshape(stop - start, *self.row_shape).copy()
+
+    def _read(self, offset: int, size: int) -> bytes:
+        assert self._fd is not None
+        parts, done = [], 0
+        while done < size:
+            chunk = os.pread(self._fd, size - done, offset + done)
+            if not chunk:
+                raise OSError(f"{self.path}: short read at byte {offset + done}")
+            parts.append(chunk)
+            done += len(chunk)
+        return b"".join(parts)
 
     def write(self, start: int, values: np.ndarray) -> None:
         """Rows ``start .. start + len(values)`` become ``values`` (cast to this dtype)."""
@@ -104,7 +118,7 @@ class Rows:
             done += os.pwrite(self._fd, buf[done:], offset + done)
 
     def copy_row(self, src: int, dst: int) -> None:
-        self.write(dst, np.array(self.data[src : src + 1]))
+        self.write(dst, self.take(np.array([src])))
 
     def nbytes_resident(self, size: int) -> int:
         """Bytes of the first ``size`` rows held in RAM (0 for a file: the page cache holds them)."""

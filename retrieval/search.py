@@ -109,8 +109,7 @@ def ot_scores(
 def _ot_solve(
     index: ClipIndex, query: np.ndarray, slots: np.ndarray, config: SearchConfig
 ) -> tuple[np.ndarray, np.ndarray]:
-    cands = index.embeddings[slots].astype(np.float32, copy=False)  # [B, F, D] copy
-    index.note_clip_reads(len(slots))
+    cands = index.clip_rows(slots).astype(np.float32, copy=False)  # [B, F, D] copy
     n_pairs, frames, dim = cands.shape
     sims = (cands.reshape(n_pairs * frames, dim) @ query.T).reshape(n_pairs, frames, len(query))
     res = solve_sims(sims, config.reg, config.tol, config.max_iter, parallel=False)
@@ -275,8 +274,7 @@ def _score_block(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Distances ``[S, stop - start]`` from every segment to clips ``start:stop``, in the calling thread."""
     n_segments, n, dim = queries.shape
-    block = np.asarray(index.embeddings[start:stop], dtype=np.float32)
-    index.note_clip_reads(stop - start, contiguous=True)
+    block = index.clip_block(start, stop).astype(np.float32, copy=False)
     b, frames = len(block), index.frames_per_clip
     flat_queries = np.ascontiguousarray(queries.reshape(n_segments * n, dim), dtype=np.float32)
     # One GEMM for all segments: [b * F, S * n].
@@ -346,7 +344,7 @@ def pair_distance(
     """The distance from one segment to the clip at ``slot``, computed alone (a batch of one)."""
     if metric == "ot":
         return float(_ot_solve(index, query, np.array([slot]), config)[0][0])  # not charged: one pair
-    clip = np.asarray(index.embeddings[slot : slot + 1], dtype=np.float32)
+    clip = index.clip_rows(np.array([slot])).astype(np.float32)
     return float(tcc_distances(query, clip, config.temperature, config.cycle_error)[0])
 
 
@@ -359,7 +357,7 @@ def approximate_tcc(index: ClipIndex, queries: np.ndarray, config: SearchConfig)
     for query, slots in zip(queries, slots_all, strict=True):
         checkpoint()
         dist = tcc_distances(
-            query, index.embeddings[slots].astype(np.float32), config.temperature, config.cycle_error
+            query, index.clip_rows(slots).astype(np.float32), config.temperature, config.cycle_error
         )
         keys = index.slot_keys(slots)
         i = int(np.lexsort((keys, dist))[0])

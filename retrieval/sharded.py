@@ -116,7 +116,7 @@ class IndexShard:
         """Resampled copies of clips by key (float32), for a bare sharded index."""
         with self.index.lock.read():
             slot_of = {int(self.index.info(s).key): s for s in range(len(self.index))}
-            return [np.asarray(self.index.embeddings[slot_of[int(k)]], dtype=np.float32) for k in keys]
+            return [self.index.clip_rows(np.array([slot_of[int(k)]]))[0].astype(np.float32) for k in keys]
 
     def close(self) -> None:
         self.index.close()

@@ -89,11 +89,24 @@ def test_file_rows_grow_write_and_copy(tmp_path):
     rows.grow(5, keep=2)
     rows.write(4, data[:1] + 100)
     rows.copy_row(4, 2)
-    assert rows.mapped and rows.capacity == 5
+    assert rows.in_file and rows.capacity == 5
     np.testing.assert_array_equal(rows.data[:2], data)
     np.testing.assert_array_equal(rows.data[2], data[0] + 100)
     assert (tmp_path / "r.bin").stat().st_size == 5 * 3 * 2 * 2
     assert rows.nbytes_resident(5) == 0
+    rows.close()
+
+
+def test_file_rows_are_read_back_by_pread_exactly(tmp_path):
+    rng = np.random.default_rng(1)
+    values = rng.standard_normal((50, 3, 4)).astype(np.float16)
+    rows = Rows((3, 4), np.float16, 10, tmp_path / "r.bin")
+    rows.grow(50, keep=0)
+    rows.write(0, values)
+    slots = np.array([49, 0, 7, 7, 23])
+    np.testing.assert_array_equal(rows.take(slots), values[slots])
+    np.testing.assert_array_equal(rows.block(5, 17), values[5:17])
+    assert rows.take(np.array([], dtype=np.int64)).shape == (0, 3, 4)
     rows.close()
 
 
