@@ -6,10 +6,10 @@ so no copy of the whole store is ever in RAM:
 
 * ``sizes``: per-segment p50/p95 of the certified search, pairs scored, peak RSS
   (``VmHWM``: build and queries), and the top-1 against the exhaustive scan on the first
-  ``--checked-segments`` segments (the scan reads every clip, so the RSS it adds through
-  the memory map is reported apart). Sizes from ``--disk-from`` up store clips as float16
-  in memory-mapped files (``ClipIndex(storage="float16", directory=...)``); smaller ones
-  as float32 in RAM, the service's default.
+  ``--checked-segments`` segments (the scan reads every clip; the peak RSS with it is
+  reported apart). Sizes from ``--disk-from`` up store clips as float16 in a file read
+  with pread (``ClipIndex(storage="float16", directory=...)``); smaller ones as float32 in
+  RAM, the service's default.
 * ``ray``: the same queries on one index, then on the Ray backend with 1 and 2 shards
   (``retrieval.sharded``): identical answers (clip and distance) and the time per query.
 * ``restart``: a ``ClipStore`` of ``--restart-clips`` clips closed and opened again
@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -42,6 +43,14 @@ def _status_kb(field: str) -> int:
         if line.startswith(field + ":"):
             return int(line.split()[1])
     return 0
+
+
+def disk_read_gb() -> float:
+    """Bytes this process has made the kernel fetch from storage (``/proc/self/io`` read_bytes)."""
+    for line in Path("/proc/self/io").read_text().splitlines():
+        if line.startswith("read_bytes:"):
+            return int(line.split()[1]) / 2**30
+    return 0.0
 
 
 def peak_rss_gb() -> float:
@@ -112,7 +121,15 @@ def one_size(args: argparse.Namespace) -> dict:
     from retrieval.index import ClipIndex
 
     t0 = time.perf_counter()
-    index = fill(ClipIndex(DIM, FRAMES, capacity=n, storage=storage, directory=directory), n, f"build {n:,}")
+    index = ClipIndex(
+        DIM,
+        FRAMES,
+        capacity=n,
+        storage=storage,
+        directory=directory,
+        sketch_directions=args.sketch_directions,
+    )
+    fill(index, n, f"build {n:,}")
     build_s = time.perf_counter() - t0
     queries = [segments_of(e) for e in make_episodes(args.queries)]
     cfg = SearchConfig()
@@ -123,6 +140,7 @@ def one_size(args: argparse.Namespace) -> dict:
     with index.lock.read():
         certified_ot(index, queries[0], cfg)  # warm-up: kernels compiled, pages of the hot arrays read
         per_query, pairs, bounded, answers = [], [], [], []
+        read_before = disk_read_gb()
         for q in tqdm(queries, desc=f"certified {n:,}"):
             t = time.perf_counter()
             hits = certified_ot(index, q, cfg)
@@ -130,6 +148,7 @@ def one_size(args: argparse.Namespace) -> dict:
             pairs += [h.candidates_scored for h in hits]
             bounded += [h.stats["bounded"] for h in hits]
             answers += [(h.slot, h.distance) for h in hits]
+        out["disk_read_gb_during_queries"] = disk_read_gb() - read_before  # page-cache misses
         scan_times = []
         for q in queries[:8]:  # the centroid pass alone, all 4 segments
             centroids = q.mean(axis=1, dtype=np.float64).astype(np.float32)
@@ -162,6 +181,8 @@ def one_size(args: argparse.Namespace) -> dict:
         peak_rss_with_exhaustive_gb=peak_rss_gb(),
     )
     index.close()
+    if directory is not None:  # its pages would crowd the next size's file out of the page cache
+        shutil.rmtree(directory, ignore_errors=True)
     return out
 
 
@@ -212,8 +233,6 @@ def bench_ray(args: argparse.Namespace) -> dict:
 
 def bench_restart(args: argparse.Namespace) -> dict:
     """A ClipStore closed and opened again: SQLite rows -> index, per storage."""
-    import shutil
-
     from tqdm import tqdm
 
     from retrieval.store import ClipStore, NewClip
@@ -242,55 +261,47 @@ def bench_restart(args: argparse.Namespace) -> dict:
 
 
 def fit_model(sizes: dict[str, dict], ray: dict | None) -> dict:
-    """seg_ms(N) = pass(N) / 4 + k_pair * pairs(N) + k_bound * bounded(N), with pairs and bounded
-    power laws in N; fitted on all sizes but the largest and checked on it (see docs/BENCHMARKS.md)."""
+    """ms/segment(N) = pass * N / 4 + k * pairs(N), pairs(N) = c N^a; fitted on all sizes but the
+    largest and checked on it (docs/BENCHMARKS.md). ``k`` is the cost of a scored pair with its
+    share of the bounding work (candidates bounded grow with the pairs scored)."""
     ns = sorted(int(k) for k in sizes)
     fit_ns, check_n = ns[:-1], ns[-1]
 
     def row(n: int) -> dict:
         return sizes[str(n)]
 
-    pass_per_clip = np.mean(
-        [row(n)["centroid_pass_ms_per_query"] / n for n in fit_ns]
-    )  # ms per clip per query
-    logs = np.log(fit_ns)
-
-    def power(key: str) -> tuple[float, float]:
-        values = [row(n)[key]["mean"] if isinstance(row(n)[key], dict) else row(n)[key] for n in fit_ns]
-        slope, intercept = (
-            np.polyfit(logs, np.log(values), 1) if len(fit_ns) > 1 else (1.0, np.log(values[0] / fit_ns[0]))
+    pass_per_clip = float(np.mean([row(n)["centroid_pass_ms_per_query"] / n for n in fit_ns]))
+    pairs_fit = [row(n)["pairs_scored_per_segment"]["mean"] for n in fit_ns]
+    if len(fit_ns) > 1:
+        a, log_c = np.polyfit(np.log(fit_ns), np.log(pairs_fit), 1)
+    else:
+        a, log_c = 1.0, np.log(pairs_fit[0] / fit_ns[0])
+    a, c = float(a), float(np.exp(log_c))
+    k_pair = float(
+        np.mean(
+            [
+                (row(n)["p50_ms_per_segment"] - pass_per_clip * n / 4)
+                / row(n)["pairs_scored_per_segment"]["mean"]
+                for n in fit_ns
+            ]
         )
-        return float(slope), float(intercept)
-
-    pairs_law = power("pairs_scored_per_segment")
-    bounded_law = power("bounded_per_segment_mean")
+    )
 
     def pairs(n: float) -> float:
-        return float(np.exp(pairs_law[1]) * n ** pairs_law[0])
-
-    def bounded(n: float) -> float:
-        return float(np.exp(bounded_law[1]) * n ** bounded_law[0])
-
-    # Least squares for k_pair, k_bound on the fit sizes (residual after the centroid pass).
-    a = np.array(
-        [[row(n)["pairs_scored_per_segment"]["mean"], row(n)["bounded_per_segment_mean"]] for n in fit_ns]
-    )
-    b = np.array([row(n)["p50_ms_per_segment"] - pass_per_clip * n / 4 for n in fit_ns])
-    (k_pair, k_bound), *_ = np.linalg.lstsq(a, b, rcond=None)
-    k_pair, k_bound = max(float(k_pair), 0.0), max(float(k_bound), 0.0)
+        return c * n**a
 
     def seg_ms(n: float) -> float:
-        return pass_per_clip * n / 4 + k_pair * pairs(n) + k_bound * bounded(n)
+        return pass_per_clip * n / 4 + k_pair * pairs(n)
 
-    # Memory: the in-RAM part grows linearly (centroids twice, sketch centroids, clip records).
-    big = [n for n in ns if row(n)["memory_mapped"]]
-    ram_per_clip = (
-        float(np.polyfit(big, [row(n)["peak_rss_gb"] for n in big], 1)[0])
-        if len(big) > 1
-        else row(check_n)["peak_rss_gb"] / check_n
-    )
-    ram_base = float(row(check_n)["peak_rss_gb"] - ram_per_clip * check_n)
-    disk_per_clip = FRAMES * DIM * 2 + FRAMES * 32 * 4  # float16 clip + float32 sketch, bytes
+    # RAM: linear in N over the sizes stored in a file (centroids twice, sketches, records).
+    filed = [n for n in ns if row(n)["memory_mapped"]] or ns
+    if len(filed) > 1:
+        ram_per_clip, ram_base = (
+            float(v) for v in np.polyfit(filed, [row(n)["peak_rss_gb"] for n in filed], 1)
+        )
+    else:
+        ram_per_clip, ram_base = row(filed[0])["peak_rss_gb"] / filed[0], 0.0
+    disk_per_clip = FRAMES * DIM * 2  # the float16 clip file, bytes
     overhead = ray["overhead_ms_per_query"] / 4 if ray else 0.0
     projections = []
     for total in (10_000_000, 100_000_000):
@@ -307,15 +318,14 @@ def fit_model(sizes: dict[str, dict], ray: dict | None) -> dict:
                 }
             )
     return {
-        "form": "ms/segment = pass_ms_per_clip * N / 4 + k_pair * pairs(N) + k_bound * bounded(N); "
-        "pairs(N), bounded(N) = c N^a; RAM = base + per_clip * N; shards add the Ray overhead per segment",
+        "form": "ms/segment = pass_ms_per_clip * N / 4 + k_pair * pairs(N), pairs(N) = c N^a; "
+        "RAM = base + per_clip * N; shards add the Ray overhead per segment",
         "fitted_on": fit_ns,
         "pass_ms_per_clip_per_query": pass_per_clip,
         "k_pair_ms": k_pair,
-        "k_bound_ms": k_bound,
-        "pairs_law": {"a": pairs_law[0], "c": float(np.exp(pairs_law[1]))},
-        "bounded_law": {"a": bounded_law[0], "c": float(np.exp(bounded_law[1]))},
+        "pairs_law": {"a": a, "c": c},
         "ram_gb_per_million_clips": ram_per_clip * 1e6,
+        "ram_base_gb": ram_base,
         "check": {
             "clips": check_n,
             "predicted_ms_per_segment": seg_ms(check_n),
@@ -334,12 +344,11 @@ def main() -> None:
     parser.add_argument(
         "--checked-segments", type=int, default=8, help="segments checked against the full scan"
     )
-    parser.add_argument(
-        "--disk-from", type=int, default=300_000, help="float16 memory-mapped from this size up"
-    )
+    parser.add_argument("--disk-from", type=int, default=300_000, help="float16 in a file from this size up")
     parser.add_argument("--ray-clips", type=int, default=100_000, help="0 = skip the Ray comparison")
     parser.add_argument("--restart-clips", type=int, default=100_000, help="0 = skip the restart measurement")
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--sketch-directions", type=int, default=32, help="r of the sliced bound")
     parser.add_argument("--work-dir", type=Path, default=REPO / "runs" / "bench_scale")
     parser.add_argument("--out", type=Path, default=REPO / "docs" / "results" / "bench-scale.json")
     parser.add_argument("--one-size", type=int, default=0, help=argparse.SUPPRESS)

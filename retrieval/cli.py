@@ -38,7 +38,9 @@ def imagine_command(
         "float32", "--index-storage", help="float32 or float16: how the index holds the clips."
     ),
     index_on_disk: bool = typer.Option(
-        False, "--index-on-disk/--index-in-ram", help="Memory-map the index's clips (a temporary folder)."
+        False,
+        "--index-on-disk/--index-in-ram",
+        help="Keep the index's clips in a file (a temporary folder), not RAM.",
     ),
     backend: str = typer.Option("local", "--backend", help="local or ray: where the index's shards live."),
     shards: int = typer.Option(1, "--shards", help="Index shards (clips spread by key)."),

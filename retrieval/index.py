@@ -333,7 +333,7 @@ class ClipIndex:
         return out * (1.0 - 1e-4)
 
     def nbytes(self) -> int:
-        """Bytes held in RAM: arrays, the FAISS copy of the centroids (not a memory-mapped file's rows)."""
+        """Bytes held in RAM: arrays, the FAISS copy of the centroids (not the rows of an on-disk index's file)."""
         small = self._centroids.nbytes + self._centroid_sq.nbytes + self._norm_excess.nbytes
         sketches = 0
         if self._sketches is not None:
@@ -343,12 +343,12 @@ class ClipIndex:
         )
 
     def file_bytes(self) -> int:
-        """Bytes of the memory-mapped files (0 when the index lives in RAM)."""
+        """Bytes of the on-disk index's file (0 when the index lives in RAM)."""
         files = [self._clips] + ([self._sketches] if self._sketches is not None else [])
         return int(sum(f.capacity * f.row_bytes for f in files if f.in_file))
 
     def close(self) -> None:
-        """Release the memory-mapped files (the index is unusable afterwards)."""
+        """Close the on-disk index's file (the index is unusable afterwards)."""
         self._clips.close()
         if self._sketches is not None:
             self._sketches.close()

@@ -11,7 +11,7 @@ that many frames, to not store it twice) and the copy's centroid. On open every
 row's resampled copy is loaded into a ``ClipIndex`` (dense array + exact FAISS
 index over centroids); inserts and deletes update SQLite first, then the index. The
 index holds the copies as float32 in RAM by default; ``index_storage="float16"`` halves
-them and ``index_on_disk`` memory-maps them from a file under
+them and ``index_on_disk`` keeps them in a file under
 ``DIR/index``, rebuilt at every open, so a store can outgrow RAM (docs/BENCHMARKS.md).
 
 One writer per store: opening it for writing takes an exclusive lock on ``DIR/LOCK``
@@ -57,7 +57,7 @@ from retrieval.resample import resample_frames
 from retrieval.sharded import BACKENDS, ShardedIndex
 
 DB_NAME = "clips.sqlite"
-INDEX_DIR = "index"  # memory-mapped index files of an index_on_disk store (a cache)
+INDEX_DIR = "index"  # the index file of an index_on_disk store (a cache)
 SCHEMA_VERSION = 2  # 2: clips.embodiment renamed to clips.demonstrator
 DEFAULT_FRAMES_PER_CLIP = 30
 MAX_CLIP_FRAMES = 100_000
@@ -227,7 +227,7 @@ class ClipStore:
             self.index = _EmptyIndex(self.frames_per_clip)
 
     def _new_index(self, dim: int) -> ClipIndex | ShardedIndex:
-        """The search index; with ``index_on_disk`` its large arrays are memory-mapped files.
+        """The search index; with ``index_on_disk`` the clips live in a file, read with pread.
 
         The files are a cache rebuilt from SQLite at every open: under ``DIR/index`` for the
         writer (its lock covers them), in a private temporary folder for a read-only open.

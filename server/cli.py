@@ -33,7 +33,9 @@ def serve_command(
         None, "--index-storage", help="float32 (default) or float16: how the index holds clips."
     ),
     index_on_disk: bool | None = typer.Option(
-        None, "--index-on-disk/--index-in-ram", help="Memory-map the index's clips from STORE/index."
+        None,
+        "--index-on-disk/--index-in-ram",
+        help="Keep the index's clips in a file under STORE/index, not RAM.",
     ),
     backend: str | None = typer.Option(
         None, "--backend", help="local (default) or ray: where the index's shards live."

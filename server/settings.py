@@ -28,7 +28,7 @@ class Settings(BaseSettings):
     dim: int | None = None  # fixed at store creation; None = set by the first clip
     frames_per_clip: int = 30  # resampled length clips are scored at (a store property)
     # How the index holds the resampled clips: float32 or float16 (half the memory; searches
-    # stay exact for the stored rows), in RAM or memory-mapped from files under STORE/index.
+    # stay exact for the stored rows), in RAM or in a file under STORE/index (read with pread).
     index_storage: Literal["float32", "float16"] = "float32"
     index_on_disk: bool = False
     # "ray": the clips are spread over index_shards Ray actors (retrieval.sharded); "local" with
