@@ -288,6 +288,10 @@ class ClipIndex:
         """Each stored clip's ``mean |x_i|^2 - 1`` (``distances.bounds``), float64."""
         return self._norm_excess[: len(self._infos)][slots].astype(np.float64)
 
+    def slot_of(self, key: int) -> int:
+        """The dense slot of the clip with stable ``key`` (KeyError if absent)."""
+        return self._slot_of[int(key)]
+
     def slot_keys(self, slots: np.ndarray) -> np.ndarray:
         return np.fromiter((self._infos[s].key for s in slots), dtype=np.int64, count=len(slots))
 

@@ -115,8 +115,8 @@ class IndexShard:
     def embeddings_of(self, keys: Sequence[int]) -> list[np.ndarray]:
         """Resampled copies of clips by key (float32), for a bare sharded index."""
         with self.index.lock.read():
-            slot_of = {int(self.index.info(s).key): s for s in range(len(self.index))}
-            return [self.index.clip_rows(np.array([slot_of[int(k)]]))[0].astype(np.float32) for k in keys]
+            slots = np.array([self.index.slot_of(k) for k in keys], dtype=np.int64)
+            return list(self.index.clip_rows(slots).astype(np.float32))
 
     def close(self) -> None:
         self.index.close()
@@ -248,10 +248,8 @@ class ShardedIndex:
         """The best clip per segment over all shards (``merge_hits``)."""
         guard = current_guard()
         budget = guard.max_ot_work if guard is not None else None
-        if self.backend == "local":
-            per_shard = self._call("search", [(queries, metric, exact, config)] * self.n_shards)
-        else:
-            per_shard = self._call("search", [(queries, metric, exact, config, budget)] * self.n_shards)
+        # A local shard runs under the caller's guard already; a Ray shard applies the budget itself.
+        per_shard = self._call("search", [(queries, metric, exact, config, budget)] * self.n_shards)
         return merge_hits(per_shard)
 
     def embeddings_of(self, infos: Sequence[ClipInfo]) -> list[np.ndarray]:
