@@ -3,7 +3,8 @@
 Three phases per segment (``retrieval.search``): the distances to every clip centroid
 (one scan for all of a query's segments, ``retrieval.knn``),
 the sliced lower bounds of the candidates the centroid bound leaves in play, and the
-Sinkhorn scoring of those the bounds cannot rule out (gather + cost GEMM + solve).
+Sinkhorn scoring of those the bounds cannot rule out (gather + cost GEMM + dual bound +
+solve; and what widening float16 rows costs, numpy's cast against the compiled one).
 Phase times are summed thread time, so the breakdown runs on one kernel thread; the
 query wall time is then measured on ``--threads`` (2 on the target machine) to show
 how far the segments' parallelism scales. Last, the pairs scored under several
@@ -51,9 +52,11 @@ def main() -> None:
 
     import retrieval.parallel as parallel
     import retrieval.search as search
+    from retrieval.distances.bounds import dual_lower_bounds
     from retrieval.distances.ot import solve_sims
     from retrieval.imagine import prepare_query
     from retrieval.index import ClipIndex
+    from retrieval.rows import to_float32
     from retrieval.synthetic import make_clips, make_episodes, make_world
 
     world = make_world(n_tasks=args.tasks, dim=args.dim, seed=0)
@@ -105,6 +108,7 @@ def main() -> None:
             return min(times) * 1e3
 
         cands = index.embeddings[slots]
+        cands16 = cands.astype(np.float16)
         flat = cands.reshape(-1, args.dim)
         sims = (flat @ query.T).reshape(len(slots), args.frames, len(query))
         out["score_split_ms"] = {
@@ -112,7 +116,12 @@ def main() -> None:
             "gather": best_of(lambda: index.embeddings[slots]),
             "cost_gemm": best_of(lambda: flat @ query.T),
             "sinkhorn": best_of(lambda: solve_sims(sims, cfg.reg, cfg.tol, cfg.max_iter, parallel=False)),
+            "dual_bound": best_of(lambda: dual_lower_bounds(sims)),
+            # A float16 store widens what it gathers: numpy's cast against the compiled one.
+            "widen_float16_numpy": best_of(lambda: cands16.astype(np.float32)),
+            "widen_float16_compiled": best_of(lambda: to_float32(cands16)),
         }
+        out["dual_pruned_per_segment_mean"] = float(np.mean([h.stats["dual_pruned"] for h in hits]))
 
         # Wall time on more threads: a fresh pool.
         parallel._pool = None

@@ -222,11 +222,7 @@ def imagine_demo(
             if isinstance(source, ShardedIndex):
                 clip_embeddings = np.concatenate(source.embeddings_of(infos))
             elif isinstance(source, ClipIndex):
-                clip_embeddings = (
-                    index.clip_rows(np.array([h.slot for h in hits]))
-                    .reshape(-1, index.dim)
-                    .astype(np.float32)
-                )
+                clip_embeddings = index.clip_rows(np.array([h.slot for h in hits])).reshape(-1, index.dim)
             else:
                 clip_embeddings = np.concatenate(source.fetch_embeddings([i.clip_id for i in infos]))
     matches = [

@@ -277,12 +277,12 @@ class ClipIndex:
         return self._infos[slot]
 
     def clip_rows(self, slots: np.ndarray) -> np.ndarray:
-        """A copy of the stored clips at ``slots`` ``[B, F, D]`` (read from the file for an on-disk index)."""
-        return self._clips.take(slots)
+        """A float32 copy of the stored clips at ``slots`` ``[B, F, D]`` (read from the file for an on-disk index)."""
+        return self._clips.take(slots, np.float32)
 
     def clip_block(self, start: int, stop: int) -> np.ndarray:
-        """A copy of the stored clips in slots ``start:stop`` (one read for an on-disk index)."""
-        return self._clips.block(start, stop)
+        """A float32 copy of the stored clips in slots ``start:stop`` (one read for an on-disk index)."""
+        return self._clips.block(start, stop, np.float32)
 
     def norm_excess_of(self, slots: np.ndarray) -> np.ndarray:
         """Each stored clip's ``mean |x_i|^2 - 1`` (``distances.bounds``), float64."""

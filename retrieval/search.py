@@ -9,8 +9,10 @@ in parallel on the kernel pool, each single-threaded.
   each clip the centroid lower bound (``distances.bounds``). The nearest few clips are
   scored first; every clip whose centroid bound cannot beat that answer is dropped, the
   rest get the tighter sliced bound and are scored in order of it, in growing batches,
-  while their bound is below the best distance found. The answer is the exhaustive
-  top-1: every clip not scored has a certified bound above it.
+  while their bound is below the best distance found. A gathered pair whose dual bound
+  (from its costs, ``bounds.dual_lower_bounds``) is already above the best skips
+  Sinkhorn. The answer is the exhaustive top-1: every clip not solved has a certified
+  bound above it.
 * ``approximate_ot``: a fixed number of nearest-centroid candidates is scored. The hit
   says whether the answer happens to be certified anyway (the next bound already
   exceeds it); the share of exact answers is measured in the benchmarks and can be
@@ -32,7 +34,13 @@ import numpy as np
 
 from retrieval.cancel import charge_ot_work, checkpoint
 from retrieval.distances import _kernels
-from retrieval.distances.bounds import FLOAT_SLACK, certified, certified_bound, norm_excess
+from retrieval.distances.bounds import (
+    FLOAT_SLACK,
+    certified,
+    certified_bound,
+    dual_lower_bounds,
+    norm_excess,
+)
 from retrieval.distances.ot import DEFAULT_MAX_ITER, DEFAULT_REG, DEFAULT_TOL, check_reg, solve_sims
 from retrieval.distances.tcc import DEFAULT_TEMPERATURE, CycleError, check_temperature, tcc_distances
 from retrieval.index import ClipIndex, ClipInfo
@@ -96,24 +104,38 @@ def _argbest(distances: np.ndarray, keys: np.ndarray) -> int:
 
 
 def ot_scores(
-    index: ClipIndex, query: np.ndarray, slots: np.ndarray, config: SearchConfig
-) -> tuple[np.ndarray, np.ndarray]:
+    index: ClipIndex,
+    query: np.ndarray,
+    slots: np.ndarray,
+    config: SearchConfig,
+    prune_above: float = np.inf,
+) -> tuple[np.ndarray, np.ndarray, int]:
     """Sinkhorn distances and marginal errors from one query segment ``[n, D]`` to clips at ``slots``.
 
-    Runs in the calling thread: searches parallelise over segments instead.
+    A pair whose certified dual bound (``bounds.dual_lower_bounds``, from its costs) is
+    above ``prune_above`` is not solved: its distance is reported as inf (it cannot beat
+    that value) and it is counted in the third return value. Runs in the calling thread:
+    searches parallelise over segments instead.
     """
     charge_ot_work(len(slots) * index.frames_per_clip * len(query))
-    return _ot_solve(index, query, slots, config)
+    return _ot_solve(index, query, slots, config, prune_above)
 
 
 def _ot_solve(
-    index: ClipIndex, query: np.ndarray, slots: np.ndarray, config: SearchConfig
-) -> tuple[np.ndarray, np.ndarray]:
-    cands = index.clip_rows(slots).astype(np.float32, copy=False)  # [B, F, D] copy
+    index: ClipIndex, query: np.ndarray, slots: np.ndarray, config: SearchConfig, prune_above: float = np.inf
+) -> tuple[np.ndarray, np.ndarray, int]:
+    cands = index.clip_rows(slots)  # [B, F, D] float32 copy
     n_pairs, frames, dim = cands.shape
     sims = (cands.reshape(n_pairs * frames, dim) @ query.T).reshape(n_pairs, frames, len(query))
-    res = solve_sims(sims, config.reg, config.tol, config.max_iter, parallel=False)
-    return res.distances, res.marginal_error
+    if not np.isfinite(prune_above):
+        res = solve_sims(sims, config.reg, config.tol, config.max_iter, parallel=False)
+        return res.distances, res.marginal_error, 0
+    keep = np.flatnonzero(certified(dual_lower_bounds(sims), config.tol) <= prune_above)
+    dist, err = np.full(n_pairs, np.inf), np.zeros(n_pairs)
+    if len(keep):
+        res = solve_sims(sims[keep], config.reg, config.tol, config.max_iter, parallel=False)
+        dist[keep], err[keep] = res.distances, res.marginal_error
+    return dist, err, n_pairs - len(keep)
 
 
 def _centroids(queries: np.ndarray) -> np.ndarray:
@@ -140,24 +162,29 @@ def certified_ot(index: ClipIndex, queries: np.ndarray, config: SearchConfig) ->
     return hits
 
 
-def _score_into(
-    index: ClipIndex,
-    query: np.ndarray,
-    take: np.ndarray,
-    config: SearchConfig,
-    best_d: float,
-    best_key: int,
-    best_slot: int,
-) -> tuple[float, int, int, int]:
-    """Score ``take`` and fold the best of them into (best_d, best_key, best_slot); also unconverged count."""
-    if not len(take):
-        return best_d, best_key, best_slot, 0
-    dist, err = ot_scores(index, query, take, config)
-    keys = index.slot_keys(take)
-    i = _argbest(dist, keys)
-    if _better(float(dist[i]), int(keys[i]), best_d, best_key):
-        best_d, best_key, best_slot = float(dist[i]), int(keys[i]), int(take[i])
-    return best_d, best_key, best_slot, int((err >= config.tol).sum())
+@dataclass
+class _Best:
+    """The running answer of one certified search, and what it cost."""
+
+    distance: float = np.inf
+    key: int = np.iinfo(np.int64).max
+    slot: int = -1
+    scored: int = 0  # pairs gathered and given costs
+    dual_pruned: int = 0  # of those, skipped by the dual bound before Sinkhorn
+    unconverged: int = 0
+
+    def score(self, index: ClipIndex, query: np.ndarray, take: np.ndarray, config: SearchConfig) -> None:
+        """Score ``take`` (pairs the dual bound puts above the best so far are not solved)."""
+        if not len(take):
+            return
+        dist, err, pruned = ot_scores(index, query, take, config, prune_above=self.distance)
+        keys = index.slot_keys(take)
+        i = _argbest(dist, keys)
+        if _better(float(dist[i]), int(keys[i]), self.distance, self.key):
+            self.distance, self.key, self.slot = float(dist[i]), int(keys[i]), int(take[i])
+        self.scored += len(take)
+        self.dual_pruned += pruned
+        self.unconverged += int((err >= config.tol).sum())
 
 
 def _certified_segment(
@@ -172,16 +199,13 @@ def _certified_segment(
     below the best. Invariant when we stop: every clip not scored has a certified bound
     above the best distance.
     """
-    best_d, best_key, best_slot = np.inf, np.iinfo(np.int64).max, -1
+    best = _Best()
     first = smallest(centroid_d2, config.first_batch)
-    best_d, best_key, best_slot, unconverged = _score_into(
-        index, query, first, config, best_d, best_key, best_slot
-    )
-    scored = len(first)
+    best.score(index, query, first, config)
     # certified_bound(d2) <= best  <=>  d2 <= 2 (best + tol + slack) + nu_clip + nu_query, with
     # the largest nu_clip and rounded up, so none that could win is lost.
     nu_query = norm_excess(query)
-    limit = 2.0 * (best_d + config.tol + FLOAT_SLACK) + index.norm_excess_max + nu_query
+    limit = 2.0 * (best.distance + config.tol + FLOAT_SLACK) + index.norm_excess_max + nu_query
     limit = np.nextafter(np.float32(limit), np.float32(np.inf))
     cand = np.setdiff1d(np.flatnonzero(centroid_d2 <= limit), first, assume_unique=True)
     cand_d2 = centroid_d2[cand]
@@ -193,24 +217,20 @@ def _certified_segment(
     order = np.argsort(bounds, kind="stable")
     cand, bounds = cand[order], bounds[order]
     pos, batch = 0, config.first_batch
-    while pos < len(cand) and bounds[pos] <= best_d:
+    while pos < len(cand) and bounds[pos] <= best.distance:
         checkpoint()  # a round can score thousands of clips: stop between rounds if asked
         take = cand[pos : pos + batch]
-        take = take[bounds[pos : pos + batch] <= best_d]
+        take = take[bounds[pos : pos + batch] <= best.distance]
         pos += batch
         batch *= config.growth
-        best_d, best_key, best_slot, n_bad = _score_into(
-            index, query, take, config, best_d, best_key, best_slot
-        )
-        scored += len(take)
-        unconverged += n_bad
+        best.score(index, query, take, config)
     return SegmentHit(
-        slot=best_slot,
-        distance=best_d,
-        candidates_scored=scored,
+        slot=best.slot,
+        distance=best.distance,
+        candidates_scored=best.scored,
         certified=True,
-        unconverged=unconverged,
-        stats={"bounded": len(cand)},
+        unconverged=best.unconverged,
+        stats={"bounded": len(cand), "dual_pruned": best.dual_pruned},
     )
 
 
@@ -223,7 +243,7 @@ def approximate_ot(index: ClipIndex, queries: np.ndarray, config: SearchConfig) 
     def one(s: int) -> SegmentHit:
         d2, slots = index.nearest_centroids(centroids[s : s + 1], min(n_clips, k + 1))
         d2, slots = d2[0], slots[0]
-        dist, err = ot_scores(index, queries[s], slots[:k], config)
+        dist, err, _ = ot_scores(index, queries[s], slots[:k], config)
         keys = index.slot_keys(slots[:k])
         i = _argbest(dist, keys)
         best = float(dist[i])
@@ -274,7 +294,7 @@ def _score_block(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Distances ``[S, stop - start]`` from every segment to clips ``start:stop``, in the calling thread."""
     n_segments, n, dim = queries.shape
-    block = index.clip_block(start, stop).astype(np.float32, copy=False)
+    block = index.clip_block(start, stop)
     b, frames = len(block), index.frames_per_clip
     flat_queries = np.ascontiguousarray(queries.reshape(n_segments * n, dim), dtype=np.float32)
     # One GEMM for all segments: [b * F, S * n].
@@ -344,7 +364,7 @@ def pair_distance(
     """The distance from one segment to the clip at ``slot``, computed alone (a batch of one)."""
     if metric == "ot":
         return float(_ot_solve(index, query, np.array([slot]), config)[0][0])  # not charged: one pair
-    clip = index.clip_rows(np.array([slot])).astype(np.float32)
+    clip = index.clip_rows(np.array([slot]))
     return float(tcc_distances(query, clip, config.temperature, config.cycle_error)[0])
 
 
@@ -356,9 +376,7 @@ def approximate_tcc(index: ClipIndex, queries: np.ndarray, config: SearchConfig)
     hits = []
     for query, slots in zip(queries, slots_all, strict=True):
         checkpoint()
-        dist = tcc_distances(
-            query, index.clip_rows(slots).astype(np.float32), config.temperature, config.cycle_error
-        )
+        dist = tcc_distances(query, index.clip_rows(slots), config.temperature, config.cycle_error)
         keys = index.slot_keys(slots)
         i = int(np.lexsort((keys, dist))[0])
         hits.append(

@@ -116,7 +116,7 @@ class IndexShard:
         """Resampled copies of clips by key (float32), for a bare sharded index."""
         with self.index.lock.read():
             slots = np.array([self.index.slot_of(k) for k in keys], dtype=np.int64)
-            return list(self.index.clip_rows(slots).astype(np.float32))
+            return list(self.index.clip_rows(slots))
 
     def close(self) -> None:
         self.index.close()

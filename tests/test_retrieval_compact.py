@@ -12,7 +12,7 @@ from retrieval.distances import emd_distance, sinkhorn_distances
 from retrieval.distances.bounds import centroid_lower_bound, certified, norm_excess, sliced_lower_bound
 from retrieval.imagine import prepare_query
 from retrieval.index import SKETCH_FIT_AT, ClipIndex, ClipInfo
-from retrieval.rows import Rows
+from retrieval.rows import Rows, to_float32
 from retrieval.search import SearchConfig, approximate_ot, certified_ot, scan
 
 
@@ -67,6 +67,7 @@ def test_certified_equals_the_exhaustive_scan_of_the_stored_rows(tmp_path, stora
     assert index.embeddings.dtype == np.dtype(storage)
     if mapped:
         assert index.file_bytes() > 0 and (directory / "clips.bin").exists()
+    pruned = 0
     for episode in small_episodes(world, n=2, seed=9):
         queries, _ = prepare_query(episode, 32, 4, 30)
         with index.lock.read():
@@ -79,6 +80,8 @@ def test_certified_equals_the_exhaustive_scan_of_the_stored_rows(tmp_path, stora
             assert g.candidates_scored < len(index)
             if a.certified:  # never claimed wrongly
                 assert a.slot == t.slot
+        pruned += sum(g.stats["dual_pruned"] for g in got)
+    assert pruned > 0  # the dual bound skipped some Sinkhorn solves, and the answers still equal the scan
     index.close()
 
 
@@ -107,6 +110,34 @@ def test_file_rows_are_read_back_by_pread_exactly(tmp_path):
     np.testing.assert_array_equal(rows.take(slots), values[slots])
     np.testing.assert_array_equal(rows.block(5, 17), values[5:17])
     assert rows.take(np.array([], dtype=np.int64)).shape == (0, 3, 4)
+    rows.close()
+
+
+def _every_float16() -> np.ndarray:
+    return np.arange(2**16, dtype=np.uint32).astype(np.uint16).view(np.float16)
+
+
+def test_float16_widening_is_bit_exact_for_every_value():
+    """All 65,536 float16 values (zeros, subnormals, normals, infinities, NaNs) widen like numpy's cast."""
+    values = _every_float16()
+    np.testing.assert_array_equal(
+        to_float32(values).view(np.uint32), values.astype(np.float32).view(np.uint32)
+    )
+
+
+@pytest.mark.parametrize("in_file", [False, True])
+def test_rows_widen_float16_as_they_are_read(tmp_path, in_file):
+    values = _every_float16().reshape(-1, 4, 8)  # 2048 rows of every float16 bit pattern
+    rows = Rows((4, 8), np.float16, len(values), tmp_path / "r.bin" if in_file else None)
+    rows.write(0, values)
+    slots = np.array([2047, 0, 7, 7, 1000, 31])
+    wide = rows.take(slots, np.float32)
+    assert wide.dtype == np.float32
+    np.testing.assert_array_equal(wide.view(np.uint32), values[slots].astype(np.float32).view(np.uint32))
+    block = rows.block(5, 17, np.float32)
+    np.testing.assert_array_equal(block.view(np.uint32), values[5:17].astype(np.float32).view(np.uint32))
+    assert rows.take(np.array([], dtype=np.int64), np.float32).shape == (0, 4, 8)
+    assert rows.take(slots).dtype == np.float16  # stored dtype by default
     rows.close()
 
 

@@ -136,3 +136,27 @@ def test_tcc_batched_equals_definition(cycle_error):
     # Non-unit rows too: the kernel uses the Gram matrices, not |x| = 1.
     xs = x * 1.7
     assert tcc_distance(xs, ys[0] * 0.5) == pytest.approx(tcc_distance_reference(xs, ys[0] * 0.5), rel=1e-5)
+
+
+def test_dual_bound_hand_worked():
+    """C = [[1, 2], [3, 4]]: f = (1, 3), g = (0, 1), bound 2 + 0.5 = 2.5 = EMD (every coupling costs 2.5)."""
+    from retrieval.distances.bounds import dual_lower_bounds
+
+    sims = 1.0 - np.array([[[1.0, 2.0], [3.0, 4.0]], [[0.0, 1.0], [1.0, 0.0]]], dtype=np.float32)
+    np.testing.assert_allclose(dual_lower_bounds(sims), [2.5, 0.0])
+    assert dual_lower_bounds(np.empty((0, 3, 3), np.float32)).shape == (0,)
+
+
+@pytest.mark.parametrize(("n", "m"), [(30, 30), (7, 12), (12, 1)])
+def test_dual_bound_never_exceeds_emd_or_sinkhorn(n, m):
+    from retrieval.distances.bounds import certified, dual_lower_bounds
+
+    rng = np.random.default_rng(n * 100 + m)
+    x = unit_rows(rng, n, 8)
+    ys = np.stack([unit_rows(rng, m, 8) for _ in range(40)])
+    sims = np.einsum("bjd,id->bji", ys, x)  # [B, m, n], as the search lays them out
+    bounds = dual_lower_bounds(sims)
+    emd = np.array([emd_distance(x, y) for y in ys])
+    assert np.all(bounds <= emd + 1e-6)  # float32 costs against float64 ones: rounding ~1e-7
+    assert np.all(certified(bounds, 1e-6) <= sinkhorn_distances(x, ys, tol=1e-6))
+    assert np.mean(bounds) > 0.5 * np.mean(emd)  # and it is not trivially loose

@@ -151,6 +151,50 @@ def sinkhorn_uniform_kernel(sims, reg, tol, max_iter, dist_out, err_out, iters_o
 
 
 @njit(nogil=True, cache=True, fastmath=_FAST)
+def dual_bound_kernel(sims, out):  # pragma: no cover - compiled
+    """The c-transform dual bound (``bounds.dual_lower_bound``) per pair, ``C = 1 - sims[p]`` (float32 ``[B, n, m]``).
+
+    Both orders (rows first, columns first) in float64; writes the larger.
+    """
+    n_pairs, n, m = sims.shape
+    f = np.empty(n)
+    g = np.empty(m)
+    for p in range(n_pairs):
+        c = sims[p]
+        best = -np.inf
+        for rows_first in (True, False):
+            if rows_first:
+                for i in range(n):
+                    lo = np.inf
+                    for j in range(m):
+                        lo = min(lo, 1.0 - c[i, j])
+                    f[i] = lo
+                for j in range(m):
+                    g[j] = np.inf
+                for i in range(n):
+                    for j in range(m):
+                        g[j] = min(g[j], 1.0 - c[i, j] - f[i])
+            else:
+                for j in range(m):
+                    g[j] = np.inf
+                for i in range(n):
+                    for j in range(m):
+                        g[j] = min(g[j], 1.0 - c[i, j])
+                for i in range(n):
+                    lo = np.inf
+                    for j in range(m):
+                        lo = min(lo, 1.0 - c[i, j] - g[j])
+                    f[i] = lo
+            total = 0.0
+            for i in range(n):
+                total += f[i] / n
+            for j in range(m):
+                total += g[j] / m
+            best = max(best, total)
+        out[p] = best
+
+
+@njit(nogil=True, cache=True, fastmath=_FAST)
 def _cycle_error(sim, g_src, g_dst, temperature, index_error):  # pragma: no cover - compiled
     """Mean cycle-back error src -> dst -> src for one pair.
 

@@ -25,11 +25,20 @@ The clip's :math:`m` projected values are sorted once at insert; the query's qua
 function is averaged over the clip's :math:`m` equal blocks (an orthogonal projection
 in :math:`L^2[0, 1]`, so the bound stays valid for any query length).
 
+**Dual bound** (needs the pair's costs, not its Sinkhorn iterations). Any potentials with
+:math:`f_i + g_j \le C_{ij}` give :math:`\mathrm{EMD} \ge \tfrac1n \sum_i f_i + \tfrac1m \sum_j g_j`
+(weak duality). The c-transform pair :math:`f_i = \min_j C_{ij}`,
+:math:`g_j = \min_i (C_{ij} - f_i) \ge 0` is feasible by construction, and so is the pair
+built columns first; the bound is the larger. The search computes it from the costs of
+a gathered candidate and skips Sinkhorn for a pair that it already puts above the
+best distance.
+
 **Sinkhorn plans.** Our plans have one exact marginal and the other within ``tol``
 in L1 of uniform. Moving that much mass changes a transport cost by at most
 :math:`\max C \cdot \lVert a' - a \rVert_1 / 2 \le` ``tol`` (costs lie in [0, 2]), and an
 entropic plan costs at least the EMD of its own marginals, so every Sinkhorn distance
-we report is at least ``EMD - tol``. ``certified`` subtracts ``tol`` and ``FLOAT_SLACK``
+we report is at least ``EMD - tol`` (for the dual bound: its potentials range over
+at most 2, so moving that mass lowers the dual value by at most ``tol`` too). ``certified`` subtracts ``tol`` and ``FLOAT_SLACK``
 (float32 rounding in centroid distances, GEMM costs and :math:`|x|^2 = 1`, each about
 1e-6) from a bound: a candidate whose certified bound exceeds the best distance
 found cannot beat it.
@@ -54,6 +63,7 @@ from typing import Any
 
 import numpy as np
 
+from retrieval.distances import _kernels
 from retrieval.embeddings import to_numpy
 
 # float32 rounding in centroid distances, GEMM costs and |x|^2 = 1 is ~1e-6; 10x margin.
@@ -95,6 +105,19 @@ def certified_bound(
         float_slack,
         norm_excess,
     )
+
+
+def dual_lower_bounds(sims: np.ndarray) -> np.ndarray:
+    """The dual bound (module docstring) per pair, given similarities ``sims [B, n, m]`` (cost ``1 - sims``).
+
+    Unlike the centroid and sliced bounds it is computed from the costs themselves, so it
+    holds for any rows (no norm excess); ``certified`` turns it into one on Sinkhorn distances.
+    """
+    sims = np.ascontiguousarray(sims, dtype=np.float32)
+    out = np.empty(len(sims))
+    if len(sims):
+        _kernels.dual_bound_kernel(sims, out)
+    return out
 
 
 def norm_excess(rows: Any) -> float:
