@@ -92,8 +92,14 @@ class LoadedEncoder:
     def image_size(self) -> int:
         return self.runner.image_size
 
-    def embed(self, frames: np.ndarray) -> np.ndarray:
-        return self.runner.embed(frames)
+    @property
+    def embodiments(self) -> list[str] | None:
+        """Whose videos it can embed (None: anyone; set for an encoder that whitens per embodiment)."""
+        return self.runner.embodiments
+
+    def embed(self, frames: np.ndarray, embodiment: str | None = None) -> np.ndarray:
+        """phi of a video recorded by ``embodiment`` (default: the demonstrator served)."""
+        return self.runner.embed(frames, embodiment or self.demonstrator)
 
     def describe(self) -> dict[str, Any]:
         return {
@@ -102,6 +108,7 @@ class LoadedEncoder:
             "dim": self.dim,
             "image_size": self.image_size,
             "demonstrator": self.demonstrator,
+            "whitened_for": self.embodiments,
         }
 
 

@@ -115,32 +115,57 @@ def get_limit(request: Request) -> int:
     return int(request.app.state.rhyme.settings.max_video_bytes)
 
 
-def encode_upload(state: ServiceState, upload: VideoUpload) -> EncodedVideo:
-    """Decode and embed (CPU-bound: call it from a worker thread)."""
+def encode_upload(state: ServiceState, upload: VideoUpload, embodiment: str | None = None) -> EncodedVideo:
+    """Decode and embed (CPU-bound: call it from a worker thread).
+
+    ``embodiment`` is who recorded the video ("robot" or a demonstrator; default: the one the
+    service serves), for an encoder that whitens per embodiment.
+    """
     encoder = require_encoder(state)
+    check_embodiment(encoder, embodiment)
     t0 = time.perf_counter()
     frames = decode_video(upload.data, encoder.image_size, video_limits(state.settings), upload.filename)
     t1 = time.perf_counter()
-    embeddings = encoder.embed(frames)
+    embeddings = encoder.embed(frames, embodiment)
     t2 = time.perf_counter()
     state.metrics.videos_decoded.inc()
     return EncodedVideo(embeddings, len(frames), (t1 - t0) * 1e3, (t2 - t1) * 1e3)
 
 
+def check_embodiment(encoder: LoadedEncoder, embodiment: str | None) -> None:
+    """422 before any decoding when the encoder cannot embed this embodiment's videos."""
+    who = embodiment or encoder.demonstrator or "robot"
+    if not encoder.runner.knows(who):
+        raise HTTPException(
+            status_code=422,
+            detail=f"the encoder whitens per embodiment and has no statistics for {who!r} (it has "
+            f"{', '.join(encoder.embodiments or [])}): fit them once from that embodiment's videos with "
+            f"`rhyme encoder whiten --encoder {encoder.run} --videos DIR --embodiment {who}`",
+        )
+
+
 async def receive_and_encode(
-    request: Request, route: str, parse_fields: Callable[[dict[str, str]], T]
+    request: Request,
+    route: str,
+    parse_fields: Callable[[dict[str, str]], T],
+    embodiment: Callable[[T], str | None] | str | None = None,
 ) -> tuple[T, EncodedVideo]:
     """A video route's whole intake: admission (503 when the decoders are busy) before the
     upload is read, the form, its text fields checked by ``parse_fields`` before any decoding,
-    then decode + embed in a worker thread, unless the client has gone by then."""
+    then decode + embed in a worker thread, unless the client has gone by then.
+
+    ``embodiment``: who recorded the video, or how to read it from the parsed fields.
+    """
     state: ServiceState = request.app.state.rhyme
-    require_encoder(state)
+    encoder = require_encoder(state)
     async with state.decodes.slot():
         upload = await read_video_form(request, route)
         received = time.perf_counter()
         fields = parse_fields(upload.fields)
+        who = embodiment(fields) if callable(embodiment) else embodiment
+        check_embodiment(encoder, who)
         async with state.decodes.turn():
             await raise_if_disconnected(request)
-            encoded = await run_in_threadpool(encode_upload, state, upload)
+            encoded = await run_in_threadpool(encode_upload, state, upload, who)
     encoded.received_at = received
     return fields, encoded

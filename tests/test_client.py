@@ -83,12 +83,23 @@ def test_video_clip_is_embedded_like_the_library(server: ActServer, prompt_video
         mp4_clip = c.get_clip(mp4_id, embeddings=False)
         assert mp4_clip.n_frames == len(prompt_video.frames) and mp4_clip.demonstrator == "sphere-easy"
         by_video = c.imagine(video=prompt_video.npz, segments=2, frames_per_segment=10)
-        by_embeddings = c.imagine(local, segments=2, frames_per_segment=10)
+        # An /imagine video is the robot's: embedded (and whitened) as "robot".
+        by_embeddings = c.imagine(phi.embed(prompt_video.frames, "robot"), segments=2, frames_per_segment=10)
     assert by_video.clip_ids == by_embeddings.clip_ids
     np.testing.assert_allclose(
         [s.distance for s in by_video.segments], [s.distance for s in by_embeddings.segments], atol=1e-4
     )
     assert {"decode", "encode", "search"} <= set(by_video.timings_ms)
+
+
+def test_a_video_of_an_embodiment_the_encoder_cannot_whiten_is_a_clear_422(
+    server: ActServer, prompt_video: PromptVideo
+) -> None:
+    """The tiny encoder whitens per embodiment (robot, sphere-easy): a stranger's video is refused."""
+    with RhymeClient(server.url) as c, pytest.raises(RhymeAPIError) as info:
+        c.add_clip(video=prompt_video.mp4, demonstrator="human-7")
+    assert info.value.status == 422
+    assert "human-7" in str(info.value.detail) and "sphere-easy" in str(info.value.detail)
 
 
 def test_embodiment_is_a_deprecated_name_of_demonstrator(server: ActServer) -> None:
@@ -244,8 +255,14 @@ def test_rhyme_client_command(server: ActServer, tmp_path: Path, prompt_video: P
     assert r.exit_code == 1 and "409" in r.output and "policy" in r.output
 
 
-def test_a_folder_of_videos_goes_into_the_store_once(server: ActServer, tmp_path: Path, phi) -> None:
-    """`rhyme-client add-clips --videos DIR --labels FILE`: a rerun adds nothing twice."""
+def test_a_folder_of_videos_goes_into_the_store_once(
+    server: ActServer, tmp_path: Path, phi, tiny_encoder_run: Path
+) -> None:
+    """`rhyme-client add-clips --videos DIR --labels FILE`: a rerun adds nothing twice.
+
+    "human" is a new embodiment for the (whitening) encoder: `rhyme encoder whiten` fits it from
+    the same folder first, and the running server picks the statistics up without a restart.
+    """
     from sim.video import write_video
 
     folder = tmp_path / "videos"
@@ -268,7 +285,15 @@ def test_a_folder_of_videos_goes_into_the_store_once(server: ActServer, tmp_path
         "--demonstrator",
         "human",
     ]
+    from rhyme_cli import app as rhyme_app
+
     runner = CliRunner()
+    fit = runner.invoke(
+        rhyme_app,
+        ["encoder", "whiten", "--encoder", str(tiny_encoder_run), "--videos", str(folder)]
+        + ["--embodiment", "human", "--quiet"],
+    )
+    assert fit.exit_code == 0 and "human: whitening fitted on" in fit.output, fit.output
     first = runner.invoke(client_app, args)
     summary = json.loads(first.output[first.output.index("{") : first.output.rindex("}") + 1])
     assert first.exit_code == 1 and summary["added"] == 3

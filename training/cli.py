@@ -95,6 +95,40 @@ def encoder_embed(
     typer.echo(str(folder))
 
 
+@encoder_app.command("whiten")
+def encoder_whiten(
+    encoder: Path = typer.Option(..., "--encoder", help="Encoder run directory (its config has whiten on)."),
+    videos: Path = typer.Option(
+        ..., "--videos", help="A folder of one embodiment's videos (MP4, WebM, GIF, .npz)."
+    ),
+    embodiment: str = typer.Option(
+        ..., "--embodiment", help="Its name, as uploads will give it (e.g. human)."
+    ),
+    quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+) -> None:
+    """Fit per-embodiment whitening for a new embodiment from its unlabelled videos (RUN/whitening/)."""
+    from sim.video_decode import VideoError, VideoLimits, decode_video
+    from training.encoder.embed import whiten_from_videos
+    from training.encoder.trainer import load_encoder
+
+    try:
+        _, cfg, _ = load_encoder(encoder)
+        if not cfg.whiten:
+            raise ValueError(f"{encoder} does not whiten its embeddings (whiten is off in its config)")
+        files = sorted(f for f in videos.iterdir() if f.is_file() and not f.name.startswith("."))
+        if not files:
+            raise FileNotFoundError(f"{videos}: no video files")
+        limits = VideoLimits()  # as the service decodes uploads: resampled to the control rate
+        clips = [decode_video(f.read_bytes(), cfg.resize, limits, f.name) for f in files]
+        fitted = whiten_from_videos(encoder, embodiment, clips, progress=not quiet)
+    except (ValueError, FileNotFoundError, VideoError) as exc:
+        fail(str(exc))
+    frames = (fitted.frames or {}).get(embodiment)
+    typer.echo(
+        f"{embodiment}: whitening fitted on {frames} frames of {len(files)} videos; run has {fitted.embodiments}"
+    )
+
+
 @encoder_app.command("eval")
 def encoder_eval(
     encoder: Path = typer.Option(..., "--encoder", help="Encoder run directory."),
@@ -108,6 +142,9 @@ def encoder_eval(
     frames: int = typer.Option(30, help="Frames every sequence is resampled to."),
     max_queries: int | None = typer.Option(None, help="Evaluate a random subset of queries."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON only."),
+    whiten: bool | None = typer.Option(
+        None, "--whiten/--no-whiten", help="Per-embodiment whitening of z (default: the run's config)."
+    ),
 ) -> None:
     """Top-1 task accuracy of retrieving demonstrator clips for robot segments: OT, TCC, frame-level."""
     from sim.dataset import KitchenDataset
@@ -123,7 +160,9 @@ def encoder_eval(
                 raise FileNotFoundError(f"{encoder}: no config.json; pass --demonstrator")
             demos = [json.loads(meta_path.read_text())["demonstrator"]]
         prefix = figures if figures is not None else str(encoder / "eval-")
-        result = evaluate_run(encoder, data, demos, prefix, frames, max_queries, progress=not as_json)
+        result = evaluate_run(
+            encoder, data, demos, prefix, frames, max_queries, progress=not as_json, whiten=whiten
+        )
     except (ValueError, FileNotFoundError, KeyError) as exc:
         fail(str(exc))
     if as_json:

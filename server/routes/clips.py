@@ -65,7 +65,10 @@ async def add_clip(request: Request) -> ClipFromVideo | ClipCreated:
         state.metrics.clips_written.inc()
         return ClipCreated(id=clip_id)
     fields, encoded = await receive_and_encode(
-        request, "POST /clips", lambda f: validate_fields(ClipVideoFields, f)
+        request,
+        "POST /clips",
+        lambda f: validate_fields(ClipVideoFields, f),
+        embodiment=lambda f: f.demonstrator,
     )
     clip = NewClip(
         encoded.embeddings, _checked_id(fields.id), fields.task, fields.demonstrator, fields.meta or {}

@@ -47,7 +47,8 @@ async def imagine(request: Request) -> ImagineOut:
         _check_cost(state.settings, None, options, len(state.store), state.store.frames_per_clip)
         return options
 
-    options, encoded = await receive_and_encode(request, "POST /imagine", options_of)
+    # The query is the robot's own video.
+    options, encoded = await receive_and_encode(request, "POST /imagine", options_of, embodiment="robot")
     out = await _search(request, state, encoded.embeddings, options)
     out.timings_ms.update(decode=encoded.decode_ms, encode=encoded.encode_ms)
     return out

@@ -82,6 +82,11 @@ class EncoderConfig(Config):
     adversary_width: int = 128
     adversary_warmup: int = 500  # steps of DANN's ramp of the reversal weight from 0 to 1
     # --- augmentation -------------------------------------------------------------------
+    # Not in the reference: whiten each embodiment's embeddings with its own mean and covariance
+    # (training/encoder/whitening.py), fitted on the unpaired training videos after training
+    # and applied wherever z is made; the shrinkage of its covariance towards a multiple of I.
+    whiten: bool = False
+    whiten_shrinkage: float = 0.03
     jitter: tuple[float, float, float, float] = (0.4, 0.4, 0.1, 0.1)  # brightness, contrast, saturation, hue
     jitter_p: float = 0.8
     grayscale_p: float = 0.2
@@ -126,6 +131,8 @@ class EncoderConfig(Config):
             raise ValueError("augment_per='window' needs sampling='spread' (windows share frames otherwise)")
         if not 0.0 <= self.paired_share <= 1.0:
             raise ValueError(f"paired_share must be within [0, 1], got {self.paired_share}")
+        if not 0.0 < self.whiten_shrinkage < 1.0:
+            raise ValueError(f"whiten_shrinkage must be within (0, 1), got {self.whiten_shrinkage}")
         if self.task_weight > 0 and self.paired_share == 0:
             raise ValueError("task_weight > 0 needs paired data: paired_share is 0")
         if self.lr_schedule not in LR_SCHEDULES:
@@ -151,13 +158,18 @@ PRESETS: dict[str, EncoderConfig] = {
         checkpoint_every=3,
         log_every=1,
         threads=1,
+        whiten=True,
     ),
     # Fits 30 minutes per demonstrator on 2 CPU cores (64 px). The reference's sampling
     # (frames spread over whole videos, each window augmented on its own): its time-contrastive
     # negatives lie far apart in time, where only the object state, not the arm's pose,
     # tells frames apart; with a cosine-decayed rate, which keeps the last checkpoints together,
     # OT top-1 on sphere-easy went 0.26 -> 0.71 (docs/BENCHMARKS.md, "Encoder").
-    "small": EncoderConfig(preset="small", sampling="spread", augment_per="window", lr_schedule="cosine"),
+    # Per-embodiment whitening of z then took sphere-easy / medium OT top-1 from 0.71 / 0.51 to
+    # 0.78 / 0.73 (same encoders).
+    "small": EncoderConfig(
+        preset="small", sampling="spread", augment_per="window", lr_schedule="cosine", whiten=True
+    ),
     # The reference sizes (GPU welcome).
     "paper": EncoderConfig(
         preset="paper",

@@ -14,6 +14,13 @@ Inside each .npz the keys are the episode group paths of ``data.zarr`` (for exam
 ``t .. t + slide`` (the last frame repeated past the end), L2-normalised, so each array has
 exactly as many rows as the video has frames. ``numpy.load(file)[key]`` reads one; the same
 file works as ``rhyme imagine --robot-embeddings``.
+
+A run with ``whiten`` on (``EncoderConfig``) caches under ``...-stepNNNNNN-whitened/``
+instead: each video's embeddings whitened for the embodiment that recorded it (the robot's
+splits as "robot", every other file as its demonstrator; ``whitening.py``). The statistics
+live in the run, ``RUN/whitening/step_NNNNNN.npz``, fitted on the raw embeddings of the
+dataset's robot videos and each demonstrator's play clips (no pairs); an embodiment the
+file lacks is fitted and added the first time it is asked for.
 """
 
 from __future__ import annotations
@@ -31,9 +38,12 @@ from sim.dataset import KitchenDataset
 from training.encoder.augment import preprocess_eval
 from training.encoder.model import Encoder
 from training.encoder.trainer import latest_checkpoint, load_encoder
+from training.encoder.whitening import DEFAULT_SHRINKAGE, EmbodimentWhitening, fit_whitening
 
 EMBEDDINGS = "embeddings"
 MANIFEST = "manifest.json"
+WHITENING = "whitening"
+ROBOT = "robot"
 
 
 @torch.no_grad()
@@ -69,14 +79,119 @@ def file_name(split: str, demonstrator: str | None = None) -> str:
     return "robot.npz" if split == "robot" else f"{split}-{demonstrator}.npz"
 
 
-def cache_dir(run: str | Path, data_dir: str | Path, checkpoint: str | Path | None = None) -> Path:
-    """Where the embeddings of ``data_dir`` by ``checkpoint`` (default: latest) are cached."""
-    card = (Path(data_dir) / "card.json").read_bytes()
+def embodiment_of(split: str, demonstrator: str | None = None) -> str:
+    """Who recorded a collection's videos: the robot's splits (and eval prompts of "robot") are "robot"."""
+    return ROBOT if split == ROBOT or demonstrator in (None, ROBOT) else demonstrator
+
+
+def checkpoint_step(run: str | Path, checkpoint: str | Path | None = None) -> int:
+    """The step of ``checkpoint`` (default: the run's latest), from its file name."""
     path = Path(checkpoint) if checkpoint else latest_checkpoint(run)
     if path is None:
         raise FileNotFoundError(f"{run}: no checkpoints to embed with")
-    step = int(path.stem.split("_")[-1])
-    return Path(run) / EMBEDDINGS / f"{hashlib.sha256(card).hexdigest()[:12]}-step{step:06d}"
+    return int(path.stem.split("_")[-1])
+
+
+def run_whitens(run: str | Path) -> bool:
+    """Whether the run's config (``RUN/config.json``) switches per-embodiment whitening on."""
+    try:
+        return bool(json.loads((Path(run) / "config.json").read_text()).get("whiten", False))
+    except (OSError, ValueError):
+        return False
+
+
+def cache_dir(
+    run: str | Path, data_dir: str | Path, checkpoint: str | Path | None = None, whiten: bool | None = None
+) -> Path:
+    """Where the embeddings of ``data_dir`` by ``checkpoint`` (default: latest) are cached.
+
+    ``whiten`` defaults to the run's config.
+    """
+    whiten = run_whitens(run) if whiten is None else whiten
+    card = (Path(data_dir) / "card.json").read_bytes()
+    step = checkpoint_step(run, checkpoint)
+    suffix = "-whitened" if whiten else ""
+    return Path(run) / EMBEDDINGS / f"{hashlib.sha256(card).hexdigest()[:12]}-step{step:06d}{suffix}"
+
+
+def whitening_path(run: str | Path, step: int) -> Path:
+    return Path(run) / WHITENING / f"step_{step:06d}.npz"
+
+
+def run_whitening(
+    run: str | Path,
+    data_dir: str | Path | None,
+    embodiments: Iterable[str],
+    checkpoint: str | Path | None = None,
+    progress: bool = False,
+) -> EmbodimentWhitening:
+    """The run's whitening at ``checkpoint`` for ``embodiments``, fitting (and saving) any it lacks.
+
+    "robot" is fitted on ``data_dir``'s robot split, a demonstrator on its play clips, both
+    embedded raw (and cached so). Without ``data_dir`` only a saved file can answer.
+    """
+    step = checkpoint_step(run, checkpoint)
+    path = whitening_path(run, step)
+    saved = EmbodimentWhitening.load(path) if path.is_file() else None
+    missing = sorted(set(embodiments) - set(saved.embodiments if saved else ()))
+    if not missing:
+        assert saved is not None
+        return saved
+    if data_dir is None:
+        have = ", ".join(saved.embodiments) if saved else "none"
+        raise FileNotFoundError(
+            f"{path}: no whitening for {', '.join(missing)} (fitted: {have}) and no dataset to fit it on"
+        )
+    try:
+        shrinkage = float(json.loads((Path(run) / "config.json").read_text()).get("whiten_shrinkage"))
+    except (OSError, ValueError, TypeError):
+        shrinkage = DEFAULT_SHRINKAGE
+    samples = {}
+    for name in missing:
+        split = (ROBOT, None) if name == ROBOT else ("play", name)
+        raw = load_embeddings(run, data_dir, *split, progress=progress, whiten=False, checkpoint=checkpoint)
+        if not raw:
+            raise ValueError(f"{data_dir}: no {split[0]} videos of {name!r} to fit its whitening on")
+        samples[name] = np.concatenate(list(raw.values()))
+    return merge_whitening(path, fit_whitening(samples, shrinkage))
+
+
+def merge_whitening(path: Path, fitted: EmbodimentWhitening) -> EmbodimentWhitening:
+    """Add (or replace) ``fitted``'s embodiments in the whitening file at ``path``; the merged result."""
+    if path.is_file():
+        saved = EmbodimentWhitening.load(path)
+        fitted = EmbodimentWhitening(
+            {**saved.means, **fitted.means},
+            {**saved.transforms, **fitted.transforms},
+            fitted.shrinkage,
+            {**(saved.frames or {}), **(fitted.frames or {})},
+        )
+    fitted.save(path)
+    return fitted
+
+
+def whiten_from_videos(
+    run: str | Path,
+    embodiment: str,
+    videos: Iterable[np.ndarray],
+    checkpoint: str | Path | None = None,
+    progress: bool = False,
+) -> EmbodimentWhitening:
+    """Fit the whitening of a new ``embodiment`` from its uint8 videos ``[T, H, W, 3]`` (no labels, no pairs).
+
+    What a user runs once for their own demonstrator (e.g. human videos) before its videos
+    can be embedded by a run that whitens; a service reading the same run picks it up.
+    """
+    from tqdm.auto import tqdm
+
+    model, cfg, step = load_encoder(run, checkpoint)
+    frames = [
+        embed_video(model, v) for v in tqdm(list(videos), desc=f"embed {embodiment}", disable=not progress)
+    ]
+    if not frames:
+        raise ValueError(f"no videos of {embodiment!r} to fit its whitening on")
+    fitted = fit_whitening({embodiment: np.concatenate(frames)}, cfg.whiten_shrinkage)
+    return merge_whitening(whitening_path(run, step), fitted)
 
 
 def embed_dataset(
@@ -86,30 +201,38 @@ def embed_dataset(
     checkpoint: str | Path | None = None,
     progress: bool = True,
     force: bool = False,
+    whiten: bool | None = None,
 ) -> Path:
     """Embed the chosen ``(split, demonstrator)`` collections (default: all) and return the cache dir.
 
     Files already in the cache are reused unless ``force``; each file is written atomically.
+    ``whiten`` (default: the run's config) whitens each file for its embodiment.
     """
     from tqdm.auto import tqdm
 
     ds = KitchenDataset(data_dir)
-    folder = cache_dir(run, data_dir, checkpoint)
+    whiten = run_whitens(run) if whiten is None else whiten
+    folder = cache_dir(run, data_dir, checkpoint, whiten)
     folder.mkdir(parents=True, exist_ok=True)
     wanted = None if which is None else {(s, d) for s, d in which}
     todo = [(s, d, f) for s, d, f in split_files(ds) if wanted is None or (s, d) in wanted]
     manifest_path = folder / MANIFEST
     manifest = json.loads(manifest_path.read_text()) if manifest_path.is_file() else {"files": {}}
     model = None
+    todo = [t for t in todo if force or not (folder / t[2]).is_file() or t[2] not in manifest["files"]]
+    whitening = None
+    if whiten and todo:
+        whitening = run_whitening(
+            run, data_dir, {embodiment_of(s, d) for s, d, _ in todo}, checkpoint, progress
+        )
     for split, demo, name in todo:
-        if not force and (folder / name).is_file() and name in manifest["files"]:
-            continue
         if model is None:
             model, cfg, step = load_encoder(run, checkpoint)
         arrays: dict[str, np.ndarray] = {}
         episodes = list(ds.episodes(split, demo))
         for ep in tqdm(episodes, desc=f"embed {name}", disable=not progress, leave=False):
-            arrays[ep.path] = embed_video(model, ep.group["frames"][:])
+            z = embed_video(model, ep.group["frames"][:])
+            arrays[ep.path] = z if whitening is None else whitening.apply(z, embodiment_of(split, demo))
         tmp = folder / f".{name}.tmp"
         with tmp.open("wb") as fh:
             np.savez(fh, **arrays)
@@ -121,15 +244,27 @@ def embed_dataset(
             step=step,
             dim=cfg.dim,
             slide=cfg.slide,
+            whitened=bool(whiten),
         )
         manifest_path.write_text(json.dumps(manifest, indent=2) + "\n")
     return folder
 
 
 def load_embeddings(
-    run: str | Path, data_dir: str | Path, split: str, demonstrator: str | None = None, progress: bool = False
+    run: str | Path,
+    data_dir: str | Path,
+    split: str,
+    demonstrator: str | None = None,
+    progress: bool = False,
+    whiten: bool | None = None,
+    checkpoint: str | Path | None = None,
 ) -> dict[str, np.ndarray]:
-    """``{episode group path: [T, D]}`` for one collection, embedding (and caching) it if needed."""
-    folder = embed_dataset(run, data_dir, [(split, demonstrator)], progress=progress)
+    """``{episode group path: [T, D]}`` for one collection, embedding (and caching) it if needed.
+
+    ``whiten`` defaults to the run's config; ``checkpoint`` to its latest.
+    """
+    folder = embed_dataset(
+        run, data_dir, [(split, demonstrator)], checkpoint=checkpoint, progress=progress, whiten=whiten
+    )
     with np.load(folder / file_name(split, demonstrator), allow_pickle=False) as data:
         return {k: data[k] for k in data.files}

@@ -133,8 +133,13 @@ def alignment_of_run(
     play: dict[str, np.ndarray],
     paired: dict[str, np.ndarray],
     demonstrator: str,
+    raw: tuple[dict[str, np.ndarray], dict[str, np.ndarray]] | None = None,
 ) -> dict[str, Any]:
-    """The ``diagnostics`` module's figures for one demonstrator, plus the run's last SwAV loss."""
+    """The ``diagnostics`` module's figures for one demonstrator, plus the run's last SwAV loss.
+
+    ``raw`` (robot, play) are the unwhitened embeddings of whitened ones: the prototype
+    figures are taken from them, since the prototypes live in phi's own space.
+    """
     import math
 
     from training.encoder.trainer import load_encoder
@@ -145,6 +150,9 @@ def alignment_of_run(
     robot_frames = np.concatenate(list(robot.values()))
     play_frames = np.concatenate(list(play.values()))
     out = alignment_diagnostics(robot_frames, play_frames, protos)
+    if raw is not None:
+        raw_figures = alignment_diagnostics(*(np.concatenate(list(r.values())) for r in raw), protos)
+        out.update({k: v for k, v in raw_figures.items() if k.startswith("prototype")})
     pairs = paired_episodes(ds, robot, paired, demonstrator)
     out["paired_match"] = round(paired_match(*pairs), 4) if pairs[0] else None
     rows = read_metrics(Path(run) / METRICS)
@@ -189,25 +197,36 @@ def evaluate_run(
     max_queries: int | None = None,
     progress: bool = False,
     diagnostics: bool = True,
+    whiten: bool | None = None,
 ) -> dict[str, dict[str, Any]]:
     """``{demonstrator: {"ot", "tcc", "frame_centroid", "frame_best", "queries", ...}}``.
+
+    ``whiten`` (default: the run's config) evaluates the per-embodiment whitened embeddings.
 
     With ``figures`` (a path prefix), writes ``<prefix>tsne-<demo>.png`` and
     ``<prefix>ot-<demo>.png`` per demonstrator. ``diagnostics=False`` leaves out the
     alignment diagnostics (and so the embedding of the paired episodes they need).
     """
-    from training.encoder.embed import load_embeddings
+    from training.encoder.embed import load_embeddings, run_whitens
     from training.encoder.plots import plot_ot_costs
 
     ds = KitchenDataset(data_dir)
-    robot = load_embeddings(run, data_dir, "robot", progress=progress)
+    whiten = run_whitens(run) if whiten is None else whiten
+    robot = load_embeddings(run, data_dir, "robot", progress=progress, whiten=whiten)
     out: dict[str, dict[str, Any]] = {}
     for demo in demonstrators:
-        play = load_embeddings(run, data_dir, "play", demo, progress=progress)
+        play = load_embeddings(run, data_dir, "play", demo, progress=progress, whiten=whiten)
         result, extra = evaluate_demonstrator(ds, robot, play, demo, frames, max_queries)
+        result["whitened"] = whiten
         if diagnostics:
-            paired = load_embeddings(run, data_dir, "paired", demo, progress=progress)
-            result.update(alignment_of_run(run, ds, robot, play, paired, demo))
+            paired = load_embeddings(run, data_dir, "paired", demo, progress=progress, whiten=whiten)
+            raw = None
+            if whiten:
+                raw = (
+                    load_embeddings(run, data_dir, "robot", whiten=False),
+                    load_embeddings(run, data_dir, "play", demo, whiten=False),
+                )
+            result.update(alignment_of_run(run, ds, robot, play, paired, demo, raw))
         out[demo] = result
         if figures is not None:
             prefix = str(figures)

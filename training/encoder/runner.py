@@ -1,8 +1,13 @@
-"""Inference with a trained encoder: ``EncoderRunner.load(run)``, then ``embed(frames)``.
+"""Inference with a trained encoder: ``EncoderRunner.load(run)``, then ``embed(frames, embodiment)``.
 
 The encoder's side of the inference boundary, beside ``training.policy.runner.PolicyRunner``:
 the service, the SDK's examples and the tests load phi through this, never through the
 trainer. ``embed`` may be called from several threads (eval mode, no state).
+
+A run that whitens (``EncoderConfig.whiten``) needs to know who recorded a video:
+``embodiment`` is "robot" or a demonstrator's name, the run's own demonstrator by default.
+Its statistics come from ``RUN/whitening/`` (written at the end of training), or are fitted
+from the run's dataset when that file is missing and the dataset is at hand.
 """
 
 from __future__ import annotations
@@ -14,28 +19,62 @@ from typing import Any
 import numpy as np
 
 from training.encoder.config import EncoderConfig
-from training.encoder.embed import embed_video
+from training.encoder.embed import embed_video, run_whitening, whitening_path
 from training.encoder.model import Encoder
 from training.encoder.trainer import load_encoder
+from training.encoder.whitening import EmbodimentWhitening
 
 
 class EncoderRunner:
-    def __init__(self, model: Encoder, step: int, path: Path, meta: dict[str, Any]) -> None:
+    def __init__(
+        self,
+        model: Encoder,
+        step: int,
+        path: Path,
+        meta: dict[str, Any],
+        whitening: EmbodimentWhitening | None = None,
+    ) -> None:
         self.model = model.eval()
         self.cfg: EncoderConfig = model.cfg
         self.step = step
         self.path = path
         self.meta = meta  # the run's config.json (its demonstrator, data...), {} if absent
+        self.whitening = whitening
+        self._whitening_file = whitening_path(path, step)
+        self._whitening_mtime = self._mtime()
+
+    def _mtime(self) -> int | None:
+        try:
+            return self._whitening_file.stat().st_mtime_ns
+        except OSError:
+            return None
+
+    def knows(self, embodiment: str) -> bool:
+        """Whether videos of ``embodiment`` can be embedded; re-reads the run's whitening file if it
+        changed since (``rhyme encoder whiten`` adds an embodiment to a served run)."""
+        if self.whitening is None or embodiment in self.whitening.means:
+            return True
+        mtime = self._mtime()
+        if mtime is not None and mtime != self._whitening_mtime:
+            self.whitening, self._whitening_mtime = EmbodimentWhitening.load(self._whitening_file), mtime
+        return embodiment in self.whitening.means
 
     @classmethod
     def load(cls, run: str | Path, checkpoint: str | Path | None = None) -> EncoderRunner:
         """The latest (or the named) checkpoint of an encoder run; FileNotFoundError without one."""
-        model, _, step = load_encoder(run, checkpoint)
+        model, cfg, step = load_encoder(run, checkpoint)
         try:
             meta = json.loads((Path(run) / "config.json").read_text())
         except (OSError, ValueError):
             meta = {}
-        return cls(model, step, Path(run), meta if isinstance(meta, dict) else {})
+        meta = meta if isinstance(meta, dict) else {}
+        whitening = None
+        if cfg.whiten:
+            demo = meta.get("demonstrator")
+            data = meta.get("data")
+            data = data if data and (Path(data) / "card.json").is_file() else None
+            whitening = run_whitening(run, data, ["robot", *([demo] if demo else [])], checkpoint)
+        return cls(model, step, Path(run), meta, whitening)
 
     @property
     def dim(self) -> int:
@@ -50,6 +89,20 @@ class EncoderRunner:
     def demonstrator(self) -> str | None:
         return self.meta.get("demonstrator")
 
-    def embed(self, frames: np.ndarray) -> np.ndarray:
-        """phi of every frame of a uint8 video ``[T, H, W, 3]`` -> float32 ``[T, D]`` (unit rows)."""
-        return embed_video(self.model, frames)
+    @property
+    def embodiments(self) -> list[str] | None:
+        """Who this encoder can embed videos of (None: anyone, it does not whiten)."""
+        return None if self.whitening is None else self.whitening.embodiments
+
+    def embed(self, frames: np.ndarray, embodiment: str | None = None) -> np.ndarray:
+        """phi of every frame of a uint8 video ``[T, H, W, 3]`` -> float32 ``[T, D]`` (unit rows).
+
+        ``embodiment`` (default: the run's demonstrator) picks the whitening; an embodiment
+        the run has no statistics for raises ``UnknownEmbodiment``.
+        """
+        who = embodiment or self.demonstrator or "robot"
+        self.knows(who)
+        z = embed_video(self.model, frames)
+        if self.whitening is None:
+            return z
+        return self.whitening.apply(z, who)

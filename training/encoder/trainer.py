@@ -4,6 +4,7 @@ Run directory layout::
 
     RUN/config.json                 the EncoderConfig (plus the data dir and demonstrator)
     RUN/checkpoints/step_000250.pt  model, optimiser, RNG states, step, elapsed seconds
+    RUN/whitening/step_003000.npz   per-embodiment whitening of the last checkpoint (``whiten``)
     RUN/metrics.jsonl               one JSON line per logged step
     RUN/losses.png                  the loss curves
     RUN/alignment.jsonl, .png       alignment diagnostics every ``probe_every`` steps (probe.py)
@@ -373,6 +374,10 @@ def train(
     if probe is not None and not any(r["step"] == trainer.step for r in read_metrics(alignment_path)):
         log_alignment()
     plot_losses(read_metrics(metrics_path), run / LOSS_PLOT)
+    if cfg.whiten and from_dataset:  # the served run must carry its statistics (RUN/whitening/)
+        from training.encoder.embed import run_whitening
+
+        run_whitening(run, data_dir, ["robot", demonstrator], latest_checkpoint(run), progress)
     return latest_checkpoint(run)
 
 
