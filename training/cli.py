@@ -186,6 +186,11 @@ def encoder_q5(
     json_out: Path | None = typer.Option(None, "--json", help="Write the curve as JSON here."),
     figure: Path | None = typer.Option(None, help="Write the curve as a PNG here."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bars."),
+    whiten: bool | None = typer.Option(
+        None,
+        "--whiten/--no-whiten",
+        help="Per-embodiment whitening in every share (default: the base run's).",
+    ),
 ) -> None:
     """The paper's Q5: retrieval accuracy against the share of paired clips used to fine-tune."""
     from training.encoder.q5 import paired_share_curve
@@ -193,7 +198,17 @@ def encoder_q5(
     try:
         values = tuple(float(v) for v in shares.split(",") if v.strip())
         curve = paired_share_curve(
-            encoder, data, demonstrator, out, values, steps, task_weight, max_queries, figure, not quiet
+            encoder,
+            data,
+            demonstrator,
+            out,
+            values,
+            steps,
+            task_weight,
+            max_queries,
+            figure,
+            not quiet,
+            whiten,
         )
     except (ValueError, FileNotFoundError) as exc:
         fail(str(exc))
@@ -201,6 +216,7 @@ def encoder_q5(
         f"rhyme encoder q5 --encoder {encoder} --data {data} --demonstrator {demonstrator} --out {out} "
         f"--shares {shares} --steps {steps} --task-weight {task_weight:g}"
         + (f" --max-queries {max_queries}" if max_queries else "")
+        + ({True: " --whiten", False: " --no-whiten"}[whiten] if whiten is not None else "")
     )
     text = json.dumps(curve, indent=2)
     if json_out is not None:

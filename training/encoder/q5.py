@@ -40,8 +40,13 @@ def paired_share_curve(
     max_queries: int | None = None,
     figure: str | Path | None = None,
     progress: bool = True,
+    whiten: bool | None = None,
 ) -> dict[str, Any]:
-    """``{"shares", "ot", "tcc", "frame_centroid", "queries", ...}``: accuracy per paired share."""
+    """``{"shares", "ot", "tcc", "frame_centroid", "queries", ...}``: accuracy per paired share.
+
+    ``whiten`` (default: the base run's config) switches per-embodiment whitening on or off
+    for every share's run (fitted on its unpaired videos, as for a headline encoder).
+    """
     if not shares or any(not 0.0 <= s <= 1.0 for s in shares):
         raise ValueError(f"shares must lie within [0, 1], got {list(shares)}")
     if steps < 1 or task_weight <= 0:
@@ -58,6 +63,7 @@ def paired_share_curve(
             task_weight=task_weight if share > 0 else 0.0,
             paired_share=share,
             probe_every=0,
+            whiten=base_cfg.whiten if whiten is None else whiten,
         )
         run = share_run(out, share)
         train(cfg, data_dir, demonstrator, run, progress=progress, init=start)
@@ -73,6 +79,7 @@ def paired_share_curve(
         base_step=base_step,
         steps=steps,
         task_weight=task_weight,
+        whitened=base_cfg.whiten if whiten is None else whiten,
     )
     if figure is not None:
         plot_paired_share(
