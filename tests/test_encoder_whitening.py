@@ -132,6 +132,10 @@ def test_a_tiny_run_whitens_what_it_embeds(tiny_dataset, tmp_path):
         app, ["encoder", "whiten", "--encoder", str(run), "--videos", str(empty)] + ["--embodiment", "x"]
     )
     assert out.exit_code != 0 and "junk.mp4" in out.output
+    out = CliRunner().invoke(
+        app, ["encoder", "whiten", "--encoder", str(run), "--videos", str(empty), "--embodiment", "robot"]
+    )
+    assert out.exit_code != 0 and "already has whitening statistics for 'robot'" in out.output
     plain = tmp_path / "plain"
     train(preset("tiny", steps=1, whiten=False), tiny_dataset, "sphere-easy", plain, progress=False)
     assert not (plain / "whitening").exists()

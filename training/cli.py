@@ -108,13 +108,14 @@ def encoder_whiten(
 ) -> None:
     """Fit per-embodiment whitening for a new embodiment from its unlabelled videos (RUN/whitening/)."""
     from sim.video_decode import VideoError, VideoLimits, decode_video
-    from training.encoder.embed import whiten_from_videos
+    from training.encoder.embed import check_new_embodiment, whiten_from_videos
     from training.encoder.trainer import load_encoder
 
     try:
         _, cfg, _ = load_encoder(encoder)
         if not cfg.whiten:
             raise ValueError(f"{encoder} does not whiten its embeddings (whiten is off in its config)")
+        check_new_embodiment(encoder, embodiment)
         files = sorted(f for f in videos.iterdir() if f.is_file() and not f.name.startswith("."))
         if not files:
             raise FileNotFoundError(f"{videos}: no video files")

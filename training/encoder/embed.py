@@ -184,6 +184,7 @@ def whiten_from_videos(
     """
     from tqdm.auto import tqdm
 
+    check_new_embodiment(run, embodiment, checkpoint)
     model, cfg, step = load_encoder(run, checkpoint)
     frames = [
         embed_video(model, v) for v in tqdm(list(videos), desc=f"embed {embodiment}", disable=not progress)
@@ -192,6 +193,14 @@ def whiten_from_videos(
         raise ValueError(f"no videos of {embodiment!r} to fit its whitening on")
     fitted = fit_whitening({embodiment: np.concatenate(frames)}, cfg.whiten_shrinkage)
     return merge_whitening(whitening_path(run, step), fitted)
+
+
+def check_new_embodiment(run: str | Path, embodiment: str, checkpoint: str | Path | None = None) -> None:
+    """ValueError if the run already has statistics for ``embodiment``: embeddings made and stored
+    with them (caches, a service's store) would no longer match ones made with new ones."""
+    path = whitening_path(run, checkpoint_step(run, checkpoint))
+    if path.is_file() and embodiment in EmbodimentWhitening.load(path).means:
+        raise ValueError(f"{run} already has whitening statistics for {embodiment!r} ({path})")
 
 
 def embed_dataset(
