@@ -39,16 +39,6 @@ def training_summary(run: Path) -> dict:
     }
 
 
-def worst_rows(confusion: dict[str, dict[str, int]]) -> dict[str, list]:
-    """Per query task: its most frequent wrong task and that share of its segments."""
-    out = {}
-    for task, row in confusion.items():
-        total = sum(row.values())
-        wrong = [(n, other) for other, n in row.items() if other != task]
-        out[task] = [max(wrong)[1], round(max(wrong)[0] / total, 3)] if wrong else [None, 0.0]
-    return out
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--data", type=Path, required=True)
@@ -58,7 +48,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("docs/results/encoder-small.json"))
     args = parser.parse_args()
 
-    from training.encoder.evaluate import evaluate_run
+    from training.encoder.evaluate import evaluate_run, worst_confusions
 
     report: dict = {"dataset": str(args.data), "whitened": args.whiten, "demonstrators": {}, "targets": {}}
     report["command"] = "python benchmarks/encoder_report.py " + " ".join(
@@ -73,7 +63,8 @@ def main() -> None:
         result = evaluate_run(run_path, args.data, [demo], figures=args.figures, whiten=args.whiten)[demo]
         raw = evaluate_run(run_path, args.data, [demo], whiten=False, diagnostics=False)[demo]
         result["raw"] = {m: raw[m] for m in ("ot", "tcc", "frame_centroid", "frame_best")}
-        result["ot_worst_rows"] = worst_rows(result.get("ot_confusion", {}))
+        worst = worst_confusions(result.get("ot_confusion", {}))
+        result["ot_worst_rows"] = {task: [other, round(share, 3)] for task, (other, share) in worst.items()}
         result["run"] = str(run_path)
         result["train"] = training_summary(run_path)
         shutil.copyfile(run_path / "losses.png", f"{args.figures}losses-{demo}.png")

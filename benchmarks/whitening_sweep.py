@@ -18,17 +18,6 @@ from pathlib import Path
 import numpy as np
 
 
-def worst_row(confusion: dict[str, dict[str, int]]) -> tuple[str, str, float] | None:
-    """The OT confusion's largest share of one query task's segments on one wrong task."""
-    best = None
-    for task, row in confusion.items():
-        total = sum(row.values())
-        for other, n in row.items():
-            if other != task and (best is None or n / total > best[2]):
-                best = (task, other, n / total)
-    return best
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--encoder", type=Path, required=True)
@@ -41,7 +30,7 @@ def main() -> None:
 
     from sim.dataset import KitchenDataset
     from training.encoder.embed import load_embeddings
-    from training.encoder.evaluate import evaluate_demonstrator
+    from training.encoder.evaluate import evaluate_demonstrator, worst_confusions
     from training.encoder.whitening import fit_whitening
 
     ds = KitchenDataset(args.data)
@@ -60,7 +49,9 @@ def main() -> None:
             p = {k: w.apply(v, demo) for k, v in play.items()}
         result, _ = evaluate_demonstrator(ds, r, p, demo)
         row = {"shrinkage": shrinkage, **{m: round(result[m], 4) for m in ("ot", "tcc", "frame_centroid")}}
-        row["worst_row"] = worst_row(result.get("ot_confusion", {}))
+        worst = worst_confusions(result.get("ot_confusion", {}))
+        task = max(worst, key=lambda t: worst[t][1], default=None)
+        row["worst_row"] = None if task is None else (task, *worst[task])
         rows.append(row)
         print(json.dumps(row), flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -97,9 +97,13 @@ class LoadedEncoder:
         """Whose videos it can embed (None: anyone; set for an encoder that whitens per embodiment)."""
         return self.runner.embodiments
 
+    def recorder(self, embodiment: str | None = None) -> str:
+        """Who recorded an upload: ``embodiment`` if given, else the demonstrator served."""
+        return embodiment or self.demonstrator or self.runner.demonstrator or "robot"
+
     def embed(self, frames: np.ndarray, embodiment: str | None = None) -> np.ndarray:
         """phi of a video recorded by ``embodiment`` (default: the demonstrator served)."""
-        return self.runner.embed(frames, embodiment or self.demonstrator)
+        return self.runner.embed(frames, self.recorder(embodiment))
 
     def describe(self) -> dict[str, Any]:
         return {

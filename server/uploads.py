@@ -122,7 +122,6 @@ def encode_upload(state: ServiceState, upload: VideoUpload, embodiment: str | No
     service serves), for an encoder that whitens per embodiment.
     """
     encoder = require_encoder(state)
-    check_embodiment(encoder, embodiment)
     t0 = time.perf_counter()
     frames = decode_video(upload.data, encoder.image_size, video_limits(state.settings), upload.filename)
     t1 = time.perf_counter()
@@ -134,7 +133,7 @@ def encode_upload(state: ServiceState, upload: VideoUpload, embodiment: str | No
 
 def check_embodiment(encoder: LoadedEncoder, embodiment: str | None) -> None:
     """422 before any decoding when the encoder cannot embed this embodiment's videos."""
-    who = embodiment or encoder.demonstrator or "robot"
+    who = encoder.recorder(embodiment)
     if not encoder.runner.knows(who):
         raise HTTPException(
             status_code=422,

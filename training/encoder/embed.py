@@ -153,13 +153,19 @@ def run_whitening(
         if not raw:
             raise ValueError(f"{data_dir}: no {split[0]} videos of {name!r} to fit its whitening on")
         samples[name] = np.concatenate(list(raw.values()))
-    return merge_whitening(path, fit_whitening(samples, shrinkage))
+    return merge_whitening(path, fit_whitening(samples, shrinkage), saved)
 
 
-def merge_whitening(path: Path, fitted: EmbodimentWhitening) -> EmbodimentWhitening:
-    """Add (or replace) ``fitted``'s embodiments in the whitening file at ``path``; the merged result."""
-    if path.is_file():
+def merge_whitening(
+    path: Path, fitted: EmbodimentWhitening, saved: EmbodimentWhitening | None = None
+) -> EmbodimentWhitening:
+    """Add (or replace) ``fitted``'s embodiments in the whitening file at ``path``; the merged result.
+
+    ``saved`` is the file's content when the caller has already read it.
+    """
+    if saved is None and path.is_file():
         saved = EmbodimentWhitening.load(path)
+    if saved is not None:
         fitted = EmbodimentWhitening(
             {**saved.means, **fitted.means},
             {**saved.transforms, **fitted.transforms},

@@ -126,6 +126,15 @@ def evaluate_demonstrator(
     return result, extra
 
 
+def worst_confusions(confusion: dict[str, dict[str, int]]) -> dict[str, tuple[str | None, float]]:
+    """Per query task of an OT confusion: its most frequent wrong task and that share of its segments."""
+    out: dict[str, tuple[str | None, float]] = {}
+    for task, row in confusion.items():
+        wrong = [(n, other) for other, n in row.items() if other != task]
+        out[task] = (max(wrong)[1], max(wrong)[0] / sum(row.values())) if wrong else (None, 0.0)
+    return out
+
+
 def alignment_of_run(
     run: str | Path,
     ds: KitchenDataset,
