@@ -23,13 +23,13 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import zarr
 
+from sim.atomic import write_text_atomic
 from sim.dataset import CARD, STORE, even_segments, import_card, write_episode
 from sim.labels import LabelRow, read_labels
 from sim.tasks import TASK_NAMES
@@ -92,9 +92,7 @@ def _load_card(out: Path, folder: Path, demonstrator: str, image_size: int | Non
 
 
 def _save_card(out: Path, card: dict) -> None:
-    tmp = out / (CARD + ".tmp")
-    tmp.write_text(json.dumps(card, indent=2))
-    os.replace(tmp, out / CARD)  # a crash leaves the old card or the new one, never half of one
+    write_text_atomic(out / CARD, json.dumps(card, indent=2))  # a crash leaves the old card or the new one
 
 
 def import_videos(

@@ -90,6 +90,7 @@ def test_report_measures_every_figure(tiny_policies, tiny_dataset, tiny_encoder,
     [
         (["--head", "transformer"], "unknown head 'transformer'"),
         (["--mode", "bc"], "unknown mode 'bc'"),
+        (["--steps", "30", "--set", "steps=40"], "--set steps=40 contradicts --steps 30"),
     ],
 )
 def test_bad_policy_options(extra, message, tiny_dataset, tiny_encoder, tmp_path):
@@ -172,3 +173,13 @@ def test_progress_segments_follow_the_success_test_and_stay_done():
         ("microwave", 10, 22),
         ("light switch", 22, 30),
     ]
+
+
+def test_an_option_given_also_as_a_setting_is_merged_when_they_agree():
+    from training.cli import config_overrides
+
+    assert config_overrides(["steps=30", "sampler=ddim"], steps=30, seed=None) == {
+        "steps": 30,
+        "sampler": "ddim",
+    }
+    assert config_overrides(None, max_minutes=0.0) == {"max_minutes": 0.0}

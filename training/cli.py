@@ -35,6 +35,24 @@ def parse_settings(items: list[str]) -> dict:
     return out
 
 
+def config_overrides(items: list[str] | None, **options) -> dict:
+    """The ``--set KEY=VALUE`` items with the command's own options (those given) merged in.
+
+    A field given both ways with different values is an error that names both, rather than
+    Python's "got multiple values for keyword argument".
+    """
+    out = parse_settings(items or [])
+    for key, value in options.items():
+        if value is None:
+            continue
+        if key in out and out[key] != value:
+            raise ValueError(
+                f"--set {key}={out[key]!r} contradicts --{key.replace('_', '-')} {value!r}; give one"
+            )
+        out[key] = value
+    return out
+
+
 @encoder_app.command("train")
 def encoder_train(
     data: Path = typer.Option(..., "--data", help="Dataset directory (rhyme data generate)."),
@@ -60,12 +78,14 @@ def encoder_train(
     try:
         cfg = preset(
             preset_name,
-            steps=steps,
-            max_minutes=max_minutes,
-            seed=seed,
-            threads=threads,
-            task_weight=task_weight,
-            **parse_settings(settings or []),
+            **config_overrides(
+                settings,
+                steps=steps,
+                max_minutes=max_minutes,
+                seed=seed,
+                threads=threads,
+                task_weight=task_weight,
+            ),
         )
         ckpt = train(cfg, data, demonstrator, out, progress=not quiet)
     except (ValueError, FileNotFoundError) as exc:
@@ -273,17 +293,19 @@ def policy_train(
     try:
         cfg = preset(
             preset_name,
-            mode=mode,
-            head=head,
-            steps=steps,
-            max_minutes=max_minutes,
-            lr=lr,
-            checkpoint_every=checkpoint_every,
-            keep_checkpoints=keep_checkpoints,
-            seed=seed,
-            threads=threads,
-            noisy_episodes=noisy_episodes,
-            **parse_settings(settings or []),
+            **config_overrides(
+                settings,
+                mode=mode,
+                head=head,
+                steps=steps,
+                max_minutes=max_minutes,
+                lr=lr,
+                checkpoint_every=checkpoint_every,
+                keep_checkpoints=keep_checkpoints,
+                seed=seed,
+                threads=threads,
+                noisy_episodes=noisy_episodes,
+            ),
         )
         if cfg.metric and imagine_url is None:
             store = store or out / "store"

@@ -7,12 +7,13 @@ the oldest pruned) and ``metrics.jsonl`` (one JSON object per logged step).
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
+
+from sim.atomic import atomic_path
 
 CONFIG = "config.json"
 METRICS = "metrics.jsonl"
@@ -43,9 +44,8 @@ def save_checkpoint(run: Path, state: dict[str, Any], keep: int) -> Path:
     folder = Path(run) / CHECKPOINTS
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"step_{state['step']:06d}.pt"
-    tmp = path.with_suffix(".pt.tmp")
-    torch.save(state, tmp)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        torch.save(state, tmp)
     for old in checkpoint_paths(run)[:-keep] if keep > 0 else []:
         old.unlink(missing_ok=True)
     return path

@@ -10,11 +10,12 @@ every stage, so an interrupted invocation keeps what it measured.
 from __future__ import annotations
 
 import json
-import os
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+
+from sim.atomic import write_text_atomic
 
 
 class StageTimes:
@@ -42,6 +43,6 @@ class StageTimes:
 
     def save(self) -> None:
         self.invocations[-1] = round(time.perf_counter() - self._started, 2)
-        tmp = self.path.with_suffix(".tmp")
-        tmp.write_text(json.dumps({"stages": self.stages, "invocations_s": self.invocations}, indent=2))
-        os.replace(tmp, self.path)
+        write_text_atomic(
+            self.path, json.dumps({"stages": self.stages, "invocations_s": self.invocations}, indent=2)
+        )

@@ -27,13 +27,13 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from sim.atomic import atomic_path, write_text_atomic
 from sim.dataset import KitchenDataset
 from training.encoder.augment import preprocess_eval
 from training.encoder.model import Encoder
@@ -248,10 +248,8 @@ def embed_dataset(
         for ep in tqdm(episodes, desc=f"embed {name}", disable=not progress, leave=False):
             z = embed_video(model, ep.group["frames"][:])
             arrays[ep.path] = z if whitening is None else whitening.apply(z, embodiment_of(split, demo))
-        tmp = folder / f".{name}.tmp"
-        with tmp.open("wb") as fh:
+        with atomic_path(folder / name) as tmp, tmp.open("wb") as fh:
             np.savez(fh, **arrays)
-        os.replace(tmp, folder / name)
         manifest["files"][name] = {"split": split, "demonstrator": demo, "episodes": len(arrays)}
         manifest.update(
             dataset=str(data_dir),
@@ -261,7 +259,7 @@ def embed_dataset(
             slide=cfg.slide,
             whitened=bool(whiten),
         )
-        manifest_path.write_text(json.dumps(manifest, indent=2) + "\n")
+        write_text_atomic(manifest_path, json.dumps(manifest, indent=2) + "\n")
     return folder
 
 

@@ -27,12 +27,13 @@ the ``small`` and ``tiny`` presets do, ``paper`` does not.
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from sim.atomic import atomic_path
 
 DEFAULT_SHRINKAGE = 0.03  # EncoderConfig.whiten_shrinkage (measured: docs/BENCHMARKS.md)
 # Fewer frames than this per embodiment leave a 256 x 256 covariance too poorly estimated.
@@ -86,10 +87,8 @@ class EmbodimentWhitening:
             arrays[f"transform/{name}"] = self.transforms[name]
         meta = {"shrinkage": self.shrinkage, "frames": dict(self.frames or {})}
         arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
-        tmp = path.with_name(f".{path.name}.tmp")
-        with tmp.open("wb") as fh:
+        with atomic_path(path) as tmp, tmp.open("wb") as fh:
             np.savez(fh, **arrays)
-        os.replace(tmp, path)
         return path
 
     @classmethod

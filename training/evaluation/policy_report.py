@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from sim.atomic import write_text_atomic
 from sim.dataset import KitchenDataset
 from sim.tasks import TASK_NAMES
 from training.encoder.embed import load_embeddings
@@ -276,10 +277,7 @@ def report_head(
     if cached.is_file():
         return json.loads(cached.read_text())
     out = _measure_head(run, paths, encoder_run, data_dir, checkpoints, seeds, workers, progress, execution)
-    cached.parent.mkdir(parents=True, exist_ok=True)
-    tmp = cached.with_suffix(".tmp")
-    tmp.write_text(json.dumps(out, indent=2) + "\n")
-    tmp.replace(cached)
+    write_text_atomic(cached, json.dumps(out, indent=2) + "\n")
     return out
 
 

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sim.atomic import atomic_path
 from sim.dataset import KitchenDataset
 from training.encoder.embed import load_embeddings
 
@@ -154,9 +155,8 @@ def mode_prompts(
             )
             folder.mkdir(parents=True, exist_ok=True)
             (folder / f"imagined-{metric}.json").write_text(json.dumps(answers, indent=1) + "\n")
-            tmp = folder / f".imagined-{metric}.tmp.npz"
-            np.savez(tmp, **prompts)
-            tmp.replace(cached)
+            with atomic_path(cached, suffix=".npz") as tmp:
+                np.savez(tmp, **prompts)
             sources["imagined"] = prompts
     elif mode != "xskill":
         raise ValueError(f"unknown mode {mode!r}")
