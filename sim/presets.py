@@ -54,9 +54,11 @@ PRESETS: dict[str, DatasetPreset] = {
     "tiny": DatasetPreset(
         "tiny", robot_episodes=3, play_clips=8, eval_prompts=2, image_size=64, noisy_share=1 / 3
     ),
-    # CPU reproduction: 240 + 56 short robot episodes, ~30 min of play per demonstrator (12.5
-    # frames/s). The robot data is what a CPU-sized policy learns the kitchen's contacts from
-    # (docs/BENCHMARKS.md, "Policy heads"); the play data is what the paper keeps scarce.
+    # CPU reproduction: 240 + 168 short robot episodes, ~30 min of play per demonstrator (12.5
+    # frames/s). The robot data is what a CPU-sized policy learns the kitchen's contacts from;
+    # 24 short episodes per first task (56 gave 8) are what made each task alone from the
+    # standard start reliable for every seed (docs/BENCHMARKS.md, "Policy heads"). The play
+    # data is what the paper keeps scarce.
     "small": DatasetPreset(
         "small",
         robot_episodes=240,
@@ -64,7 +66,7 @@ PRESETS: dict[str, DatasetPreset] = {
         eval_prompts=20,
         image_size=64,
         noisy_share=0.4,
-        short_episodes=56,
+        short_episodes=168,
     ),
     # the paper's scale: 580 robot episodes, more than an hour of play per demonstrator
     "paper": DatasetPreset(
