@@ -1,17 +1,18 @@
 """Atomic file writes: a reader sees the old file or the new one, never half of one.
 
 Every cache and checkpoint of the project is written through ``atomic_path``. The temporary
-file has a name of its own (``mkstemp`` in the target's folder, so ``os.replace`` stays on one
-file system): two processes that fill the same cache at once, e.g. two policy trainings that
-embed one dataset, each write their own file and the last rename wins, instead of one of them
-renaming the other's half-written file away.
+file has a name of its own (process id and a random tag), in the target's folder so that
+``os.replace`` stays on one file system, and is created by the writer, so it gets the usual
+permissions rather than ``mkstemp``'s owner-only ones. Two processes that fill the same cache
+at once (two policy trainings that embed one dataset) each write their own file and the last
+rename wins, instead of one renaming the other's half-written file away.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
-import tempfile
+import uuid
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -25,9 +26,7 @@ def atomic_path(path: str | Path, suffix: str = "") -> Iterator[Path]:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{suffix}", dir=path.parent)
-    os.close(fd)
-    tmp = Path(name)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}-{uuid.uuid4().hex[:12]}.tmp{suffix}")
     try:
         yield tmp
         os.replace(tmp, path)

@@ -40,6 +40,14 @@ def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path: Path) -> 
     assert [p.name for p in tmp_path.iterdir()] == ["card.json"]
 
 
+def test_the_written_file_has_the_usual_permissions(tmp_path: Path) -> None:
+    # A service that runs as another user must be able to read the checkpoints a job wrote.
+    plain, atomic = tmp_path / "plain", tmp_path / "atomic"
+    plain.write_text("x")
+    write_text_atomic(atomic, "x")
+    assert atomic.stat().st_mode == plain.stat().st_mode
+
+
 def test_suffix_is_kept_for_writers_that_append_their_own(tmp_path: Path) -> None:
     target = tmp_path / "imagined.npz"
     with atomic_path(target, suffix=".npz") as tmp:
