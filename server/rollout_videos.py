@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 from fastapi import HTTPException
 
+from sim.atomic import atomic_path
 from sim.constants import CONTROL_HZ
 
 ID_PATTERN = re.compile(r"^[0-9a-f]{32}$")
@@ -50,10 +51,9 @@ class RolloutVideos:
         from sim.video import write_video
 
         vid = secrets.token_hex(16)
-        path = self.folder / f"{vid}.mp4"
-        tmp = self.folder / f".{vid}.tmp.mp4"
-        write_video(tmp, frames, fps=fps)
-        tmp.replace(path)
+        # ".mp4" ends the temporary name too: the writer picks the container by it
+        with atomic_path(self.folder / f"{vid}.mp4", suffix=".mp4") as tmp:
+            write_video(tmp, frames, fps=fps)
         with self._lock:
             self._made[vid] = time.monotonic()
             self._sweep()

@@ -128,19 +128,19 @@ def encoder_whiten(
 ) -> None:
     """Fit per-embodiment whitening for a new embodiment from its unlabelled videos (RUN/whitening/)."""
     from sim.video_decode import VideoError, VideoLimits, decode_video
-    from training.encoder.embed import check_new_embodiment, whiten_from_videos
+    from training.encoder.embed import whiten_from_videos
     from training.encoder.trainer import load_encoder
 
     try:
         _, cfg, _ = load_encoder(encoder)
         if not cfg.whiten:
             raise ValueError(f"{encoder} does not whiten its embeddings (whiten is off in its config)")
-        check_new_embodiment(encoder, embodiment)
         files = sorted(f for f in videos.iterdir() if f.is_file() and not f.name.startswith("."))
         if not files:
             raise FileNotFoundError(f"{videos}: no video files")
         limits = VideoLimits()  # as the service decodes uploads: resampled to the control rate
-        clips = [decode_video(f.read_bytes(), cfg.resize, limits, f.name) for f in files]
+        # decoded lazily: whiten_from_videos refuses a known embodiment before reading any
+        clips = (decode_video(f.read_bytes(), cfg.resize, limits, f.name) for f in files)
         fitted = whiten_from_videos(encoder, embodiment, clips, progress=not quiet)
     except (ValueError, FileNotFoundError, VideoError) as exc:
         fail(str(exc))

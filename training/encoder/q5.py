@@ -55,6 +55,7 @@ def paired_share_curve(
     if start is None:
         raise FileNotFoundError(f"{base}: no encoder checkpoint to fine-tune")
     _, base_cfg, base_step = load_encoder(base)
+    whiten = base_cfg.whiten if whiten is None else whiten
     curve: dict[str, Any] = {"shares": sorted(shares), **{m: [] for m in METHODS}}
     for share in curve["shares"]:
         cfg = base_cfg.replace(
@@ -63,7 +64,7 @@ def paired_share_curve(
             task_weight=task_weight if share > 0 else 0.0,
             paired_share=share,
             probe_every=0,
-            whiten=base_cfg.whiten if whiten is None else whiten,
+            whiten=whiten,
         )
         run = share_run(out, share)
         train(cfg, data_dir, demonstrator, run, progress=progress, init=start)
@@ -79,7 +80,7 @@ def paired_share_curve(
         base_step=base_step,
         steps=steps,
         task_weight=task_weight,
-        whitened=base_cfg.whiten if whiten is None else whiten,
+        whitened=whiten,
     )
     if figure is not None:
         plot_paired_share(
