@@ -2,8 +2,8 @@
 #
 #   docker compose -f docker/docker-compose.yml up --build
 #
-# `bootstrap` builds the tiny models into the `models` volume the first time (rhyme
-# reproduce --preset tiny, a few minutes on 2 cores) and seeds the `store` volume; `api`
+# `bootstrap` builds the demo models into the `models` volume the first time (rhyme
+# reproduce --preset demo, about 10 minutes on 2 cores; the same set as scripts/serve.sh) and seeds the `store` volume; `api`
 # then serves them on http://localhost:8000 (docs at /docs).
 name: rhyme
 
@@ -18,7 +18,7 @@ services:
     <<: *image
     command: ["bash", "/app/docker/bootstrap.sh"]
     environment:
-      MODELS: /models/tiny
+      MODELS: /models/demo
       STORE: /store
       DEMONSTRATOR: ${RHYME_DEMONSTRATOR:-sphere-easy}
     volumes:
@@ -39,7 +39,7 @@ services:
       - --port
       - "8000"
       - --manifest
-      - /models/tiny/manifest.json
+      - /models/demo/manifest.json
       - --demonstrator
       - ${RHYME_DEMONSTRATOR:-sphere-easy}
       - --mode

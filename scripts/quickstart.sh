@@ -4,13 +4,13 @@
 # the defaults are what serve.sh builds. Files land in the current folder.
 set -euo pipefail
 URL=${URL:-http://127.0.0.1:8000}
-DATA=${DATA:-artifacts/tiny/data}
+DATA=${DATA:-artifacts/demo/data}
 RHYME=${RHYME:-.venv/bin/rhyme}
 PY=${PY:-.venv/bin/python}
 # --- quickstart (README) ---
 "$RHYME" data export-video "$DATA" --split eval --demonstrator sphere-easy --index 0 --out prompt.mp4
 curl -sf "$URL/healthz"; echo                                   # which encoder / policy / mode is loaded
-curl -sf -F video=@prompt.mp4 -F max_steps=280 -F return_video=true "$URL/act" -o act.json
+curl -sf -F video=@prompt.mp4 -F return_video=true "$URL/act" -o act.json   # 400 steps (32 s of sim)
 "$PY" -c 'import json; a = json.load(open("act.json")); print(a["steps"], "steps, completed", a["completed_tasks"])'
 curl -sf "$("$PY" -c 'import json; print(json.load(open("act.json"))["video_url"])')" -o rollout.mp4
 SESSION=$(curl -sf -F video=@prompt.mp4 "$URL/act/sessions" | "$PY" -c 'import json, sys; print(json.load(sys.stdin)["session_id"])')

@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Set up (if needed) and start the RHyME service with a working model on http://HOST:PORT
-# (default 127.0.0.1:8000). The first run bootstraps tiny models (`rhyme reproduce --preset
-# tiny`, a few minutes on 2 cores) into artifacts/tiny; later runs start at once.
-#   MANIFEST      models to serve (default artifacts/tiny/manifest.json, bootstrapped if missing)
+# (default 127.0.0.1:8000). The first run builds the demo model set (`rhyme reproduce --preset
+# demo`: a small dataset, the sphere-easy encoder and its RHyME-OT policy; ~10 min on 2 cores)
+# into artifacts/demo; later runs start at once.
+#   MANIFEST      models to serve (default artifacts/demo/manifest.json, built if missing)
 #   DEMONSTRATOR  whose encoder/policy/store to load (default sphere-easy); MODE (default rhyme-ot)
 #   STORE         clip store (default: the manifest's play store of the demonstrator)
 set -euo pipefail
@@ -11,15 +12,20 @@ bash scripts/setup.sh
 export MUJOCO_GL=egl
 HOST=${HOST:-127.0.0.1}
 PORT=${PORT:-8000}
-MODELS=artifacts/tiny
+MODELS=artifacts/demo
 MANIFEST=${MANIFEST:-$MODELS/manifest.json}
 DEMONSTRATOR=${DEMONSTRATOR:-sphere-easy}
 MODE=${MODE:-rhyme-ot}
 
 # results.json is written last: a manifest alone may be an interrupted run (reproduce resumes it).
 if [ "$MANIFEST" = "$MODELS/manifest.json" ] && [ ! -f "$MODELS/results.json" ]; then
-  echo "[serve] no models yet: building tiny ones (rhyme reproduce --preset tiny --out $MODELS)"
-  .venv/bin/rhyme reproduce --preset tiny --out "$MODELS"
+  echo "[serve] no models yet: building the demo set into $MODELS (rhyme reproduce --preset demo):"
+  echo "[serve]   54 robot episodes + 42 sphere-easy play clips, a 450-step encoder, a 2400-step"
+  echo "[serve]   RHyME-OT policy, 3 evaluation rollouts; about 10 minutes on 2 cores (resumes if stopped)"
+  START=$SECONDS
+  .venv/bin/rhyme reproduce --preset demo --out "$MODELS"
+  echo "[serve] demo models built in $(( (SECONDS - START) / 60 )) min $(( (SECONDS - START) % 60 )) s;" \
+    "what they do: $MODELS/REPORT.md"
 fi
 
 STORE_ARGS=()

@@ -47,11 +47,13 @@ class Unit:
     seed: int
     precomplete: tuple[str, ...] = ()
     noise_sigma: float = 0.0  # robot units: DART execution noise (0 = the clean expert)
+    pair: bool = True  # robot units: also render the sphere-easy pair
 
     @property
     def paths(self) -> list[str]:
         if self.kind == "robot":
-            return [group_path("robot", self.index), group_path("paired", self.index, "sphere-easy")]
+            pair = [group_path("paired", self.index, "sphere-easy")] if self.pair else []
+            return [group_path("robot", self.index), *pair]
         return [group_path(self.kind, self.index, self.demonstrator)]
 
     @property
@@ -90,8 +92,12 @@ def make_plan(preset: DatasetPreset, seed: int, holdout: list[Composition]) -> P
     robot_comps = robot_comps + short
     for i, comp in enumerate(robot_comps):
         sigma = preset.noise_sigma if i in noisy else 0.0
-        plan.units.append(Unit("robot", i, None, comp, _seed(seed, 0, i), noise_sigma=sigma))
+        pair = preset.robot_pairs and "sphere-easy" in preset.demonstrators
+        plan.units.append(Unit("robot", i, None, comp, _seed(seed, 0, i), noise_sigma=sigma, pair=pair))
+    # Every stream below is drawn for all demonstrators, so leaving one out changes nothing else.
     for d_i, demo in enumerate(("sphere-medium", "sphere-hard")):
+        if demo not in preset.demonstrators:
+            continue
         for i, comp in enumerate(robot_comps):
             plan.units.append(Unit("paired", i, demo, comp, _seed(seed, 10 + d_i, i)))
     pairs = [(a, b) for i, a in enumerate(CANONICAL_ORDER) for b in CANONICAL_ORDER[i + 1 :]]
@@ -106,8 +112,11 @@ def make_plan(preset: DatasetPreset, seed: int, holdout: list[Composition]) -> P
             pre = tuple(
                 sorted(rng.choice(before, size=n_pre, replace=False).tolist(), key=CANONICAL_ORDER.index)
             )
-            plan.units.append(Unit("play", j, demo, tuple(tasks), _seed(seed, 20 + d_i, j), pre))
+            if demo in preset.demonstrators:
+                plan.units.append(Unit("play", j, demo, tuple(tasks), _seed(seed, 20 + d_i, j), pre))
     for d_i, demo in enumerate(EVAL_DEMONSTRATORS):
+        if demo != "robot" and demo not in preset.demonstrators:
+            continue
         for k in range(preset.eval_prompts):
             comp = holdout[k % len(holdout)]
             plan.units.append(Unit("eval", k, demo, tuple(comp), _seed(seed, 30 + d_i, k)))
@@ -221,7 +230,7 @@ def run_unit(unit: Unit, out: str, image_size: int, noise_chunk: int = DART_CHUN
                 robot_attrs,
             )
             n += len(frames)
-        if unit.kind == "robot" or unit.demonstrator == "sphere-easy":
+        if (unit.kind == "robot" and unit.pair) or unit.demonstrator == "sphere-easy":
             frames = render_states(states, sphere, False, image_size)
             path = unit.paths[-1]
             write_episode(root, path, {"frames": frames, "states": states, "agents": sphere}, attrs)
@@ -253,6 +262,14 @@ def _run_unit_entry(args) -> tuple[Unit, int]:
 
 
 # -- driver --------------------------------------------------------------------------------------
+def _card_preset(card: dict) -> DatasetPreset | None:
+    """The preset a dataset card records (a field added since then takes its default)."""
+    try:
+        return DatasetPreset.from_dict(card["preset"])
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
 def generate(
     preset: str,
     out: str | Path,
@@ -280,8 +297,8 @@ def generate(
         "seed": seed,
         "holdout": [list(c) for c in plan.holdout],
         "tasks": list(CANONICAL_ORDER),
-        "demonstrators": list(SPHERE_DEMONSTRATORS),
-        "eval_demonstrators": list(EVAL_DEMONSTRATORS),
+        "demonstrators": list(cfg.demonstrators),
+        "eval_demonstrators": [d for d in EVAL_DEMONSTRATORS if d == "robot" or d in cfg.demonstrators],
         "image_size": cfg.image_size,
         "camera": CAMERA,
         "control_hz": CONTROL_HZ,
@@ -290,12 +307,12 @@ def generate(
     }
     if card_path.is_file():
         old = json.loads(card_path.read_text())
-        for key in ("preset", "seed", "holdout", "generator_version"):
-            if old.get(key) != card[key]:
-                raise ValueError(
-                    f"{out} holds a dataset with another {key} ({old.get(key)!r}); "
-                    "use a new --out or delete it"
-                )
+        differs = {"preset": _card_preset(old) != cfg}
+        differs |= {key: old.get(key) != card[key] for key in ("seed", "holdout", "generator_version")}
+        for key in (key for key, d in differs.items() if d):
+            raise ValueError(
+                f"{out} holds a dataset with another {key} ({old.get(key)!r}); use a new --out or delete it"
+            )
     card["status"] = "incomplete"
     card_path.write_text(json.dumps(card, indent=2))
     root = zarr.open_group(str(out / STORE), mode="a")

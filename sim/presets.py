@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 from sim.configs import Config, preset
+from sim.constants import SPHERE_DEMONSTRATORS
 
 # DART noise (sim.expert.ChunkNoise) on a share of the robot episodes. Measured with a chunk
 # regressor on held-out compositions (docs/DATASETS.md): sigma 0.02 rad per 8-step chunk on
@@ -32,6 +33,11 @@ class DatasetPreset(Config):
     # More robot episodes, of 1-3 tasks from the standard start, the first task cycling through
     # all 7: a 4-task canonical episode only ever starts with one of the first four tasks.
     short_episodes: int = 0
+    # Whose play clips, pairs and eval prompts to generate (the robot's eval prompts always).
+    demonstrators: tuple[str, ...] = SPHERE_DEMONSTRATORS
+    # Render each robot episode's sphere-easy pair (for OraclePairing and the encoder's
+    # paired-frame diagnostics; nothing unpaired trains on it). It doubles a robot unit's cost.
+    robot_pairs: bool = True
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.noisy_share <= 1.0:
@@ -42,6 +48,11 @@ class DatasetPreset(Config):
             raise ValueError(f"noise chunk must be at least 1 step, got {self.noise_chunk}")
         if self.short_episodes < 0:
             raise ValueError(f"short episodes must be >= 0, got {self.short_episodes}")
+        unknown = [d for d in self.demonstrators if d not in SPHERE_DEMONSTRATORS]
+        if unknown or not self.demonstrators:
+            raise ValueError(
+                f"demonstrators must be some of {list(SPHERE_DEMONSTRATORS)}, got {list(self.demonstrators)}"
+            )
 
     @property
     def noisy_episodes(self) -> int:
@@ -67,6 +78,19 @@ PRESETS: dict[str, DatasetPreset] = {
         image_size=64,
         noisy_share=0.4,
         short_episodes=168,
+    ),
+    # The served demo (scripts/serve.sh's first run): one demonstrator, no pairs, a few
+    # minutes on 2 cores; enough for the policy to do the first tasks of a prompt.
+    "demo": DatasetPreset(
+        "demo",
+        robot_episodes=40,
+        play_clips=42,
+        eval_prompts=3,
+        image_size=64,
+        noisy_share=0.4,
+        short_episodes=14,
+        demonstrators=("sphere-easy",),
+        robot_pairs=False,
     ),
     # the paper's scale: 580 robot episodes, more than an hour of play per demonstrator
     "paper": DatasetPreset(

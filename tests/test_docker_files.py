@@ -179,7 +179,7 @@ def test_api_serves_the_bootstrapped_manifest_and_is_health_checked() -> None:
     compile(check[-1], "healthcheck", "exec")  # the probe is valid Python
 
 
-def test_bootstrap_runs_exactly_rhyme_reproduce_tiny_into_the_models_volume() -> None:
+def test_bootstrap_runs_exactly_rhyme_reproduce_demo_into_the_models_volume() -> None:
     services = _compose()["services"]
     cmd = services["bootstrap"]["command"]
     assert cmd[0] == "bash"
@@ -188,9 +188,9 @@ def test_bootstrap_runs_exactly_rhyme_reproduce_tiny_into_the_models_volume() ->
     subprocess.run(["bash", "-n", str(script)], check=True)  # shell syntax
     env = {k: _defaults(str(v)) for k, v in services["bootstrap"]["environment"].items()}
     lines = _shell_rhyme_lines(script)
-    assert [w[:4] for w in lines] == [[".venv/bin/rhyme", "reproduce", "--preset", "tiny"]]
+    assert [w[:4] for w in lines] == [[".venv/bin/rhyme", "reproduce", "--preset", "demo"]]
     argv = _expand(lines[0], env)
-    assert argv == [".venv/bin/rhyme", "reproduce", "--preset", "tiny", "--out", "/models/tiny"]
+    assert argv == [".venv/bin/rhyme", "reproduce", "--preset", "demo", "--out", "/models/demo"]
     check_invocation(argv)
 
 
@@ -209,9 +209,9 @@ def test_scripts_parse_and_their_rhyme_commands_exist(script: str) -> None:
         check_invocation(argv)
 
 
-def test_serve_sh_bootstraps_the_same_tiny_models_as_compose() -> None:
+def test_serve_sh_bootstraps_the_same_demo_models_as_compose() -> None:
     lines = {tuple(w[:2]): w for w in _shell_rhyme_lines(REPO / "scripts" / "serve.sh")}
     reproduce = lines[(".venv/bin/rhyme", "reproduce")]
-    assert reproduce[2:4] == ["--preset", "tiny"] and reproduce[4] == "--out"
+    assert reproduce[2:4] == ["--preset", "demo"] and reproduce[4] == "--out"
     serve = lines[(".venv/bin/rhyme", "serve")]
     assert "--manifest" in serve and "--demonstrator" in serve

@@ -45,7 +45,7 @@ def test_the_quickstart_runs_against_a_served_tiny_model(
     )
     assert run.returncode == 0, run.stdout + run.stderr
     act = json.loads((tmp_path / "act.json").read_text())
-    assert act["steps"] == 280 and len(act["actions"]) == 280
+    assert act["steps"] == 400 and len(act["actions"]) == 400
     assert (tmp_path / "rollout.mp4").stat().st_size > 1000
     assert len(json.loads((tmp_path / "imagine.json").read_text())["segments"]) == 4
     assert '"actions"' in run.stdout and "retrieved clips of" in run.stdout

@@ -164,3 +164,30 @@ def test_short_episodes_start_every_task_from_the_standard_start():
     assert len(robots) == preset.short_episodes and min(u.index for u in robots) == preset.robot_episodes
     # every short robot episode has its sphere-medium and sphere-hard pair
     assert len([u for u in extra if u.kind == "paired"]) == 2 * preset.short_episodes
+
+
+def test_a_demonstrator_subset_leaves_the_rest_of_the_plan_unchanged():
+    """The demo preset's plan: one demonstrator and no robot pairs, every other unit as before."""
+    holdout = parse_holdout(None)
+    full = {(u.kind, u.index, u.demonstrator): u for u in make_plan(get_preset("small"), 0, holdout).units}
+    subset = make_plan(get_preset("small", demonstrators=("sphere-easy",), robot_pairs=False), 0, holdout)
+    kinds = {(u.kind, u.demonstrator) for u in subset.units}
+    assert kinds == {("robot", None), ("play", "sphere-easy"), ("eval", "robot"), ("eval", "sphere-easy")}
+    for u in subset.units:
+        twin = full[(u.kind, u.index, u.demonstrator)]
+        assert u.seed == twin.seed and u.tasks == twin.tasks and u.precomplete == twin.precomplete
+        if u.kind == "robot":
+            assert u.paths == twin.paths[:1] and len(twin.paths) == 2  # no sphere-easy pair
+    with pytest.raises(ValueError, match="demonstrators must be some of"):
+        get_preset("small", demonstrators=("sphere-huge",))
+
+
+def test_a_card_from_before_a_preset_field_still_resumes(tiny_dataset):
+    """A card written before ``demonstrators`` / ``robot_pairs`` existed reads as their defaults."""
+    from sim.generate import _card_preset
+
+    card = json.loads((tiny_dataset / "card.json").read_text())
+    old = {k: v for k, v in card["preset"].items() if k not in ("demonstrators", "robot_pairs")}
+    assert _card_preset({**card, "preset": old}) == get_preset("tiny")
+    assert _card_preset({**card, "preset": {**old, "robot_pairs": False}}) != get_preset("tiny")
+    assert _card_preset({}) is None

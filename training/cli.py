@@ -57,7 +57,7 @@ def config_overrides(items: list[str] | None, **options) -> dict:
 def encoder_train(
     data: Path = typer.Option(..., "--data", help="Dataset directory (rhyme data generate)."),
     demonstrator: str = typer.Option(..., "--demonstrator", help="Whose play videos to train on."),
-    preset_name: str = typer.Option("small", "--preset", help="tiny, small or paper."),
+    preset_name: str = typer.Option("small", "--preset", help="tiny, demo, small or paper."),
     out: Path = typer.Option(..., "--out", help="Run directory (resumed if it holds checkpoints)."),
     steps: int | None = typer.Option(None, help="Override the preset's step count."),
     max_minutes: float | None = typer.Option(None, help="Stop after this much training time (0 = no limit)."),
@@ -256,7 +256,7 @@ def policy_train(
     encoder: Path = typer.Option(..., "--encoder", help="Encoder run (its embeddings are the prompts)."),
     demonstrator: str = typer.Option(..., "--demonstrator", help="Whose play store / paired videos to use."),
     out: Path = typer.Option(..., "--out", help="Run directory (resumed if it holds checkpoints)."),
-    preset_name: str = typer.Option("small", "--preset", help="tiny, small or paper."),
+    preset_name: str = typer.Option("small", "--preset", help="tiny, demo, small or paper."),
     head: str | None = typer.Option(
         None, "--head", help="chunk or diffusion (default: the preset's; paper: diffusion)."
     ),
@@ -425,7 +425,7 @@ def eval_command(
 
 
 def reproduce_command(
-    preset_name: str = typer.Option("small", "--preset", help="tiny, small or paper."),
+    preset_name: str = typer.Option("small", "--preset", help="tiny, demo, small or paper."),
     out: Path = typer.Option(..., "--out", help="Run directory (resumed if it exists)."),
     data: Path | None = typer.Option(
         None, "--data", help="Use this complete dataset instead of generating one."

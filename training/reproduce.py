@@ -61,6 +61,20 @@ PRESETS = {
     ),
     # The CPU reproduction (hours on 2 cores, resumable).
     "small": ReproduceConfig("small", "small", "small", "small", eval_workers=2, policy_jobs=2),
+    # The served demo (scripts/serve.sh's first run): sphere-easy's RHyME-OT policy only, and
+    # its 3 eval prompts once, so that results.json says what the served model does.
+    "demo": ReproduceConfig(
+        "demo",
+        "demo",
+        "demo",
+        "demo",
+        eval_checkpoints=1,
+        videos=1,
+        robot_eval_modes=(),
+        eval_workers=2,
+        demonstrators=("sphere-easy",),
+        modes=("rhyme-ot",),
+    ),
     "paper": ReproduceConfig("paper", "paper", "paper", "paper"),
 }
 

@@ -1,0 +1,115 @@
+"""What a new user gets from ``bash scripts/serve.sh``: time to the first ``/healthz`` and what
+the served model does with the quickstart's prompt.
+
+Runs ``scripts/serve.sh`` of ``--repo`` (a fresh clone measures the whole first run: set-up,
+building the demo models, starting the server), polls ``/healthz``, then exports the
+quickstart's prompt video (sphere-easy eval prompt 0, exactly as the README does) and posts it
+to ``/act`` once per seed, counting the prompted tasks each rollout completes::
+
+    git clone -q . /tmp/fresh && python benchmarks/serve_demo.py --repo /tmp/fresh \\
+        --seeds 0,1,2,3,4 --out runs/bench/serve-demo.json
+
+The server is stopped at the end; the models stay in ``REPO/artifacts/demo`` for the next run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+
+from sim.dataset import KitchenDataset
+
+
+def wait_for_health(url: str, proc: subprocess.Popen, timeout_s: float) -> dict:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise RuntimeError(f"serve.sh exited with {proc.returncode} before /healthz answered")
+        try:
+            reply = httpx.get(f"{url}/healthz", timeout=2)
+            if reply.status_code == 200:
+                return reply.json()
+        except httpx.HTTPError:
+            pass
+        time.sleep(1.0)
+    raise TimeoutError(f"no /healthz within {timeout_s:.0f} s")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--repo", type=Path, default=Path(__file__).resolve().parents[1])
+    parser.add_argument("--port", type=int, default=8765)
+    parser.add_argument("--seeds", default="0", help="comma-separated /act seeds")
+    parser.add_argument("--timeout-min", type=float, default=60.0, help="give up on /healthz after this")
+    parser.add_argument("--out", type=Path, required=True)
+    args = parser.parse_args()
+    repo = args.repo.resolve()
+    url = f"http://127.0.0.1:{args.port}"
+    env = {**os.environ, "PORT": str(args.port), "MUJOCO_GL": "egl"}
+    had_models = (repo / "artifacts/demo/results.json").is_file()
+
+    t0 = time.monotonic()
+    log = open(args.out.with_suffix(".log"), "w")  # noqa: SIM115 (the server writes to it until killed)
+    proc = subprocess.Popen(
+        ["bash", "scripts/serve.sh"],
+        cwd=repo,
+        env=env,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
+    try:
+        health = wait_for_health(url, proc, 60 * args.timeout_min)
+        first_health_s = time.monotonic() - t0
+        prompt = args.out.parent / "serve-demo-prompt.mp4"
+        data = repo / json.loads((repo / "artifacts/demo/manifest.json").read_text())["data"]
+        export = [str(repo / ".venv/bin/rhyme"), "data", "export-video", str(data), "--split", "eval"]
+        export += ["--demonstrator", "sphere-easy", "--index", "0", "--out", str(prompt.resolve())]
+        subprocess.run(export, cwd=repo, env=env, check=True, capture_output=True)
+        prompted = next(KitchenDataset(data).episodes("eval", "sphere-easy")).tasks
+        rollouts = []
+        for seed in (int(s) for s in args.seeds.split(",")):
+            with open(prompt, "rb") as f:
+                reply = httpx.post(f"{url}/act", files={"video": f}, data={"seed": str(seed)}, timeout=600)
+            reply.raise_for_status()
+            done = reply.json()["completed_tasks"]
+            rollouts.append(
+                {"seed": seed, "completed": done, "prompted_completed": sum(t in done for t in prompted)}
+            )
+            print(f"seed {seed}: completed {done}")
+    finally:
+        os.killpg(proc.pid, signal.SIGTERM)
+        proc.wait(timeout=30)
+        log.close()
+    counts = [r["prompted_completed"] for r in rollouts]
+    timings = repo / "artifacts/demo/timings.json"
+    document = {
+        "command": "python " + " ".join(sys.argv),
+        "models_built_now": not had_models,
+        "first_healthz_s": round(first_health_s, 1),
+        # rhyme reproduce's stages when this run built the models; the rest of first_healthz_s is
+        # scripts/setup.sh and the server's start
+        "build_stage_seconds": json.loads(timings.read_text())["stages"] if timings.is_file() else None,
+        "health": health,
+        "prompt_tasks": prompted,
+        "rollouts": rollouts,
+        "mean_prompted_completed": sum(counts) / len(counts),
+        "seed0_prompted_completed": next((r["prompted_completed"] for r in rollouts if r["seed"] == 0), None),
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(document, indent=2) + "\n")
+    print(
+        json.dumps({k: document[k] for k in ("first_healthz_s", "prompt_tasks", "mean_prompted_completed")})
+    )
+
+
+if __name__ == "__main__":
+    main()
