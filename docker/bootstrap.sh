@@ -10,7 +10,7 @@ DEMONSTRATOR=${DEMONSTRATOR:-sphere-easy}
 
 # results.json is written last: a manifest alone may be an interrupted run (reproduce resumes it).
 if [ ! -f "$MODELS/results.json" ]; then
-  echo "[bootstrap] no models in $MODELS: rhyme reproduce --preset demo (about 10 minutes on 2 cores)"
+  echo "[bootstrap] no models in $MODELS: rhyme reproduce --preset demo (about 12 minutes on 2 cores)"
   START=$SECONDS
   .venv/bin/rhyme reproduce --preset demo --out "$MODELS"
   echo "[bootstrap] demo models built in $(( SECONDS - START )) s"

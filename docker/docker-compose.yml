@@ -3,8 +3,8 @@
 #   docker compose -f docker/docker-compose.yml up --build
 #
 # `bootstrap` builds the demo models into the `models` volume the first time (rhyme
-# reproduce --preset demo, about 10 minutes on 2 cores; the same set as scripts/serve.sh) and seeds the `store` volume; `api`
-# then serves them on http://localhost:8000 (docs at /docs).
+# reproduce --preset demo, about 12 minutes on 2 cores: the same set as scripts/serve.sh)
+# and seeds the `store` volume; `api` then serves them on http://localhost:8000 (docs at /docs).
 name: rhyme
 
 x-image: &image

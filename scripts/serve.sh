@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Set up (if needed) and start the RHyME service with a working model on http://HOST:PORT
 # (default 127.0.0.1:8000). The first run builds the demo model set (`rhyme reproduce --preset
-# demo`: a small dataset, the sphere-easy encoder and its RHyME-OT policy; ~10 min on 2 cores)
+# demo`: a small dataset, the sphere-easy encoder and its RHyME-OT policy; ~12 min on 2 cores)
 # into artifacts/demo; later runs start at once.
 #   MANIFEST      models to serve (default artifacts/demo/manifest.json, built if missing)
 #   DEMONSTRATOR  whose encoder/policy/store to load (default sphere-easy); MODE (default rhyme-ot)
@@ -21,7 +21,7 @@ MODE=${MODE:-rhyme-ot}
 if [ "$MANIFEST" = "$MODELS/manifest.json" ] && [ ! -f "$MODELS/results.json" ]; then
   echo "[serve] no models yet: building the demo set into $MODELS (rhyme reproduce --preset demo):"
   echo "[serve]   54 robot episodes + 42 sphere-easy play clips, a 450-step encoder, a 2400-step"
-  echo "[serve]   RHyME-OT policy, 3 evaluation rollouts; about 10 minutes on 2 cores (resumes if stopped)"
+  echo "[serve]   RHyME-OT policy, 3 evaluation rollouts; about 12 minutes on 2 cores (resumes if stopped)"
   START=$SECONDS
   .venv/bin/rhyme reproduce --preset demo --out "$MODELS"
   echo "[serve] demo models built in $(( (SECONDS - START) / 60 )) min $(( (SECONDS - START) % 60 )) s;" \

@@ -172,3 +172,31 @@ def test_eval_cli_overrides_the_sampler_and_rejects_unknown_ones(tiny_reproducti
     bad = CliRunner().invoke(app, [*common, "--sampler", "euler", "--out", str(tmp_path / "bad.json")])
     assert bad.exit_code != 0 and "unknown sampler" in bad.output
     assert not (tmp_path / "bad.json").exists()
+
+
+def test_the_demo_preset_is_one_demonstrators_rhyme_ot_on_its_own_dataset():
+    """What scripts/serve.sh builds: every stage's preset exists and keeps to sphere-easy."""
+    from sim.presets import get_preset
+    from training.encoder.config import preset as encoder_preset
+    from training.policy.config import preset as policy_preset
+    from training.reproduce import PRESETS
+
+    cfg = PRESETS["demo"]
+    data = get_preset(cfg.data_preset)
+    assert cfg.demonstrators == ("sphere-easy",) and cfg.modes == ("rhyme-ot",)
+    assert data.demonstrators == cfg.demonstrators and not data.robot_pairs  # RHyME-OT reads no pairs
+    assert cfg.robot_eval_modes == () and cfg.eval_checkpoints == 1
+    # the small models, fewer steps, no time cap that would make a build's length machine-dependent
+    for name, lookup in (("encoder", encoder_preset), ("policy", policy_preset)):
+        demo, small = lookup(getattr(cfg, f"{name}_preset")), lookup("small")
+        assert demo.steps < small.steps and demo.max_minutes == 0.0, name
+        assert (
+            demo.replace(
+                preset="small",
+                steps=small.steps,
+                max_minutes=small.max_minutes,
+                checkpoint_every=small.checkpoint_every,
+                keep_checkpoints=small.keep_checkpoints,
+            )
+            == small
+        ), name

@@ -170,18 +170,6 @@ PRESETS: dict[str, EncoderConfig] = {
     "small": EncoderConfig(
         preset="small", sampling="spread", augment_per="window", lr_schedule="cosine", whiten=True
     ),
-    # The served demo (scripts/serve.sh's first run): the small model and objective, a fifth
-    # of the steps (~3 min on 2 cores) on the demo dataset.
-    "demo": EncoderConfig(
-        preset="demo",
-        sampling="spread",
-        augment_per="window",
-        lr_schedule="cosine",
-        whiten=True,
-        steps=450,
-        checkpoint_every=150,
-        max_minutes=0.0,
-    ),
     # The reference sizes (GPU welcome).
     "paper": EncoderConfig(
         preset="paper",
@@ -200,6 +188,10 @@ PRESETS: dict[str, EncoderConfig] = {
         threads=0,
     ),
 }
+
+# The served demo (scripts/serve.sh's first run): the small model and objective for 450 steps
+# (~3.5 min on 2 cores) on the demo dataset (docs/BENCHMARKS.md, "The served demo").
+PRESETS["demo"] = PRESETS["small"].replace(preset="demo", steps=450, checkpoint_every=150, max_minutes=0.0)
 
 
 def preset(name: str, **overrides: Any) -> EncoderConfig:

@@ -215,28 +215,6 @@ PRESETS: dict[str, PolicyConfig] = {
         checkpoint_every=500,
         threads=1,  # small nets: one thread is within ~1.5x of two, and far better when the cores are shared
     ),
-    # The served demo (scripts/serve.sh's first run): the small model, 3,000 steps (~3 min on
-    # 2 cores) on the demo dataset.
-    "demo": PolicyConfig(
-        preset="demo",
-        head="chunk",
-        sat_width=64,
-        sat_layers=2,
-        sat_heads=4,
-        sat_batch_size=32,
-        predicted_skill_share=0.125,
-        skill_noise=0.3,
-        skill_lookahead=16,
-        start_balance=1.0,
-        batch_size=256,
-        lr=1e-3,
-        warmup_steps=300,
-        steps=2400,
-        max_minutes=0.0,
-        checkpoint_every=500,
-        keep_checkpoints=2,
-        threads=1,
-    ),
     # The reference's sizes (GPU welcome).
     "paper": PolicyConfig(
         preset="paper",
@@ -245,6 +223,12 @@ PRESETS: dict[str, PolicyConfig] = {
         threads=0,
     ),
 }
+
+# The served demo (scripts/serve.sh's first run): the small policy for 2,400 steps, ~4 min at one
+# thread (two were no faster) on the demo dataset (docs/BENCHMARKS.md, "The served demo").
+PRESETS["demo"] = PRESETS["small"].replace(
+    preset="demo", steps=2400, max_minutes=0.0, checkpoint_every=400, keep_checkpoints=2
+)
 
 
 def preset(name: str, **overrides: Any) -> PolicyConfig:
