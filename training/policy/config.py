@@ -226,9 +226,7 @@ PRESETS: dict[str, PolicyConfig] = {
 
 # The served demo (scripts/serve.sh's first run): the small policy for 2,400 steps, ~4 min at one
 # thread (two were no faster) on the demo dataset (docs/BENCHMARKS.md, "The served demo").
-PRESETS["demo"] = PRESETS["small"].replace(
-    preset="demo", steps=2400, max_minutes=0.0, checkpoint_every=400, keep_checkpoints=2
-)
+PRESETS["demo"] = PRESETS["small"].replace(preset="demo", steps=2400, max_minutes=0.0, keep_checkpoints=2)
 
 
 def preset(name: str, **overrides: Any) -> PolicyConfig:
