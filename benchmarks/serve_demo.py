@@ -43,6 +43,34 @@ def wait_for_health(url: str, proc: subprocess.Popen, timeout_s: float) -> dict:
     raise TimeoutError(f"no /healthz within {timeout_s:.0f} s")
 
 
+def write_strip(prompt: bytes, rollout: bytes, path: Path, title: str, frames: int = 8) -> None:
+    """Two rows of evenly spaced frames: the prompt video, then the robot's rollout."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from sim.video_decode import decode_video
+
+    rows = [
+        ("prompt (sphere-easy)", decode_video(prompt, 128)),
+        ("robot rollout (/act)", decode_video(rollout, 128)),
+    ]
+    fig, axes = plt.subplots(2, frames, figsize=(1.6 * frames, 3.6))
+    for r, (label, video) in enumerate(rows):
+        for c, t in enumerate(np.linspace(0, len(video) - 1, frames).round().astype(int)):
+            axes[r, c].imshow(video[t])
+            axes[r, c].set_xticks([]), axes[r, c].set_yticks([])
+            axes[r, c].set_xlabel(f"{100 * t / max(1, len(video) - 1):.0f} %", fontsize=7)
+        axes[r, 0].set_ylabel(label, fontsize=8)
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repo", type=Path, default=Path(__file__).resolve().parents[1])
@@ -50,6 +78,9 @@ def main() -> None:
     parser.add_argument("--seeds", default="0", help="comma-separated /act seeds")
     parser.add_argument("--timeout-min", type=float, default=60.0, help="give up on /healthz after this")
     parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument(
+        "--strip", type=Path, help="PNG: the prompt above the first seed's rollout, 8 frames each"
+    )
     args = parser.parse_args()
     repo = args.repo.resolve()
     url = f"http://127.0.0.1:{args.port}"
@@ -76,11 +107,18 @@ def main() -> None:
         subprocess.run(export, cwd=repo, env=env, check=True, capture_output=True)
         prompted = next(KitchenDataset(data).episodes("eval", "sphere-easy")).tasks
         rollouts = []
-        for seed in (int(s) for s in args.seeds.split(",")):
+        for i, seed in enumerate(int(s) for s in args.seeds.split(",")):
+            film = args.strip is not None and i == 0
+            form = {"seed": str(seed), **({"return_video": "true", "video_size": "128"} if film else {})}
             with open(prompt, "rb") as f:
-                reply = httpx.post(f"{url}/act", files={"video": f}, data={"seed": str(seed)}, timeout=600)
+                reply = httpx.post(f"{url}/act", files={"video": f}, data=form, timeout=600)
             reply.raise_for_status()
             done = reply.json()["completed_tasks"]
+            if film:
+                rollout = httpx.get(reply.json()["video_url"], timeout=60).content
+                write_strip(
+                    prompt.read_bytes(), rollout, args.strip, f"seed {seed}: completed {', '.join(done)}"
+                )
             rollouts.append(
                 {"seed": seed, "completed": done, "prompted_completed": sum(t in done for t in prompted)}
             )
