@@ -24,23 +24,9 @@ import time
 from pathlib import Path
 
 import httpx
+from _serve import wait_for_health
 
 from sim.dataset import KitchenDataset
-
-
-def wait_for_health(url: str, proc: subprocess.Popen, timeout_s: float) -> dict:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise RuntimeError(f"serve.sh exited with {proc.returncode} before /healthz answered")
-        try:
-            reply = httpx.get(f"{url}/healthz", timeout=2)
-            if reply.status_code == 200:
-                return reply.json()
-        except httpx.HTTPError:
-            pass
-        time.sleep(1.0)
-    raise TimeoutError(f"no /healthz within {timeout_s:.0f} s")
 
 
 def write_strip(prompt: bytes, rollout: bytes, path: Path, title: str, frames: int = 8) -> None:
@@ -98,7 +84,7 @@ def main() -> None:
         start_new_session=True,
     )
     try:
-        health = wait_for_health(url, proc, 60 * args.timeout_min)
+        health = wait_for_health(url, proc, 60 * args.timeout_min, poll_s=1.0)
         first_health_s = time.monotonic() - t0
         prompt = args.out.parent / "serve-demo-prompt.mp4"
         data = repo / json.loads((repo / "artifacts/demo/manifest.json").read_text())["data"]

@@ -90,9 +90,9 @@ def make_plan(preset: DatasetPreset, seed: int, holdout: list[Composition]) -> P
     short = short_compositions(preset.short_episodes, short_rng, holdout)
     noisy |= {preset.robot_episodes + j for j in range(len(short)) if short_rng.random() < preset.noisy_share}
     robot_comps = robot_comps + short
+    pair = preset.robot_pairs and "sphere-easy" in preset.demonstrators
     for i, comp in enumerate(robot_comps):
         sigma = preset.noise_sigma if i in noisy else 0.0
-        pair = preset.robot_pairs and "sphere-easy" in preset.demonstrators
         plan.units.append(Unit("robot", i, None, comp, _seed(seed, 0, i), noise_sigma=sigma, pair=pair))
     # Every stream below is drawn for all demonstrators, so leaving one out changes nothing else.
     for d_i, demo in enumerate(("sphere-medium", "sphere-hard")):
@@ -307,12 +307,12 @@ def generate(
     }
     if card_path.is_file():
         old = json.loads(card_path.read_text())
-        differs = {"preset": _card_preset(old) != cfg}
-        differs |= {key: old.get(key) != card[key] for key in ("seed", "holdout", "generator_version")}
-        for key in (key for key, d in differs.items() if d):
-            raise ValueError(
-                f"{out} holds a dataset with another {key} ({old.get(key)!r}); use a new --out or delete it"
-            )
+        for key in ("preset", "seed", "holdout", "generator_version"):
+            same = _card_preset(old) == cfg if key == "preset" else old.get(key) == card[key]
+            if not same:
+                raise ValueError(
+                    f"{out} holds a dataset with another {key} ({old.get(key)!r}); use a new --out or delete it"
+                )
     card["status"] = "incomplete"
     card_path.write_text(json.dumps(card, indent=2))
     root = zarr.open_group(str(out / STORE), mode="a")
