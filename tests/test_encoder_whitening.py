@@ -113,8 +113,20 @@ def test_a_tiny_run_whitens_what_it_embeds(tiny_dataset, tmp_path):
     )
     with pytest.raises(UnknownEmbodiment, match="sphere-hard"):
         runner.embed(frames, "sphere-hard")
-    # A demonstrator the run did not train on is fitted from the dataset's play clips on demand.
-    assert "sphere-hard" in run_whitening(run, tiny_dataset, ["sphere-hard"]).embodiments
+    # The tiny preset aligns: the demonstrator is rotated onto the robot, the robot is not.
+    assert set(stats.rotations) == {"sphere-easy"} and stats.anchor is not None
+    # A demonstrator the run did not train on is fitted from the dataset's play clips on demand,
+    # rotated too; and a new embodiment's videos are aligned to the saved robot descriptors.
+    hard = run_whitening(run, tiny_dataset, ["sphere-hard"])
+    assert "sphere-hard" in hard.embodiments and set(hard.rotations) == {"sphere-easy", "sphere-hard"}
+    np.testing.assert_allclose(hard.rotations["sphere-easy"], stats.rotations["sphere-easy"])
+    from training.encoder.embed import whiten_from_videos
+
+    videos = [ep.group["frames"][:] for ep in KitchenDataset(tiny_dataset).episodes("play", "sphere-medium")]
+    human = whiten_from_videos(run, "human", videos[:2])
+    q = human.rotations["human"]
+    np.testing.assert_allclose(q @ q.T, np.eye(len(q)), atol=1e-6)
+    np.testing.assert_allclose(human.anchor, stats.anchor)
 
     # `rhyme encoder whiten`: bad input is a clear error.
     from typer.testing import CliRunner
@@ -137,7 +149,9 @@ def test_a_tiny_run_whitens_what_it_embeds(tiny_dataset, tmp_path):
     )
     assert out.exit_code != 0 and "already has whitening statistics for 'robot'" in out.output
     plain = tmp_path / "plain"
-    train(preset("tiny", steps=1, whiten=False), tiny_dataset, "sphere-easy", plain, progress=False)
+    train(
+        preset("tiny", steps=1, whiten=False, align=False), tiny_dataset, "sphere-easy", plain, progress=False
+    )
     assert not (plain / "whitening").exists()
     out = CliRunner().invoke(
         app, ["encoder", "whiten", "--encoder", str(plain), "--videos", str(empty)] + ["--embodiment", "x"]

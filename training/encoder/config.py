@@ -87,6 +87,14 @@ class EncoderConfig(Config):
     # and applied wherever z is made; the shrinkage of its covariance towards a multiple of I.
     whiten: bool = False
     whiten_shrinkage: float = 0.03
+    # Not in the reference: after whitening, rotate each demonstrator's cloud onto the robot's
+    # by Wasserstein-Procrustes (training/encoder/alignment.py), fitted on the same unpaired
+    # videos; descriptors are means of ``align_window`` frames, ``align_descriptors`` of them
+    # per embodiment (halved: fit / held-out score), ``align_restarts`` restarts. Needs whiten.
+    align: bool = False
+    align_window: int = 100
+    align_descriptors: int = 6000
+    align_restarts: int = 4
     jitter: tuple[float, float, float, float] = (0.4, 0.4, 0.1, 0.1)  # brightness, contrast, saturation, hue
     jitter_p: float = 0.8
     grayscale_p: float = 0.2
@@ -133,6 +141,13 @@ class EncoderConfig(Config):
             raise ValueError(f"paired_share must be within [0, 1], got {self.paired_share}")
         if not 0.0 < self.whiten_shrinkage < 1.0:
             raise ValueError(f"whiten_shrinkage must be within (0, 1), got {self.whiten_shrinkage}")
+        if self.align and not self.whiten:
+            raise ValueError("align rotates whitened embeddings: it needs whiten")
+        if self.align_window < 1 or self.align_descriptors < 8 or self.align_restarts < 1:
+            raise ValueError(
+                f"align_window >= 1, align_descriptors >= 8 and align_restarts >= 1 required, got "
+                f"{self.align_window}, {self.align_descriptors}, {self.align_restarts}"
+            )
         if self.task_weight > 0 and self.paired_share == 0:
             raise ValueError("task_weight > 0 needs paired data: paired_share is 0")
         if self.lr_schedule not in LR_SCHEDULES:
@@ -159,6 +174,10 @@ PRESETS: dict[str, EncoderConfig] = {
         log_every=1,
         threads=1,
         whiten=True,
+        align=True,  # on here so that the tests go through the rotation's whole path
+        align_window=10,
+        align_descriptors=200,
+        align_restarts=2,
     ),
     # Fits 30 minutes per demonstrator on 2 CPU cores (64 px). The reference's sampling
     # (frames spread over whole videos, each window augmented on its own): its time-contrastive
@@ -167,6 +186,10 @@ PRESETS: dict[str, EncoderConfig] = {
     # OT top-1 on sphere-easy went 0.26 -> 0.71 (docs/BENCHMARKS.md, "Encoder").
     # Per-embodiment whitening of z then took sphere-easy / medium OT top-1 from 0.71 / 0.51 to
     # 0.78 / 0.73 (same encoders).
+    # ``align`` (rotating each demonstrator's whitened cloud onto the robot's) stays off: it took
+    # sphere-easy seed 1 from 0.75 to 0.93-0.95 in every fit, but sphere-medium's fit is a draw
+    # (0.61-0.80 against 0.72 whitened) (docs/BENCHMARKS.md, "Rotating the demonstrator onto
+    # the robot"); ``--set align=true`` switches it on.
     "small": EncoderConfig(
         preset="small", sampling="spread", augment_per="window", lr_schedule="cosine", whiten=True
     ),

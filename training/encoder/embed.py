@@ -25,6 +25,7 @@ file lacks is fitted and added the first time it is asked for.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 from collections.abc import Iterable
@@ -35,10 +36,12 @@ import torch
 
 from sim.atomic import atomic_path, write_text_atomic
 from sim.dataset import KitchenDataset
+from training.encoder.alignment import fit_alignment, window_descriptors
 from training.encoder.augment import preprocess_eval
+from training.encoder.config import EncoderConfig
 from training.encoder.model import Encoder
 from training.encoder.trainer import latest_checkpoint, load_encoder
-from training.encoder.whitening import DEFAULT_SHRINKAGE, EmbodimentWhitening, fit_whitening
+from training.encoder.whitening import EmbodimentWhitening, fit_whitening
 
 EMBEDDINGS = "embeddings"
 MANIFEST = "manifest.json"
@@ -142,28 +145,71 @@ def run_whitening(
         raise FileNotFoundError(
             f"{path}: no whitening for {', '.join(missing)} (fitted: {have}) and no dataset to fit it on"
         )
-    try:
-        shrinkage = float(json.loads((Path(run) / "config.json").read_text()).get("whiten_shrinkage"))
-    except (OSError, ValueError, TypeError):
-        shrinkage = DEFAULT_SHRINKAGE
-    samples = {}
-    for name in missing:
+    cfg = run_config(run)
+    raw: dict[str, list[np.ndarray]] = {}
+    for name in sorted(set(missing) | ({ROBOT} if cfg.align else set())):
         split = (ROBOT, None) if name == ROBOT else ("play", name)
-        raw = load_embeddings(run, data_dir, *split, progress=progress, whiten=False, checkpoint=checkpoint)
-        if not raw:
+        videos = load_embeddings(
+            run, data_dir, *split, progress=progress, whiten=False, checkpoint=checkpoint
+        )
+        if not videos:
             raise ValueError(f"{data_dir}: no {split[0]} videos of {name!r} to fit its whitening on")
-        samples[name] = np.concatenate(list(raw.values()))
-    return merge_whitening(path, fit_whitening(samples, shrinkage), saved)
+        raw[name] = list(videos.values())
+    fitted = fit_whitening({name: np.concatenate(raw[name]) for name in missing}, cfg.whiten_shrinkage)
+    if cfg.align:
+        fitted = align_to_robot(
+            cfg, merge_whitening(None, fitted, saved), raw, [m for m in missing if m != ROBOT], progress
+        )
+    return merge_whitening(path, fitted, saved)
+
+
+def run_config(run: str | Path) -> EncoderConfig:
+    """The run's ``EncoderConfig`` (``RUN/config.json``, less the run's own keys such as its
+    dataset) without loading its weights."""
+    saved = json.loads((Path(run) / "config.json").read_text())
+    names = {f.name for f in dataclasses.fields(EncoderConfig)}
+    return EncoderConfig.from_dict({k: v for k, v in saved.items() if k in names})
+
+
+def align_to_robot(
+    cfg: EncoderConfig,
+    whitening: EmbodimentWhitening,
+    raw: dict[str, list[np.ndarray]],
+    embodiments: Iterable[str],
+    progress: bool = False,
+) -> EmbodimentWhitening:
+    """``whitening`` plus a rotation onto the robot's whitened cloud for each of ``embodiments``,
+    from their raw videos in ``raw`` (``alignment.py``). The robot's descriptors come from
+    ``raw["robot"]`` when given, else from the whitening's saved ``anchor``."""
+    embodiments = list(embodiments)
+    if not embodiments:
+        return whitening
+    rng = np.random.default_rng(cfg.seed)
+    unrotated = EmbodimentWhitening(whitening.means, whitening.transforms, whitening.shrinkage)
+
+    def descriptors(name: str) -> np.ndarray:
+        videos = [unrotated.apply(z, name) for z in raw[name]]
+        return window_descriptors(videos, cfg.align_descriptors, cfg.align_window, rng)
+
+    anchor = descriptors(ROBOT) if ROBOT in raw else whitening.anchor
+    if anchor is None:
+        raise ValueError("no robot videos and no saved robot descriptors to align a demonstrator to")
+    rotations = {}
+    for name in embodiments:
+        fit = fit_alignment(anchor, descriptors(name), cfg.align_restarts, seed=cfg.seed, progress=progress)
+        rotations[name] = fit.rotation
+    return whitening.with_rotations(rotations, anchor)
 
 
 def merge_whitening(
-    path: Path, fitted: EmbodimentWhitening, saved: EmbodimentWhitening | None = None
+    path: Path | None, fitted: EmbodimentWhitening, saved: EmbodimentWhitening | None = None
 ) -> EmbodimentWhitening:
     """Add (or replace) ``fitted``'s embodiments in the whitening file at ``path``; the merged result.
 
-    ``saved`` is the file's content when the caller has already read it.
+    ``saved`` is the file's content when the caller has already read it; ``path=None`` merges
+    without reading or writing a file.
     """
-    if saved is None and path.is_file():
+    if saved is None and path is not None and path.is_file():
         saved = EmbodimentWhitening.load(path)
     if saved is not None:
         fitted = EmbodimentWhitening(
@@ -171,8 +217,11 @@ def merge_whitening(
             {**saved.transforms, **fitted.transforms},
             fitted.shrinkage,
             {**(saved.frames or {}), **(fitted.frames or {})},
+            {**(saved.rotations or {}), **(fitted.rotations or {})} or None,
+            fitted.anchor if fitted.anchor is not None else saved.anchor,
         )
-    fitted.save(path)
+    if path is not None:
+        fitted.save(path)
     return fitted
 
 
@@ -198,7 +247,14 @@ def whiten_from_videos(
     if not frames:
         raise ValueError(f"no videos of {embodiment!r} to fit its whitening on")
     fitted = fit_whitening({embodiment: np.concatenate(frames)}, cfg.whiten_shrinkage)
-    return merge_whitening(whitening_path(run, step), fitted)
+    path = whitening_path(run, step)
+    if cfg.align:  # against the robot descriptors saved at training time
+        saved = EmbodimentWhitening.load(path) if path.is_file() else None
+        if saved is None or saved.anchor is None:
+            raise ValueError(f"{path}: no saved robot descriptors to align {embodiment!r} to")
+        merged = merge_whitening(None, fitted, saved)
+        fitted = align_to_robot(cfg, merged, {embodiment: frames}, [embodiment], progress)
+    return merge_whitening(path, fitted)
 
 
 def check_new_embodiment(run: str | Path, embodiment: str, checkpoint: str | Path | None = None) -> None:

@@ -22,6 +22,11 @@ Measured on the ``small`` encoders (docs/BENCHMARKS.md): OT top-1 sphere-easy 0.
 0.779, sphere-medium 0.511 -> 0.726; centring alone (no covariance) lowered sphere-easy to
 0.673. It is not in the reference implementation: ``EncoderConfig.whiten`` switches it on,
 the ``small`` and ``tiny`` presets do, ``paper`` does not.
+
+Whitened clouds still differ by a rotation, which the moments cannot fix; with
+``EncoderConfig.align`` each demonstrator also gets ``Q_e`` (``alignment.py``), applied as
+:math:`\tilde z \to Q_e \tilde z`, and the file keeps the robot's descriptors it was fitted
+against (``anchor``) so that a new embodiment can be rotated later.
 """
 
 from __future__ import annotations
@@ -55,6 +60,12 @@ class EmbodimentWhitening:
     transforms: Mapping[str, np.ndarray]
     shrinkage: float = DEFAULT_SHRINKAGE
     frames: Mapping[str, int] | None = None  # frames each embodiment was fitted on
+    # Rotations onto the robot's whitened cloud (``alignment.py``): ``{name: Q [D, D]}``, applied
+    # as ``y -> Q y`` after whitening; an embodiment without one (the robot) is not rotated.
+    rotations: Mapping[str, np.ndarray] | None = None
+    # The robot's whitened window descriptors ``[N, D]`` the rotations were fitted against, kept
+    # so that a new embodiment's rotation can be fitted without the robot's videos.
+    anchor: np.ndarray | None = None
 
     @property
     def embodiments(self) -> list[str]:
@@ -74,6 +85,9 @@ class EmbodimentWhitening:
         if z.shape[-1] != self.dim:
             raise ValueError(f"embeddings have dimension {z.shape[-1]}, whitening expects {self.dim}")
         out = (z - self.means[embodiment]) @ self.transforms[embodiment]  # W is symmetric
+        rotation = (self.rotations or {}).get(embodiment)
+        if rotation is not None:
+            out = out @ rotation.T
         norms = np.linalg.norm(out, axis=-1, keepdims=True)
         return (out / np.maximum(norms, 1e-12)).astype(np.float32)
 
@@ -85,6 +99,10 @@ class EmbodimentWhitening:
         for name in self.embodiments:
             arrays[f"mean/{name}"] = self.means[name]
             arrays[f"transform/{name}"] = self.transforms[name]
+        for name, rotation in (self.rotations or {}).items():
+            arrays[f"rotation/{name}"] = rotation
+        if self.anchor is not None:
+            arrays["anchor"] = self.anchor.astype(np.float32)
         meta = {"shrinkage": self.shrinkage, "frames": dict(self.frames or {})}
         arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
         with atomic_path(path) as tmp, tmp.open("wb") as fh:
@@ -97,7 +115,14 @@ class EmbodimentWhitening:
             meta = json.loads(bytes(data["meta"]).decode())
             means = {k.split("/", 1)[1]: data[k] for k in data.files if k.startswith("mean/")}
             transforms = {k.split("/", 1)[1]: data[k] for k in data.files if k.startswith("transform/")}
-        return cls(means, transforms, float(meta["shrinkage"]), meta.get("frames"))
+            rotations = {k.split("/", 1)[1]: data[k] for k in data.files if k.startswith("rotation/")}
+            anchor = data["anchor"] if "anchor" in data.files else None
+        return cls(means, transforms, float(meta["shrinkage"]), meta.get("frames"), rotations or None, anchor)
+
+    def with_rotations(self, rotations: Mapping[str, np.ndarray], anchor: np.ndarray) -> EmbodimentWhitening:
+        """A copy that also rotates ``rotations``' embodiments, fitted against ``anchor``."""
+        merged = {**(self.rotations or {}), **rotations}
+        return EmbodimentWhitening(self.means, self.transforms, self.shrinkage, self.frames, merged, anchor)
 
 
 def inverse_sqrt(cov: np.ndarray, shrinkage: float) -> np.ndarray:

@@ -1,0 +1,86 @@
+"""OT top-1 of an encoder whitened, then rotated onto the robot (Wasserstein-Procrustes), over
+several random draws of the descriptors the rotation is fitted on.
+
+The rotation (``training/encoder/alignment.py``) is fitted without labels or pairs; its
+problem has local optima, so one fit is a draw. This script fits ``--draws`` of them (each
+from its own descriptors, ``fit_alignment`` with the run's restarts), evaluates each with
+``rhyme encoder eval``'s retrieval on the same queries, and prints the whitened baseline
+(no rotation) beside them. The run's whitening is fitted here on its raw embeddings (its
+config's shrinkage), so the run's own files are left alone.
+
+    python benchmarks/alignment_draws.py --encoder runs/enc-small-s1 --data data/small \\
+        --demonstrator sphere-easy --draws 4 --out runs/bench/alignment-draws-easy-s1.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--encoder", type=Path, required=True)
+    parser.add_argument("--data", type=Path, required=True)
+    parser.add_argument("--demonstrator", required=True)
+    parser.add_argument("--draws", type=int, default=4)
+    parser.add_argument("--restarts", type=int, default=None, help="default: the run's align_restarts")
+    parser.add_argument("--out", type=Path, default=Path("runs/bench/alignment-draws.json"))
+    args = parser.parse_args()
+
+    from sim.dataset import KitchenDataset
+    from training.encoder.alignment import fit_alignment, window_descriptors
+    from training.encoder.embed import load_embeddings, run_config
+    from training.encoder.evaluate import evaluate_demonstrator, worst_confusions
+    from training.encoder.whitening import fit_whitening
+
+    cfg = run_config(args.encoder)
+    restarts = args.restarts or cfg.align_restarts
+    ds = KitchenDataset(args.data)
+    demo = args.demonstrator
+    raw_robot = load_embeddings(args.encoder, args.data, "robot", whiten=False)
+    raw_play = load_embeddings(args.encoder, args.data, "play", demo, whiten=False)
+    w = fit_whitening(
+        {"robot": np.concatenate(list(raw_robot.values())), demo: np.concatenate(list(raw_play.values()))},
+        cfg.whiten_shrinkage,
+    )
+    robot = {k: w.apply(v, "robot") for k, v in raw_robot.items()}
+    play = {k: w.apply(v, demo) for k, v in raw_play.items()}
+
+    def score(rotation: np.ndarray | None) -> dict:
+        p = play if rotation is None else {k: v @ rotation.T for k, v in play.items()}
+        result, _ = evaluate_demonstrator(ds, robot, p, demo)
+        worst = worst_confusions(result["ot_confusion"])
+        task = max(worst, key=lambda t: worst[t][1])
+        return {
+            **{m: round(result[m], 4) for m in ("ot", "tcc", "frame_centroid")},
+            "worst_row": (task, *worst[task]),
+        }
+
+    rows = [{"draw": None, **score(None)}]
+    print(json.dumps(rows[0]), flush=True)
+    for draw in range(args.draws):
+        rng = np.random.default_rng(1000 + draw)
+        anchor = window_descriptors(list(robot.values()), cfg.align_descriptors, cfg.align_window, rng)
+        other = window_descriptors(list(play.values()), cfg.align_descriptors, cfg.align_window, rng)
+        start = time.perf_counter()
+        fit = fit_alignment(anchor, other, restarts, seed=draw)
+        row = {
+            "draw": draw,
+            "fit_s": round(time.perf_counter() - start, 1),
+            "held_out_costs": [round(c, 4) for c in fit.costs],
+            **score(fit.rotation),
+        }
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    summary = {"encoder": str(args.encoder), "demonstrator": demo, "restarts": restarts, "rows": rows}
+    args.out.write_text(json.dumps(summary, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
