@@ -165,8 +165,11 @@ def run_whitening(
 
 def run_config(run: str | Path) -> EncoderConfig:
     """The run's ``EncoderConfig`` (``RUN/config.json``, less the run's own keys such as its
-    dataset) without loading its weights."""
-    saved = json.loads((Path(run) / "config.json").read_text())
+    dataset) without loading its weights; the defaults for a run without one."""
+    path = Path(run) / "config.json"
+    if not path.is_file():
+        return EncoderConfig()
+    saved = json.loads(path.read_text())
     names = {f.name for f in dataclasses.fields(EncoderConfig)}
     return EncoderConfig.from_dict({k: v for k, v in saved.items() if k in names})
 
