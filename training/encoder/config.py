@@ -94,7 +94,7 @@ class EncoderConfig(Config):
     align: bool = False
     align_window: int = 100
     align_descriptors: int = 6000
-    align_restarts: int = 8  # sphere-medium, two draws: 0.795 / 0.736 with 8, 0.795 / 0.617 with 4
+    align_restarts: int = 8  # sphere-medium draws: .795/.736/.612 with 8, .795/.617/.612 with 4
     jitter: tuple[float, float, float, float] = (0.4, 0.4, 0.1, 0.1)  # brightness, contrast, saturation, hue
     jitter_p: float = 0.8
     grayscale_p: float = 0.2
