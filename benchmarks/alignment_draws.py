@@ -35,8 +35,8 @@ def main() -> None:
     from sim.dataset import KitchenDataset
     from training.encoder.alignment import fit_alignment, window_descriptors
     from training.encoder.embed import load_embeddings, run_config
-    from training.encoder.evaluate import evaluate_demonstrator, worst_confusions
-    from training.encoder.whitening import fit_whitening
+    from training.encoder.evaluate import evaluate_demonstrator, worst_row
+    from training.encoder.whitening import EmbodimentWhitening, fit_whitening
 
     cfg = run_config(args.encoder)
     restarts = args.restarts or cfg.align_restarts
@@ -51,14 +51,12 @@ def main() -> None:
     robot = {k: w.apply(v, "robot") for k, v in raw_robot.items()}
     play = {k: w.apply(v, demo) for k, v in raw_play.items()}
 
-    def score(rotation: np.ndarray | None) -> dict:
-        p = play if rotation is None else {k: v @ rotation.T for k, v in play.items()}
+    def score(rotated: EmbodimentWhitening | None) -> dict:
+        p = play if rotated is None else {k: rotated.apply(v, demo) for k, v in raw_play.items()}
         result, _ = evaluate_demonstrator(ds, robot, p, demo)
-        worst = worst_confusions(result["ot_confusion"])
-        task = max(worst, key=lambda t: worst[t][1])
         return {
             **{m: round(result[m], 4) for m in ("ot", "tcc", "frame_centroid")},
-            "worst_row": (task, *worst[task]),
+            "worst_row": worst_row(result["ot_confusion"]),
         }
 
     rows = [{"draw": None, **score(None)}]
@@ -73,7 +71,7 @@ def main() -> None:
             "draw": draw,
             "fit_s": round(time.perf_counter() - start, 1),
             "held_out_costs": [round(c, 4) for c in fit.costs],
-            **score(fit.rotation),
+            **score(w.with_rotations({demo: fit.rotation}, anchor)),
         }
         rows.append(row)
         print(json.dumps(row), flush=True)

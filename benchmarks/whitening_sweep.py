@@ -30,7 +30,7 @@ def main() -> None:
 
     from sim.dataset import KitchenDataset
     from training.encoder.embed import load_embeddings
-    from training.encoder.evaluate import evaluate_demonstrator, worst_confusions
+    from training.encoder.evaluate import evaluate_demonstrator, worst_row
     from training.encoder.whitening import fit_whitening
 
     ds = KitchenDataset(args.data)
@@ -49,9 +49,7 @@ def main() -> None:
             p = {k: w.apply(v, demo) for k, v in play.items()}
         result, _ = evaluate_demonstrator(ds, r, p, demo)
         row = {"shrinkage": shrinkage, **{m: round(result[m], 4) for m in ("ot", "tcc", "frame_centroid")}}
-        worst = worst_confusions(result.get("ot_confusion", {}))
-        task = max(worst, key=lambda t: worst[t][1], default=None)
-        row["worst_row"] = None if task is None else (task, *worst[task])
+        row["worst_row"] = worst_row(result.get("ot_confusion", {}))
         rows.append(row)
         print(json.dumps(row), flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)

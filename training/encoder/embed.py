@@ -251,13 +251,13 @@ def whiten_from_videos(
         raise ValueError(f"no videos of {embodiment!r} to fit its whitening on")
     fitted = fit_whitening({embodiment: np.concatenate(frames)}, cfg.whiten_shrinkage)
     path = whitening_path(run, step)
+    saved = EmbodimentWhitening.load(path) if path.is_file() else None
     if cfg.align:  # against the robot descriptors saved at training time
-        saved = EmbodimentWhitening.load(path) if path.is_file() else None
         if saved is None or saved.anchor is None:
             raise ValueError(f"{path}: no saved robot descriptors to align {embodiment!r} to")
         merged = merge_whitening(None, fitted, saved)
         fitted = align_to_robot(cfg, merged, {embodiment: frames}, [embodiment], progress)
-    return merge_whitening(path, fitted)
+    return merge_whitening(path, fitted, saved)
 
 
 def check_new_embodiment(run: str | Path, embodiment: str, checkpoint: str | Path | None = None) -> None:

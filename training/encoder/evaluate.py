@@ -193,6 +193,13 @@ def paired_episodes(
     return r_out, d_out
 
 
+def worst_row(confusion: dict[str, dict[str, int]]) -> tuple[str, str | None, float] | None:
+    """The OT confusion's worst row: ``(task, its most frequent wrong task, that share)``."""
+    worst = worst_confusions(confusion)
+    task = max(worst, key=lambda t: worst[t][1], default=None)
+    return None if task is None else (task, *worst[task])
+
+
 def label_name(label: frozenset[str]) -> str:
     return " + ".join(sorted(label))
 
