@@ -29,6 +29,12 @@ def main() -> None:
     parser.add_argument("--demonstrator", required=True)
     parser.add_argument("--draws", type=int, default=4)
     parser.add_argument("--restarts", type=int, default=None, help="default: the run's align_restarts")
+    parser.add_argument("--clusters", type=int, default=None, help="default: the run's align_clusters")
+    parser.add_argument(
+        "--every-restart",
+        action="store_true",
+        help="also score each restart's rotation, not only the kept one",
+    )
     parser.add_argument("--out", type=Path, default=Path("runs/bench/alignment-draws.json"))
     args = parser.parse_args()
 
@@ -40,6 +46,7 @@ def main() -> None:
 
     cfg = run_config(args.encoder)
     restarts = args.restarts or cfg.align_restarts
+    clusters = cfg.align_clusters if args.clusters is None else args.clusters
     ds = KitchenDataset(args.data)
     demo = args.demonstrator
     raw_robot = load_embeddings(args.encoder, args.data, "robot", whiten=False)
@@ -66,17 +73,25 @@ def main() -> None:
         anchor = window_descriptors(list(robot.values()), cfg.align_descriptors, cfg.align_window, rng)
         other = window_descriptors(list(play.values()), cfg.align_descriptors, cfg.align_window, rng)
         start = time.perf_counter()
-        fit = fit_alignment(anchor, other, restarts, seed=draw)
+        fit = fit_alignment(anchor, other, restarts, seed=draw, clusters=clusters)
         row = {
             "draw": draw,
             "fit_s": round(time.perf_counter() - start, 1),
             "held_out_costs": [round(c, 4) for c in fit.costs],
             **score(w.with_rotations({demo: fit.rotation}, anchor)),
         }
+        if args.every_restart:
+            row["restart_ot"] = [score(w.with_rotations({demo: q}, anchor))["ot"] for q in fit.rotations]
         rows.append(row)
         print(json.dumps(row), flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    summary = {"encoder": str(args.encoder), "demonstrator": demo, "restarts": restarts, "rows": rows}
+    summary = {
+        "encoder": str(args.encoder),
+        "demonstrator": demo,
+        "restarts": restarts,
+        "clusters": clusters,
+        "rows": rows,
+    }
     args.out.write_text(json.dumps(summary, indent=2) + "\n")
 
 

@@ -7,6 +7,7 @@ import pytest
 
 from training.encoder.alignment import (
     fit_alignment,
+    matching_scores,
     procrustes,
     transport_cost,
     wasserstein_procrustes,
@@ -122,3 +123,52 @@ def test_align_needs_whiten():
 
     with pytest.raises(ValueError, match="needs whiten"):
         preset("tiny", whiten=False, align=True)
+    with pytest.raises(ValueError, match="align_clusters"):
+        preset("tiny", align_clusters=9)
+
+
+def test_matching_scores_rank_the_true_centroid_matching_first():
+    """Centroids y = a rotated, reordered copy of x's: the best-scored matching is that order."""
+    rng = np.random.default_rng(5)
+    cx = rng.normal(size=(6, 10))
+    order = rng.permutation(6)
+    truth = _rotation(rng, 10)
+    cy = cx[order] @ truth  # cy_k = truth^T cx_order[k]
+    perms, scores = matching_scores(cx, cy)
+    assert perms.shape == (720, 6) and scores.shape == (720,)
+    best = perms[np.argmax(scores)]
+    np.testing.assert_array_equal(best, order)
+    q = procrustes(cx[best].T @ cy)
+    np.testing.assert_allclose(cy @ q.T, cx[order], atol=1e-8)
+    # The score is the rotation's fit: sum_k <cx_pi(k), Q cy_k> at the best Q.
+    assert scores.max() == pytest.approx(np.sum(cx[order] * (cy @ q.T)))
+    with pytest.raises(ValueError, match="centroids"):
+        matching_scores(rng.normal(size=(9, 3)), rng.normal(size=(9, 3)))
+
+
+def test_centroid_matching_starts_escape_the_identity_basin():
+    """Seven clusters in 32 dimensions, rotated far from the identity: restarts from the
+    identity end in a swapped basin, restarts from centroid matchings find the rotation."""
+    rng = np.random.default_rng(0)
+    dim, k = 32, 7
+    centres = _unit(rng.normal(size=(k, dim)))
+    weights = np.arange(1, k + 1) / np.arange(1, k + 1).sum()
+
+    def draw(n: int) -> tuple[np.ndarray, np.ndarray]:
+        labels = rng.choice(k, size=n, p=weights)
+        return _unit(centres[labels] + 0.15 * rng.normal(size=(n, dim))), labels
+
+    x, x_labels = draw(600)
+    y_src, y_labels = draw(500)
+    y = y_src @ _rotation(rng, dim)
+
+    def nn_agreement(q: np.ndarray) -> float:
+        return float(np.mean(x_labels[np.argmax((y @ q.T) @ x.T, axis=1)] == y_labels))
+
+    plain = fit_alignment(x, y, restarts=3, seed=0)
+    matched = fit_alignment(x, y, restarts=3, seed=0, clusters=k)
+    assert nn_agreement(plain.rotation) < 0.7
+    assert nn_agreement(matched.rotation) > 0.95
+    assert matched.costs[matched.kept] < min(plain.costs)
+    with pytest.raises(ValueError, match="clusters"):
+        fit_alignment(x, y, restarts=2, clusters=9)

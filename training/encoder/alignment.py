@@ -20,10 +20,23 @@ current :math:`Q` with the orthogonal Procrustes solution for the current plan,
     Q = U V^\top, \qquad U \Sigma V^\top = X^\top P Y,
 
 annealing :math:`\varepsilon` over ``regs``. The problem is not convex and its local optima
-differ by whole-task swaps, so it is solved ``restarts`` times, each from a different random
-subset of the descriptors, and the rotation with the lowest transport cost on one held-out
-set, the same for every restart, is kept (measured: the restarts' retrieval accuracy ranges
-over 0.5-0.8 on sphere-medium, and the held-out cost ranks them; docs/BENCHMARKS.md).
+differ by whole-task swaps, so it is solved ``restarts`` times and the rotation with the
+lowest transport cost on one held-out set, the same for every restart, is kept (measured:
+the restarts' retrieval accuracy ranges over 0.5-0.8 on sphere-medium, and the held-out
+cost ranks them; docs/BENCHMARKS.md).
+
+Where the restarts start: from the identity, each on a different random subset of the
+descriptors, or (``clusters`` = K > 0) from the matchings of the two clouds' K k-means
+centroids :math:`c^x_k, c^y_k` that a rotation fits best. A one-to-one matching
+:math:`\pi` is scored by the best rotation's fit,
+
+.. math::
+    s(\pi) = \max_{Q \in O(D)} \sum_k \langle c^x_{\pi(k)}, Q c^y_k \rangle
+            = \big\| \textstyle\sum_k c^x_{\pi(k)} {c^y_k}^\top \big\|_*,
+
+the nuclear norm of a rank-K matrix, computed from K x K factors; all K! matchings are
+scored exactly, a global search over whole-cluster swaps that the local alternation cannot
+make, and the best ``restarts - 1`` of them start the alternation beside the identity.
 
 The robot is the anchor (its rotation is the identity); a demonstrator's rotation is applied
 after its whitening. Rotations keep unit rows unit, so OT and TCC costs and the certified
@@ -33,27 +46,33 @@ retrieval bounds stay as they are. Not in the reference implementation:
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import ot
+from scipy.cluster.vq import kmeans2
 from tqdm.auto import trange
 
 # Sinkhorn's budget per plan: a plan within 1e-6 of its marginals is as good a Procrustes target
 # as an exact one, and unconverged plans at the cap are still usable ones.
 SINKHORN_ITERATIONS = 500
 SINKHORN_TOLERANCE = 1e-6
+# K! matchings are scored exhaustively: 8! = 40,320 K x K singular-value problems take ~1 s.
+MAX_CLUSTERS = 8
+KMEANS_INITS = 5
 
 
 @dataclass(frozen=True)
 class AlignmentFit:
-    """The kept rotation ``[D, D]`` (demonstrator -> anchor: ``y -> Q y``) and every restart's
-    held-out transport cost (``costs[kept]`` is the lowest)."""
+    """The kept rotation ``[D, D]`` (demonstrator -> anchor: ``y -> Q y``), every restart's
+    held-out transport cost (``costs[kept]`` is the lowest) and every restart's rotation."""
 
     rotation: np.ndarray
     costs: list[float]
     kept: int
+    rotations: list[np.ndarray]
 
 
 def window_descriptors(
@@ -118,6 +137,41 @@ def wasserstein_procrustes(
     return q
 
 
+def kmeans_centroids(z: np.ndarray, clusters: int, rng: np.random.Generator) -> np.ndarray:
+    """``[clusters, D]`` centroids of ``z``: the lowest-inertia of ``KMEANS_INITS`` k-means++ runs."""
+    best, best_inertia = None, np.inf
+    for _ in range(KMEANS_INITS):
+        centroids, labels = kmeans2(z, clusters, minit="++", seed=rng)
+        inertia = float(((z - centroids[labels]) ** 2).sum())
+        if inertia < best_inertia:
+            best, best_inertia = centroids, inertia
+    return best
+
+
+def matching_scores(cx: np.ndarray, cy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Every one-to-one matching ``pi`` ([K!, K]: y's centroid k goes to x's ``pi[k]``) of the
+    centroids ``cx``, ``cy`` ([K, D]) and its score ``||cx[pi]^T cy||_*`` ([K!])."""
+    k = len(cx)
+    if len(cy) != k or not 1 <= k <= MAX_CLUSTERS:
+        raise ValueError(f"need 1-{MAX_CLUSTERS} centroids per side, got {len(cx)} and {len(cy)}")
+    # cx = ax ux^T with ux [D, K] orthonormal, so ||cx[pi]^T cy||_* = ||ax[pi]^T ay||_*.
+    ux, rx = np.linalg.qr(cx.T)
+    uy, ry = np.linalg.qr(cy.T)
+    ax, ay = rx.T, ry.T
+    perms = np.array(list(itertools.permutations(range(k))))
+    crosses = np.swapaxes(ax[perms], 1, 2) @ ay  # [K!, K, K]
+    return perms, np.linalg.svd(crosses, compute_uv=False).sum(-1)
+
+
+def matching_starts(
+    x: np.ndarray, y: np.ndarray, clusters: int, count: int, rng: np.random.Generator
+) -> list[np.ndarray]:
+    """The rotations (y -> x) of the ``count`` best-scoring centroid matchings (``matching_scores``)."""
+    cx, cy = kmeans_centroids(x, clusters, rng), kmeans_centroids(y, clusters, rng)
+    perms, scores = matching_scores(cx, cy)
+    return [procrustes(cx[perms[i]].T @ cy) for i in np.argsort(-scores)[:count]]
+
+
 def fit_alignment(
     anchor: np.ndarray,
     other: np.ndarray,
@@ -126,13 +180,16 @@ def fit_alignment(
     iterations: int = 10,
     seed: int = 0,
     held_out: float = 1 / 3,
+    clusters: int = 0,
     progress: bool = False,
 ) -> AlignmentFit:
     """Rotation of ``other``'s descriptors onto ``anchor``'s (both ``[N, D]`` unit rows).
 
     A ``held_out`` share of each set is put aside once; each restart fits on a random 3/4 of
     the rest, and is scored on the held-out sets by ``transport_cost`` at the last ``reg``;
-    the lowest held-out cost wins.
+    the lowest held-out cost wins. The first restart starts from the identity; with
+    ``clusters`` > 0 the others start from the best centroid matchings (``matching_starts``,
+    on the fit sets), else from the identity too.
     """
     anchor, other = np.asarray(anchor, np.float64), np.asarray(other, np.float64)
     if anchor.ndim != 2 or other.ndim != 2 or anchor.shape[1] != other.shape[1]:
@@ -145,6 +202,8 @@ def fit_alignment(
         raise ValueError(f"restarts must be >= 1, got {restarts}")
     if not 0.0 < held_out < 1.0:
         raise ValueError(f"held_out must be within (0, 1), got {held_out}")
+    if not 0 <= clusters <= MAX_CLUSTERS:
+        raise ValueError(f"clusters must be within 0-{MAX_CLUSTERS}, got {clusters}")
     rng = np.random.default_rng(seed)
 
     def split(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -153,11 +212,15 @@ def fit_alignment(
         return z[order[cut:]], z[order[:cut]]
 
     (fit_a, held_a), (fit_o, held_o) = split(anchor), split(other)
+    starts = [np.eye(anchor.shape[1])]
+    if clusters and restarts > 1:
+        starts += matching_starts(fit_a, fit_o, clusters, restarts - 1, rng)
+    starts += [starts[0]] * (restarts - len(starts))
     costs, rotations = [], []
-    for _ in trange(restarts, desc="align restarts", disable=not progress, leave=False):
+    for r in trange(restarts, desc="align restarts", disable=not progress, leave=False):
         sub_a = fit_a[rng.choice(len(fit_a), max(2, len(fit_a) * 3 // 4), replace=False)]
         sub_o = fit_o[rng.choice(len(fit_o), max(2, len(fit_o) * 3 // 4), replace=False)]
-        rotations.append(wasserstein_procrustes(sub_a, sub_o, regs, iterations))
+        rotations.append(wasserstein_procrustes(sub_a, sub_o, regs, iterations, starts[r]))
         costs.append(transport_cost(held_a, held_o, rotations[-1], regs[-1]))
     kept = int(np.argmin(costs))
-    return AlignmentFit(rotations[kept], costs, kept)
+    return AlignmentFit(rotations[kept], costs, kept, rotations)
