@@ -6,7 +6,9 @@ problem has local optima, so one fit is a draw. This script fits ``--draws`` of 
 from its own descriptors, ``fit_alignment`` with the run's restarts), evaluates each with
 ``rhyme encoder eval``'s retrieval on the same queries, and prints the whitened baseline
 (no rotation) beside them. The run's whitening is fitted here on its raw embeddings (its
-config's shrinkage), so the run's own files are left alone.
+config's shrinkage), so the run's own files are left alone. ``--every-restart`` also scores
+each restart's rotation (does the kept, lowest-cost one retrieve best?); ``--clusters K``
+starts all but the first restart from k-means centroid matchings instead of the identity.
 
     python benchmarks/alignment_draws.py --encoder runs/enc-small-s1 --data data/small \\
         --demonstrator sphere-easy --draws 4 --out runs/bench/alignment-draws-easy-s1.json
@@ -29,7 +31,13 @@ def main() -> None:
     parser.add_argument("--demonstrator", required=True)
     parser.add_argument("--draws", type=int, default=4)
     parser.add_argument("--restarts", type=int, default=None, help="default: the run's align_restarts")
-    parser.add_argument("--clusters", type=int, default=None, help="default: the run's align_clusters")
+    parser.add_argument(
+        "--clusters",
+        type=int,
+        default=0,
+        help="> 0: restarts from k-means centroid matchings (fit_alignment)",
+    )
+    parser.add_argument("--window", type=int, default=None, help="default: the run's align_window")
     parser.add_argument(
         "--every-restart",
         action="store_true",
@@ -46,7 +54,8 @@ def main() -> None:
 
     cfg = run_config(args.encoder)
     restarts = args.restarts or cfg.align_restarts
-    clusters = cfg.align_clusters if args.clusters is None else args.clusters
+    clusters = args.clusters
+    window = args.window or cfg.align_window
     ds = KitchenDataset(args.data)
     demo = args.demonstrator
     raw_robot = load_embeddings(args.encoder, args.data, "robot", whiten=False)
@@ -70,8 +79,8 @@ def main() -> None:
     print(json.dumps(rows[0]), flush=True)
     for draw in range(args.draws):
         rng = np.random.default_rng(1000 + draw)
-        anchor = window_descriptors(list(robot.values()), cfg.align_descriptors, cfg.align_window, rng)
-        other = window_descriptors(list(play.values()), cfg.align_descriptors, cfg.align_window, rng)
+        anchor = window_descriptors(list(robot.values()), cfg.align_descriptors, window, rng)
+        other = window_descriptors(list(play.values()), cfg.align_descriptors, window, rng)
         start = time.perf_counter()
         fit = fit_alignment(anchor, other, restarts, seed=draw, clusters=clusters)
         row = {
@@ -90,6 +99,7 @@ def main() -> None:
         "demonstrator": demo,
         "restarts": restarts,
         "clusters": clusters,
+        "window": window,
         "rows": rows,
     }
     args.out.write_text(json.dumps(summary, indent=2) + "\n")

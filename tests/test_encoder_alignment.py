@@ -123,8 +123,6 @@ def test_align_needs_whiten():
 
     with pytest.raises(ValueError, match="needs whiten"):
         preset("tiny", whiten=False, align=True)
-    with pytest.raises(ValueError, match="align_clusters"):
-        preset("tiny", align_clusters=9)
 
 
 def test_matching_scores_rank_the_true_centroid_matching_first():

@@ -21,9 +21,9 @@ current :math:`Q` with the orthogonal Procrustes solution for the current plan,
 
 annealing :math:`\varepsilon` over ``regs``. The problem is not convex and its local optima
 differ by whole-task swaps, so it is solved ``restarts`` times and the rotation with the
-lowest transport cost on one held-out set, the same for every restart, is kept (measured:
-the restarts' retrieval accuracy ranges over 0.5-0.8 on sphere-medium, and the held-out
-cost ranks them; docs/BENCHMARKS.md).
+lowest transport cost on one held-out set, the same for every restart, is kept (measured,
+docs/BENCHMARKS.md: the restarts' retrieval accuracy ranges over 0.1-0.8 on sphere-medium;
+the held-out cost ranked them on one encoder and not on its retrain, so a fit is a draw).
 
 Where the restarts start: from the identity, each on a different random subset of the
 descriptors, or (``clusters`` = K > 0) from the matchings of the two clouds' K k-means
@@ -37,6 +37,10 @@ centroids :math:`c^x_k, c^y_k` that a rotation fits best. A one-to-one matching
 the nuclear norm of a rank-K matrix, computed from K x K factors; all K! matchings are
 scored exactly, a global search over whole-cluster swaps that the local alternation cannot
 make, and the best ``restarts - 1`` of them start the alternation beside the identity.
+Measured (docs/BENCHMARKS.md): on real encoders these starts reach *lower* held-out costs
+than the identity's and far worse retrieval, so the transport cost does not single out the
+right rotation; ``EncoderConfig.align`` starts every restart from the identity, and the
+matchings stay a research instrument (``benchmarks/alignment_draws.py --clusters``).
 
 The robot is the anchor (its rotation is the identity); a demonstrator's rotation is applied
 after its whitening. Rotations keep unit rows unit, so OT and TCC costs and the certified

@@ -95,9 +95,6 @@ class EncoderConfig(Config):
     align_window: int = 100
     align_descriptors: int = 6000
     align_restarts: int = 8  # sphere-medium draws: .795/.736/.612 with 8, .795/.617/.612 with 4
-    # > 0: all but the first restart start from the best matchings of this many k-means
-    # centroids per embodiment (alignment.matching_starts); 0: every restart from the identity.
-    align_clusters: int = 0
     jitter: tuple[float, float, float, float] = (0.4, 0.4, 0.1, 0.1)  # brightness, contrast, saturation, hue
     jitter_p: float = 0.8
     grayscale_p: float = 0.2
@@ -146,8 +143,6 @@ class EncoderConfig(Config):
             raise ValueError(f"whiten_shrinkage must be within (0, 1), got {self.whiten_shrinkage}")
         if self.align and not self.whiten:
             raise ValueError("align rotates whitened embeddings: it needs whiten")
-        if not 0 <= self.align_clusters <= 8:
-            raise ValueError(f"align_clusters must be within 0-8, got {self.align_clusters}")
         if self.align_window < 1 or self.align_descriptors < 8 or self.align_restarts < 1:
             raise ValueError(
                 f"align_window >= 1, align_descriptors >= 8 and align_restarts >= 1 required, got "
@@ -183,7 +178,6 @@ PRESETS: dict[str, EncoderConfig] = {
         align_window=10,
         align_descriptors=200,
         align_restarts=2,
-        align_clusters=3,  # the second restart starts from a centroid matching
     ),
     # Fits 30 minutes per demonstrator on 2 CPU cores (64 px). The reference's sampling
     # (frames spread over whole videos, each window augmented on its own): its time-contrastive

@@ -199,14 +199,7 @@ def align_to_robot(
         raise ValueError("no robot videos and no saved robot descriptors to align a demonstrator to")
     rotations = {}
     for name in embodiments:
-        fit = fit_alignment(
-            anchor,
-            descriptors(name),
-            cfg.align_restarts,
-            seed=cfg.seed,
-            clusters=cfg.align_clusters,
-            progress=progress,
-        )
+        fit = fit_alignment(anchor, descriptors(name), cfg.align_restarts, seed=cfg.seed, progress=progress)
         rotations[name] = fit.rotation
     return whitening.with_rotations(rotations, anchor)
 
