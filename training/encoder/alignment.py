@@ -23,7 +23,7 @@ annealing :math:`\varepsilon` over ``regs``. The problem is not convex and its l
 differ by whole-task swaps, so it is solved ``restarts`` times and the rotation with the
 lowest transport cost on one held-out set, the same for every restart, is kept (measured,
 docs/BENCHMARKS.md: the restarts' retrieval accuracy ranges over 0.1-0.8 on sphere-medium;
-the held-out cost ranked them on one encoder and not on its retrain, so a fit is a draw).
+the held-out cost ranked them on some encoders and not on others, so a fit is a draw).
 
 Where the restarts start: from the identity, each on a different random subset of the
 descriptors, or (``clusters`` = K > 0) from the matchings of the two clouds' K k-means
@@ -159,9 +159,7 @@ def matching_scores(cx: np.ndarray, cy: np.ndarray) -> tuple[np.ndarray, np.ndar
     if len(cy) != k or not 1 <= k <= MAX_CLUSTERS:
         raise ValueError(f"need 1-{MAX_CLUSTERS} centroids per side, got {len(cx)} and {len(cy)}")
     # cx = ax ux^T with ux [D, K] orthonormal, so ||cx[pi]^T cy||_* = ||ax[pi]^T ay||_*.
-    ux, rx = np.linalg.qr(cx.T)
-    uy, ry = np.linalg.qr(cy.T)
-    ax, ay = rx.T, ry.T
+    ax, ay = np.linalg.qr(cx.T)[1].T, np.linalg.qr(cy.T)[1].T
     perms = np.array(list(itertools.permutations(range(k))))
     crosses = np.swapaxes(ax[perms], 1, 2) @ ay  # [K!, K, K]
     return perms, np.linalg.svd(crosses, compute_uv=False).sum(-1)
