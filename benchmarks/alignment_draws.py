@@ -83,14 +83,18 @@ def main() -> None:
         other = window_descriptors(list(play.values()), cfg.align_descriptors, window, rng)
         start = time.perf_counter()
         fit = fit_alignment(anchor, other, restarts, seed=draw, clusters=clusters)
+        fit_s = round(time.perf_counter() - start, 1)
+        # Each scored rotation is one full retrieval: the kept one is scored once, not twice.
+        scored = fit.rotations if args.every_restart else [fit.rotation]
+        scores = [score(w.with_rotations({demo: q}, anchor)) for q in scored]
         row = {
             "draw": draw,
-            "fit_s": round(time.perf_counter() - start, 1),
+            "fit_s": fit_s,
             "held_out_costs": [round(c, 4) for c in fit.costs],
-            **score(w.with_rotations({demo: fit.rotation}, anchor)),
+            **scores[fit.kept if args.every_restart else 0],
         }
         if args.every_restart:
-            row["restart_ot"] = [score(w.with_rotations({demo: q}, anchor))["ot"] for q in fit.rotations]
+            row["restart_ot"] = [s["ot"] for s in scores]
         rows.append(row)
         print(json.dumps(row), flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -187,9 +187,9 @@ PRESETS: dict[str, EncoderConfig] = {
     # Per-embodiment whitening of z then took sphere-easy / medium OT top-1 from 0.71 / 0.51 to
     # 0.78 / 0.73 (same encoders).
     # ``align`` (rotating each demonstrator's whitened cloud onto the robot's) stays off: it took
-    # sphere-easy seed 1 from 0.75 to 0.93-0.95 in every fit, but sphere-medium's fit is a draw
-    # (0.61-0.80 against 0.72 whitened) (docs/BENCHMARKS.md, "Rotating the demonstrator onto
-    # the robot"); ``--set align=true`` switches it on.
+    # one sphere-easy encoder from 0.75 to 0.93-0.95, but lowered a retrained sphere-easy seed 0
+    # (0.84 -> 0.78) and sphere-medium (0.74 -> 0.51) (docs/BENCHMARKS.md, "Rotating the
+    # demonstrator onto the robot"); ``--set align=true`` switches it on.
     "small": EncoderConfig(
         preset="small", sampling="spread", augment_per="window", lr_schedule="cosine", whiten=True
     ),
