@@ -11,6 +11,8 @@ from retrieval.distances.ot import sinkhorn_distances
 from training.encoder.losses import (
     adversary_scale,
     balanced_codes,
+    cross_embodiment_nce_loss,
+    cross_embodiment_ot_loss,
     embodiment_adversary_loss,
     reverse_gradient,
     sinkhorn_assignments,
@@ -19,6 +21,7 @@ from training.encoder.losses import (
     task_alignment_loss,
     tcn_indices,
     time_contrastive_loss,
+    transport_plan,
 )
 
 
@@ -208,3 +211,85 @@ def test_the_critic_learns_the_embodiment_while_the_encoder_unlearns_it():
         opt.step()
     gap_after = float(((robot + shift).mean(0) - demo.mean(0)).norm())
     assert gap_after < 0.5 * gap_before
+
+
+def test_transport_plan_has_uniform_marginals_and_prefers_cheap_pairs():
+    costs = torch.rand(6, 4, generator=torch.Generator().manual_seed(0))
+    plan = transport_plan(costs, reg=0.05, iters=200)
+    assert torch.allclose(plan.sum(1), torch.full((6,), 1 / 6), atol=1e-4)
+    assert torch.allclose(plan.sum(0), torch.full((4,), 1 / 4), atol=1e-4)
+    # A permutation cost (0 on the matching, 1 elsewhere) is transported along the matching.
+    perm = torch.tensor([2, 0, 3, 1])
+    plan = transport_plan(1.0 - F.one_hot(perm, 4).float(), reg=0.05, iters=50)
+    assert torch.equal(plan.argmax(1), perm)
+
+
+def test_cross_embodiment_term_pulls_each_window_to_its_transported_partner():
+    """Two bodies' windows at the same four states, the demonstrator's displaced off-manifold:
+    optimising the term brings each demonstrator window to the robot window of its state (the
+    cheapest plan pairs them), and the cost falls; the plan is held fixed, so no gradient
+    reaches the plan's own iterations."""
+    gen = torch.Generator().manual_seed(0)
+    states = F.normalize(torch.randn(4, 8, generator=gen), dim=1)
+    robot = states.repeat_interleave(8, 0)  # [32, 8], eight windows per state
+    offset = 0.3 * F.normalize(torch.randn(1, 8, generator=gen), dim=1)
+    demo_raw = (states.repeat_interleave(6, 0) + offset).clone().requires_grad_(True)  # [24, 8]
+
+    def loss() -> torch.Tensor:
+        return cross_embodiment_ot_loss(robot, F.normalize(demo_raw, dim=1), reg=0.05)
+
+    first, last = _optimise([demo_raw], loss, steps=80, lr=0.02)
+    assert last < 0.5 * first
+    demo = F.normalize(demo_raw.detach(), dim=1)
+    nearest_state = (demo @ states.t()).argmax(1)
+    assert torch.equal(nearest_state, torch.arange(4).repeat_interleave(6))
+    assert float((demo * states.repeat_interleave(6, 0)).sum(1).min()) > 0.99
+
+
+@pytest.mark.parametrize("kind", ["ot", "nce"])
+def test_the_trainer_ramps_the_cross_embodiment_term_in(kind):
+    from test_encoder_training import _videos
+
+    from training.encoder.config import preset
+    from training.encoder.data import TrainingData
+    from training.encoder.trainer import EncoderTrainer
+
+    data = TrainingData(_videos(3, 60, 0), _videos(4, 45, 1), "synthetic")
+    trainer = EncoderTrainer(preset("tiny", cross_loss=kind, cross_weight=1.0, cross_start=2, cross_ramp=2), data)
+    scales, crosses = [], []
+    for _ in range(4):
+        scales.append(trainer.cross_scale())
+        crosses.append(trainer.train_step().cross)
+    assert scales == [0.0, 0.0, 0.5, 1.0]
+    assert crosses[:2] == [0.0, 0.0] and all(c > 0.0 for c in crosses[2:])
+    with pytest.raises(ValueError, match="cross_weight"):
+        preset("tiny", cross_weight=-1.0)
+    with pytest.raises(ValueError, match="cross_loss"):
+        preset("tiny", cross_loss="mmd")
+
+
+def test_cross_embodiment_contrast_mixes_the_bodies_at_matching_states():
+    """Two bodies' windows of the same four states, each body with its own offset (k-NN purity
+    1.0): optimising the contrast mixes them (purity near chance) with every window's nearest
+    other-body window at its own state."""
+    from training.encoder.diagnostics import knn_purity
+
+    gen = torch.Generator().manual_seed(1)
+    states = F.normalize(torch.randn(4, 8, generator=gen), dim=1)
+    labels = torch.arange(4).repeat(8)  # 4 sequences of 8 windows per body, every state in each
+    bodies = [
+        (states[labels] + 0.6 * F.normalize(torch.randn(1, 8, generator=gen), dim=1))
+        .clone()
+        .requires_grad_(True)
+        for _ in range(2)
+    ]
+
+    def unit() -> list[torch.Tensor]:
+        return [F.normalize(b + 0.02 * torch.randn(b.shape, generator=gen), dim=1) for b in bodies]
+
+    before = knn_purity(*(u.detach().numpy() for u in unit()), k=5, n=32)
+    _optimise(bodies, lambda: cross_embodiment_nce_loss(*unit(), sequence_length=8), steps=150, lr=0.02)
+    robot, demo = (u.detach() for u in unit())
+    assert before > 0.95
+    assert knn_purity(robot.numpy(), demo.numpy(), k=5, n=32) < 0.7
+    assert torch.equal(labels[(demo @ robot.t()).argmax(1)], labels)

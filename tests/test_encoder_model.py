@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
 from training.encoder.augment import augment_sequences, preprocess_eval, to_float
@@ -107,3 +108,21 @@ def test_cnn_kernels_set_the_feature_map_and_bad_options_are_refused():
     ):
         with pytest.raises(ValueError, match=message):
             preset("tiny", **bad)
+
+
+def test_erased_rectangles_cover_the_drawn_share_at_one_place_per_sequence():
+    from training.encoder.augment import erase_rectangles
+
+    gen = torch.Generator().manual_seed(0)
+    x = torch.full((64, 3, 3, 40, 40), 0.5)
+    # Colours are drawn in [0, 1]: a painted pixel differs from 0.5 in some channel (a.s.).
+    out = erase_rectangles(x, 1.0, 1, (0.05, 0.10), gen)
+    painted = (out != 0.5).any(2)  # [64, 3, 40, 40]
+    assert torch.equal(painted[:, 0], painted[:, 1]) and torch.equal(painted[:, 0], painted[:, 2])
+    share = painted[:, 0].float().mean((-1, -2))
+    assert float(share.min()) > 0.03 and float(share.max()) < 0.13  # 0.05-0.10 up to rounding
+    assert torch.equal(erase_rectangles(x, 0.0, 2, (0.05, 0.10), gen), x)
+    half = erase_rectangles(x, 0.5, 2, (0.05, 0.10), gen)
+    assert 10 < int((half != 0.5).flatten(1).any(1).sum()) < 54
+    with pytest.raises(ValueError, match="erase_p"):
+        preset("tiny", erase_p=1.5)

@@ -135,4 +135,39 @@ def augment_sequences(x: torch.Tensor, cfg: EncoderConfig, gen: torch.Generator)
         flat = F.conv2d(flat, kernels.view(-1, 1, 5, 1), groups=n)
         x = x.clone()
         x[picked] = flat.view(len(picked), length, 3, cfg.crop, cfg.crop)
+    if cfg.erase_p > 0:
+        x = erase_rectangles(x, cfg.erase_p, cfg.erase_count, cfg.erase_scale, gen)
     return normalise_pixels(x)
+
+
+def erase_rectangles(
+    x: torch.Tensor, p: float, count: int, scale: tuple[float, float], gen: torch.Generator
+) -> torch.Tensor:
+    """Paint up to ``count`` solid rectangles of random colour over each sequence that draws one.
+
+    ``x [B, L, 3, S, S]`` in [0, 1]. A sequence draws with probability ``p``; it then gets
+    ``count`` rectangles (each kept with probability 1/2 after the first), each covering a
+    share ``a ~ U[scale]`` of the frame with aspect ``r ~ U[1/3, 3]``, at the same place in
+    every frame. Random erasing (Zhong et al. 2020) as a stand-in for a body that occludes
+    the scene: SwAV's two views then disagree about occluders, so phi learns to read the
+    scene around one (why: the robot's arm covers ~6 % of a frame, a sphere ~0.1 %).
+    """
+    b, _, _, size, _ = x.shape
+    draws = torch.rand(b, generator=gen) < p
+    keep = torch.rand(b, count, generator=gen) < 0.5
+    keep[:, 0] = True
+    keep &= draws.unsqueeze(1)
+    area = _uniform(b * count, *scale, gen).view(b, count) * size * size
+    aspect = torch.exp(_uniform(b * count, -math.log(3), math.log(3), gen)).view(b, count)
+    h = (area * aspect).sqrt().round().clamp(1, size)
+    w = (area / aspect).sqrt().round().clamp(1, size)
+    top = (torch.rand(b, count, generator=gen) * (size - h + 1)).floor()
+    left = (torch.rand(b, count, generator=gen) * (size - w + 1)).floor()
+    colour = torch.rand(b, count, 3, generator=gen)
+    pix = torch.arange(size, dtype=torch.float32)
+    rows = (pix >= top.unsqueeze(-1)) & (pix < (top + h).unsqueeze(-1))  # [b, count, S]
+    cols = (pix >= left.unsqueeze(-1)) & (pix < (left + w).unsqueeze(-1))
+    for k in range(count):
+        mask = (rows[:, k, :, None] & cols[:, k, None, :] & keep[:, k, None, None]).view(b, 1, 1, size, size)
+        x = torch.where(mask, colour[:, k].view(b, 1, 3, 1, 1), x)
+    return x

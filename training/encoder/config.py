@@ -17,6 +17,7 @@ SWAV_BALANCE = ("embodiment", "batch")
 TCN_SPACES = ("scores", "embedding")
 SAMPLINGS = ("windows", "spread")
 LR_SCHEDULES = ("constant", "cosine")
+CROSS_LOSSES = ("nce", "ot")
 
 
 @dataclass(frozen=True)
@@ -81,6 +82,21 @@ class EncoderConfig(Config):
     adversary_weight: float = 0.0
     adversary_width: int = 128
     adversary_warmup: int = 500  # steps of DANN's ramp of the reversal weight from 0 to 1
+    # --- optional cross-embodiment term (off when weight is 0) -------------------------
+    # Each step, the entropic OT plan between the batch's robot and demonstrator windows
+    # (cost 1 - cosine, held fixed). "ot": its transport cost as a loss, pulling every window
+    # towards the other body's windows it is transported to (losses.cross_embodiment_ot_loss);
+    # "nce": a contrast with those windows as soft positives and the window's own body's
+    # other sequences among the negatives (scale-free; losses.cross_embodiment_nce_loss).
+    # Not in the reference; unpaired (embodiment labels only). Ramped in linearly over
+    # [cross_start, cross_start + cross_ramp). Neither mixed the bodies' neighbourhoods on
+    # sphere-easy (docs/BENCHMARKS.md, "Terms inside training").
+    cross_loss: str = "ot"
+    cross_weight: float = 0.0
+    cross_temperature: float = 0.1
+    cross_reg: float = 0.05
+    cross_start: int = 250
+    cross_ramp: int = 250
     # --- augmentation -------------------------------------------------------------------
     # Not in the reference: whiten each embodiment's embeddings with its own mean and covariance
     # (training/encoder/whitening.py), fitted on the unpaired training videos after training
@@ -100,6 +116,11 @@ class EncoderConfig(Config):
     grayscale_p: float = 0.2
     blur_p: float = 0.2
     blur_sigma: tuple[float, float] = (0.5, 1.0)  # the reference's 1-2 px at 112 px, at our 56 px crops
+    # Not in the reference: random solid rectangles over a sequence (augment.erase_rectangles),
+    # for the occlusion by a large body (0 = off; raised the k-NN purity on sphere-easy).
+    erase_p: float = 0.0
+    erase_count: int = 2
+    erase_scale: tuple[float, float] = (0.02, 0.08)
     # --- optimisation -------------------------------------------------------------------
     batch_episodes: int = 8  # sequences per step, half robot and half demonstrator
     frames_per_episode: int = 32  # anchor frames per sequence
@@ -127,6 +148,7 @@ class EncoderConfig(Config):
     def __post_init__(self) -> None:
         kernels = tuple(tuple(int(v) for v in k) for k in self.cnn_kernels)  # JSON gives lists
         object.__setattr__(self, "cnn_kernels", kernels)
+        object.__setattr__(self, "erase_scale", tuple(float(v) for v in self.erase_scale))
         if self.swav_balance not in SWAV_BALANCE:
             raise ValueError(
                 f"unknown swav_balance {self.swav_balance!r}; choose one of {list(SWAV_BALANCE)}"
@@ -152,6 +174,22 @@ class EncoderConfig(Config):
             raise ValueError("task_weight > 0 needs paired data: paired_share is 0")
         if self.lr_schedule not in LR_SCHEDULES:
             raise ValueError(f"unknown lr_schedule {self.lr_schedule!r}; choose one of {list(LR_SCHEDULES)}")
+        if self.cross_weight < 0 or self.cross_reg <= 0 or self.cross_start < 0 or self.cross_ramp < 0:
+            raise ValueError(
+                f"cross_weight >= 0, cross_reg > 0, cross_start >= 0 and cross_ramp >= 0 required, got "
+                f"{self.cross_weight}, {self.cross_reg}, {self.cross_start}, {self.cross_ramp}"
+            )
+        if (
+            not 0.0 <= self.erase_p <= 1.0
+            or self.erase_count < 1
+            or not 0 < self.erase_scale[0] <= self.erase_scale[1] <= 1
+        ):
+            raise ValueError(
+                f"erase_p in [0, 1], erase_count >= 1 and 0 < erase_scale[0] <= erase_scale[1] <= 1 required, got "
+                f"{self.erase_p}, {self.erase_count}, {self.erase_scale}"
+            )
+        if self.cross_loss not in CROSS_LOSSES:
+            raise ValueError(f"unknown cross_loss {self.cross_loss!r}; choose one of {list(CROSS_LOSSES)}")
         if self.adversary_weight < 0:
             raise ValueError(f"adversary_weight must be >= 0, got {self.adversary_weight}")
         if self.tcn_space not in TCN_SPACES:

@@ -156,14 +156,7 @@ def sinkhorn_ot(costs: torch.Tensor, reg: float = 0.05, iters: int = 20) -> torc
     transport cost ``<P, C>`` (no entropy term), the quantity ``retrieval.distances.ot`` returns.
     Gradients flow through the unrolled iterations.
     """
-    n, m = costs.shape[-2:]
-    log_a, log_b = -math.log(n), -math.log(m)
-    f = torch.zeros(costs.shape[:-1], dtype=costs.dtype)
-    g = torch.zeros(costs.shape[:-2] + (m,), dtype=costs.dtype)
-    for _ in range(iters):
-        f = reg * log_a - reg * torch.logsumexp((g.unsqueeze(-2) - costs) / reg, dim=-1)
-        g = reg * log_b - reg * torch.logsumexp((f.unsqueeze(-1) - costs) / reg, dim=-2)
-    plan = torch.exp((f.unsqueeze(-1) + g.unsqueeze(-2) - costs) / reg)
+    plan = transport_plan(costs, reg, iters)
     return (plan * costs).sum(dim=(-1, -2))
 
 
@@ -184,6 +177,80 @@ def task_alignment_loss(
     logits = -sinkhorn_ot(costs, reg, iters) / temperature  # [P, P]
     target = torch.arange(len(robot))
     return 0.5 * (F.cross_entropy(logits, target) + F.cross_entropy(logits.t(), target))
+
+
+def cross_embodiment_ot_loss(
+    robot: torch.Tensor, demo: torch.Tensor, reg: float = 0.05, iters: int = 20
+) -> torch.Tensor:
+    """Entropic transport cost between one batch's robot and demonstrator windows (unit rows).
+
+    ``robot [N, D]``, ``demo [M, D]``, cost ``C_ij = 1 - <r_i, d_j>``, uniform marginals:
+
+        L = <P*, C>,   P* = argmin_{P in U(1/N, 1/M)} <P, C> - reg H(P)
+
+    with ``P*`` from ``sinkhorn_ot``'s iterations and held fixed (detached), so the gradient
+    pulls each window towards the other embodiment's windows it is transported to (the
+    DeepJDOT-style alignment term) rather than reshaping the plan. Unpaired: the two sets are
+    independent draws of play, never matched states.
+    """
+    costs = 1.0 - robot @ demo.t()
+    with torch.no_grad():
+        plan = transport_plan(costs.detach(), reg, iters)
+    return (plan * costs).sum()
+
+
+def cross_embodiment_nce_loss(
+    robot: torch.Tensor,
+    demo: torch.Tensor,
+    sequence_length: int,
+    temperature: float = 0.1,
+    reg: float = 0.05,
+    iters: int = 20,
+) -> torch.Tensor:
+    """Contrast each window against the other body's windows it is transported to (unit rows).
+
+    ``robot [N, D]`` and ``demo [M, D]`` are rows of whole sequences, ``sequence_length`` rows
+    each, in order. ``P*`` is the entropic plan of ``C = 1 - <r_i, d_j>`` (held fixed); each
+    robot row's soft partners are its plan row renormalised, ``q_ij = N P*_ij``, and
+
+        L_robot = -1/N sum_i sum_j q_ij log softmax_k(<r_i, x_k> / tau)_j
+
+    with ``k`` over every demonstrator row and every robot row of *other* sequences (a window's
+    own sequence is masked: it shares the window's scene). ``L_demo`` mirrors it with ``P*^T``
+    and ``L = (L_robot + L_demo) / 2``. Unlike the plain transport cost it is scale-free: the
+    partners must be nearer than the window's own embodiment, which is what k-NN purity asks.
+    Unpaired: the partners come from the plan, never from matched states.
+    """
+    n, m = len(robot), len(demo)
+    with torch.no_grad():
+        plan = transport_plan(1.0 - robot.detach() @ demo.detach().t(), reg, iters)
+    return 0.5 * (
+        _partner_nce(robot, demo, n * plan, sequence_length, temperature)
+        + _partner_nce(demo, robot, m * plan.t(), sequence_length, temperature)
+    )
+
+
+def _partner_nce(
+    rows: torch.Tensor, others: torch.Tensor, partners: torch.Tensor, sequence_length: int, temperature: float
+) -> torch.Tensor:
+    """``-mean_i sum_j partners_ij log softmax([rows_i . others, rows_i . rows_(other sequences)] / tau)_j``."""
+    seq = torch.arange(len(rows)) // sequence_length
+    own = (rows @ rows.t()).masked_fill(seq.unsqueeze(0) == seq.unsqueeze(1), float("-inf"))
+    logits = torch.cat([rows @ others.t(), own], dim=1) / temperature
+    log_p = F.log_softmax(logits, dim=1)[:, : len(others)]
+    return -(partners * log_p).sum(1).mean()
+
+
+def transport_plan(costs: torch.Tensor, reg: float = 0.05, iters: int = 20) -> torch.Tensor:
+    """The entropic plans ``P [..., n, m]`` of ``sinkhorn_ot`` (uniform marginals; see there)."""
+    n, m = costs.shape[-2:]
+    log_a, log_b = -math.log(n), -math.log(m)
+    f = torch.zeros(costs.shape[:-1], dtype=costs.dtype)
+    g = torch.zeros(costs.shape[:-2] + (m,), dtype=costs.dtype)
+    for _ in range(iters):
+        f = reg * log_a - reg * torch.logsumexp((g.unsqueeze(-2) - costs) / reg, dim=-1)
+        g = reg * log_b - reg * torch.logsumexp((f.unsqueeze(-1) - costs) / reg, dim=-2)
+    return torch.exp((f.unsqueeze(-1) + g.unsqueeze(-2) - costs) / reg)
 
 
 class _ReverseGradient(torch.autograd.Function):

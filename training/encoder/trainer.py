@@ -46,6 +46,8 @@ from training.encoder.data import (
 )
 from training.encoder.losses import (
     adversary_scale,
+    cross_embodiment_nce_loss,
+    cross_embodiment_ot_loss,
     embodiment_adversary_loss,
     reverse_gradient,
     swav_loss,
@@ -112,6 +114,7 @@ class StepResult:
     tcn: float
     task: float
     adversary: float = 0.0  # the critic's cross-entropy (ln 2 = it cannot tell the bodies apart)
+    cross: float = 0.0  # the cross-embodiment term (``cross_loss``; mean over the two views)
 
 
 class EncoderTrainer:
@@ -231,8 +234,33 @@ class EncoderTrainer:
             logits = self.model.critic(reverse_gradient(z_all, scale)).squeeze(-1)
             adversary = embodiment_adversary_loss(logits, torch.cat([is_demo, is_demo]))
             total = total + cfg.adversary_weight * adversary
-        values = (total, swav, tcn, task, adversary)
+        cross = torch.zeros(())
+        scale = self.cross_scale()
+        if scale > 0:
+            robot_rows, demo_rows = slice(0, n_robot * frames), slice(n_robot * frames, None)
+            if cfg.cross_loss == "nce":
+                terms = [
+                    cross_embodiment_nce_loss(
+                        v[robot_rows], v[demo_rows], frames, cfg.cross_temperature, cfg.cross_reg
+                    )
+                    for v in (flat1, flat2)
+                ]
+            else:
+                terms = [
+                    cross_embodiment_ot_loss(v[robot_rows], v[demo_rows], cfg.cross_reg)
+                    for v in (flat1, flat2)
+                ]
+            cross = 0.5 * (terms[0] + terms[1])
+            total = total + scale * cfg.cross_weight * cross
+        values = (total, swav, tcn, task, adversary, cross)
         return total, StepResult(*(float(v.detach()) for v in values))
+
+    def cross_scale(self) -> float:
+        """The transport term's share of ``cross_weight`` at this step (0 before ``cross_start``)."""
+        cfg = self.cfg
+        if cfg.cross_weight <= 0 or self.step < cfg.cross_start:
+            return 0.0
+        return min(1.0, (self.step - cfg.cross_start + 1) / max(1, cfg.cross_ramp))
 
     def task_loss(self) -> torch.Tensor:
         cfg = self.cfg
