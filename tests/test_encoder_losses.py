@@ -255,7 +255,9 @@ def test_the_trainer_ramps_the_cross_embodiment_term_in(kind):
     from training.encoder.trainer import EncoderTrainer
 
     data = TrainingData(_videos(3, 60, 0), _videos(4, 45, 1), "synthetic")
-    trainer = EncoderTrainer(preset("tiny", cross_loss=kind, cross_weight=1.0, cross_start=2, cross_ramp=2), data)
+    trainer = EncoderTrainer(
+        preset("tiny", cross_loss=kind, cross_weight=1.0, cross_start=2, cross_ramp=2), data
+    )
     scales, crosses = [], []
     for _ in range(4):
         scales.append(trainer.cross_scale())

@@ -235,8 +235,8 @@ class EncoderTrainer:
             adversary = embodiment_adversary_loss(logits, torch.cat([is_demo, is_demo]))
             total = total + cfg.adversary_weight * adversary
         cross = torch.zeros(())
-        scale = self.cross_scale()
-        if scale > 0:
+        ramp = self.cross_scale()
+        if ramp > 0:
             robot_rows, demo_rows = slice(0, n_robot * frames), slice(n_robot * frames, None)
             if cfg.cross_loss == "nce":
                 terms = [
@@ -251,12 +251,12 @@ class EncoderTrainer:
                     for v in (flat1, flat2)
                 ]
             cross = 0.5 * (terms[0] + terms[1])
-            total = total + scale * cfg.cross_weight * cross
+            total = total + ramp * cfg.cross_weight * cross
         values = (total, swav, tcn, task, adversary, cross)
         return total, StepResult(*(float(v.detach()) for v in values))
 
     def cross_scale(self) -> float:
-        """The transport term's share of ``cross_weight`` at this step (0 before ``cross_start``)."""
+        """The cross-embodiment term's share of ``cross_weight`` at this step (0 before ``cross_start``)."""
         cfg = self.cfg
         if cfg.cross_weight <= 0 or self.step < cfg.cross_start:
             return 0.0
