@@ -81,6 +81,9 @@ def generate_cmd(
     noise_sigma: float | None = typer.Option(
         None, help="DART noise per arm joint in rad, redrawn every 8 steps (default 0.02)."
     ),
+    demonstrator: list[str] = typer.Option(
+        None, "--demonstrator", help="Only these sphere demonstrators (repeatable; default: the preset's)."
+    ),
 ) -> None:
     """Generate robot episodes, play clips, paired videos and eval prompts."""
     from sim.generate import generate
@@ -94,6 +97,7 @@ def generate_cmd(
             holdout=holdout,
             noisy_share=noisy_share,
             noise_sigma=noise_sigma,
+            demonstrators=tuple(demonstrator) if demonstrator else None,
         )
     except ValueError as exc:
         fail(str(exc))

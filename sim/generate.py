@@ -279,14 +279,22 @@ def generate(
     progress: bool = True,
     noisy_share: float | None = None,
     noise_sigma: float | None = None,
+    demonstrators: tuple[str, ...] | None = None,
 ) -> dict:
     """Generate (or finish generating) a dataset; returns its summary.
 
-    ``noisy_share`` / ``noise_sigma`` override the preset's DART episodes (docs/DATASETS.md).
+    ``noisy_share`` / ``noise_sigma`` override the preset's DART episodes (docs/DATASETS.md);
+    ``demonstrators`` keeps only those sphere demonstrators (every episode that remains is the
+    one the full preset would hold, since each demonstrator draws from its own streams).
     """
     if workers < 1:
         raise ValueError(f"--workers must be at least 1, got {workers}")
-    cfg = get_preset(preset, noisy_share=noisy_share, noise_sigma=noise_sigma)
+    cfg = get_preset(
+        preset,
+        noisy_share=noisy_share,
+        noise_sigma=noise_sigma,
+        demonstrators=tuple(demonstrators) if demonstrators else None,
+    )
     plan = make_plan(cfg, seed, parse_holdout(holdout))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -200,3 +200,55 @@ def test_the_demo_preset_is_one_demonstrators_rhyme_ot_on_its_own_dataset():
             )
             == small
         ), name
+
+
+def test_a_resumed_run_over_one_demonstrator_keeps_the_others_results(tiny_reproduction, tmp_path):
+    """``rhyme reproduce --demonstrator X`` on a finished run reports every evaluation on disk."""
+    import shutil
+
+    from training.reproduce import with_earlier_evaluations
+
+    shutil.copytree(tiny_reproduction / "eval", tmp_path / "eval")
+    full = json.loads((tiny_reproduction / "results.json").read_text())
+    only_easy = {"sphere-easy": full["results"]["sphere-easy"]}
+    results, robot = with_earlier_evaluations(tmp_path, only_easy, {})
+    assert results == full["results"] and robot == full["robot_prompts"]
+    assert list(results) == list(DEMONSTRATORS) and list(results["sphere-hard"]) == list(MODES)
+    # what this invocation measured wins over a file of an earlier one
+    changed = {"sphere-easy": {"xskill": {**only_easy["sphere-easy"]["xskill"], "task_recall": -1.0}}}
+    assert with_earlier_evaluations(tmp_path, changed, {})[0]["sphere-easy"]["xskill"]["task_recall"] == -1.0
+
+
+def test_q5_end_to_end_trains_and_scores_one_rhyme_ot_policy_per_share(
+    tiny_reproduction, tiny_dataset, tmp_path
+):
+    """``rhyme reproduce-q5``: the reproduction's base encoder, one fine-tune, store, RHyME-OT
+    policy and evaluation per share, and the curve document and figure."""
+    import shutil
+
+    from typer.testing import CliRunner
+
+    from rhyme_cli import app
+
+    run = tmp_path / "run"
+    shutil.copytree(tiny_reproduction / "encoders" / "sphere-hard", run / "encoders" / "sphere-hard")
+    base_stamps = {p: p.stat().st_mtime_ns for p in (run / "encoders").rglob("*.pt")}
+    doc_path = tmp_path / "reproduce-q5.json"
+    args = ["reproduce-q5", "--preset", "tiny", "--out", str(run), "--data", str(tiny_dataset)]
+    args += ["--shares", "0,1", "--steps", "3", "--json", str(doc_path), "--quiet"]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    doc = json.loads(doc_path.read_text())
+    assert doc["shares"] == [0.0, 1.0] and doc["mode"] == "rhyme-ot"
+    assert len(doc["task_recall"]) == len(doc["encoder_ot"]) == 2
+    assert all(0.0 <= r <= 1.0 for r in doc["task_recall"]) and doc["trials"] == 2
+    assert doc["command"].startswith("rhyme reproduce-q5 --preset tiny")
+    root = run / "q5" / "sphere-hard"
+    for name in ("share-000", "share-100"):
+        assert list((root / "policies" / name / "checkpoints").glob("step_000040.pt"))
+        assert (root / "stores" / name / "clips.sqlite").is_file()
+        assert json.loads((root / "eval" / f"{name}.json").read_text())["trials"] == 2
+        cfg = json.loads((root / "policies" / name / "config.json").read_text())
+        assert Path(cfg["encoder"]).name == name  # each share's own encoder imagines and prompts
+    assert (root / "q5.png").stat().st_size > 10_000
+    assert {p: p.stat().st_mtime_ns for p in base_stamps} == base_stamps  # the base encoder reused

@@ -191,3 +191,22 @@ def test_a_card_from_before_a_preset_field_still_resumes(tiny_dataset):
     assert _card_preset({**card, "preset": old}) == get_preset("tiny")
     assert _card_preset({**card, "preset": {**old, "robot_pairs": False}}) != get_preset("tiny")
     assert _card_preset({}) is None
+
+
+def test_a_dataset_of_some_demonstrators_holds_the_full_presets_episodes_of_them(tmp_path):
+    """``--demonstrator sphere-hard``: every unit is the full preset's (same seed, same tasks);
+    nothing of the others, and the robot episodes render no sphere-easy pair."""
+    from sim.generate import generate, make_plan
+    from sim.presets import get_preset
+
+    holdout = parse_holdout(None)
+    full = make_plan(get_preset("small"), 0, holdout).units
+    hard = make_plan(get_preset("small", demonstrators=("sphere-hard",)), 0, holdout).units
+    assert {u.demonstrator for u in hard} == {None, "sphere-hard", "robot"}
+    key = lambda u: (u.kind, u.index, u.demonstrator, u.tasks, u.seed, u.precomplete, u.noise_sigma)  # noqa: E731
+    assert {key(u) for u in hard} == {
+        key(u) for u in full if u.demonstrator in (None, "sphere-hard", "robot")
+    }
+    assert not any(u.pair for u in hard if u.kind == "robot")
+    with pytest.raises(ValueError, match="demonstrators must be some of"):
+        generate("tiny", tmp_path / "x", progress=False, demonstrators=("sphere-giant",))

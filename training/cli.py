@@ -460,6 +460,48 @@ def reproduce_command(
     typer.echo(f"results: {out / 'results.json'}  report: {out / 'REPORT.md'}")
 
 
+def reproduce_q5_command(
+    preset_name: str = typer.Option("small", "--preset", help="tiny, small or paper (as `rhyme reproduce`)."),
+    out: Path = typer.Option(
+        ..., "--out", help="Run directory (a `rhyme reproduce` run reuses its encoder)."
+    ),
+    data: Path | None = typer.Option(
+        None, "--data", help="Use this complete dataset instead of generating one."
+    ),
+    demonstrator: str = typer.Option("sphere-hard", "--demonstrator", help="Whose paired clips fine-tune."),
+    shares: str = typer.Option("0,0.1,0.25,0.5,1", help="Comma-separated shares of the paired episodes."),
+    steps: int = typer.Option(500, help="Encoder fine-tuning steps per share (the same for every share)."),
+    task_weight: float = typer.Option(1.0, help="Weight of the OT task-alignment loss when a share > 0."),
+    json_out: Path | None = typer.Option(None, "--json", help="Also write the curve document here."),
+    quiet: bool = typer.Option(False, "--quiet", help="No progress bars."),
+) -> None:
+    """The paper's Q5 end to end: RHyME-OT task recall against the share of paired clips."""
+    from sim.configs import preset
+    from training.reproduce import PRESETS
+    from training.reproduce_q5 import reproduce_q5
+
+    try:
+        cfg = preset(PRESETS, preset_name)
+        values = tuple(float(v) for v in shares.split(",") if v.strip())
+        document = reproduce_q5(cfg, out, data, demonstrator, values, steps, task_weight, progress=not quiet)
+    except (ValueError, FileNotFoundError) as exc:
+        fail(str(exc))
+    document["command"] = (
+        f"rhyme reproduce-q5 --preset {preset_name} --out {out}"
+        + (f" --data {data}" if data else "")
+        + f" --demonstrator {demonstrator} --shares {shares} --steps {steps} --task-weight {task_weight:g}"
+    )
+    text = json.dumps(document, indent=2)
+    if json_out is not None:
+        json_out.parent.mkdir(parents=True, exist_ok=True)
+        json_out.write_text(text + "\n")
+    for share, recall, se in zip(
+        document["shares"], document["task_recall"], document["task_recall_stderr"], strict=True
+    ):
+        typer.echo(f"paired share {share:.0%}: task recall {recall:.1%} ± {(se or 0):.1%}")
+    typer.echo(f"curve: {Path(out) / 'q5' / demonstrator / 'q5.json'}")
+
+
 # Sub-apps and top-level commands of the training package.
 _SUBAPPS: tuple[tuple[str, typer.Typer], ...] = (("encoder", encoder_app), ("policy", policy_app))
 
@@ -470,4 +512,5 @@ def register(app: typer.Typer) -> None:
     for name, sub in _SUBAPPS:
         app.add_typer(sub, name=name)
     app.command("reproduce")(reproduce_command)
+    app.command("reproduce-q5")(reproduce_q5_command)
     app.command("eval", help="Alias of `rhyme policy eval`: Task Recall and Task Imprecision.")(eval_command)

@@ -158,6 +158,31 @@ def plot_results(results: dict, path: str | Path) -> None:
     plt.close(fig)
 
 
+def plot_q5(document: dict, path: str | Path) -> None:
+    """Q5: task recall (± standard error) of the RHyME-OT policy and the encoder's OT retrieval
+    accuracy, against the share of paired clips the encoder was fine-tuned on."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    percent = [100 * s for s in document["shares"]]
+    err = [e or 0.0 for e in document.get("task_recall_stderr", [])] or None
+    fig, ax = plt.subplots(figsize=(5.5, 3.6), dpi=110)
+    ax.errorbar(
+        percent, document["task_recall"], yerr=err, marker="o", capsize=3, label="RHyME-OT task recall"
+    )
+    ax.plot(percent, document["encoder_ot"], marker="s", ls="--", label="encoder OT top-1 retrieval")
+    ax.set_xlabel("paired clips used to fine-tune the encoder (%)")
+    ax.set_ylim(0, 1)
+    ax.set_title(f"Q5, {document['demonstrator']} ({document['trials']} trials per point)", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(frameon=False, fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
 def write_report(document: dict, markdown_path: str | Path, chart_path: str | Path) -> None:
     results = document["results"]
     plot_results(results, chart_path)

@@ -79,7 +79,7 @@ PRESETS = {
 }
 
 
-def _log(message: str) -> None:
+def log(message: str) -> None:
     from tqdm.auto import tqdm
 
     tqdm.write(f"[reproduce {time.strftime('%H:%M:%S')}] {message}")
@@ -109,31 +109,37 @@ def stage_data(cfg: ReproduceConfig, run: Path, data: Path | None, progress: boo
             raise ValueError(f"{data} is not a complete dataset (status {card.get('status')!r})")
         return data
     out = run / "data"
-    _log(f"data: {cfg.data_preset} preset -> {out}")
+    log(f"data: {cfg.data_preset} preset -> {out}")
     generate(cfg.data_preset, out, workers=cfg.workers, progress=progress)
     return out
 
 
 def stage_encoder(cfg: ReproduceConfig, run: Path, data: Path, demo: str, progress: bool) -> Path:
     from training.encoder.config import preset
-    from training.encoder.embed import embed_dataset
     from training.encoder.trainer import train
 
     enc_cfg = preset(cfg.encoder_preset, **({"steps": cfg.encoder_steps} if cfg.encoder_steps else {}))
     out = run / "encoders" / demo
     if not _finished(out, enc_cfg.steps, enc_cfg.max_minutes):
-        _log(f"encoder {demo}: {enc_cfg.steps} steps -> {out}")
+        log(f"encoder {demo}: {enc_cfg.steps} steps -> {out}")
         train(enc_cfg, data, demo, out, progress=progress)
-    # Robot, this demonstrator's play/paired/eval and the robot eval prompts; cached.
-    which = [("robot", None), ("play", demo), ("paired", demo), ("eval", demo), ("eval", "robot")]
-    embed_dataset(out, data, which, progress=progress)
+    embed_for_policies(out, data, demo, progress)
     return out
 
 
-def stage_store(run: Path, data: Path, encoder: Path, demo: str) -> Path:
+def embed_for_policies(encoder: Path, data: Path, demo: str, progress: bool) -> None:
+    """Cache the embeddings the policies and evaluations read: robot, this demonstrator's
+    play/paired/eval videos and the robot eval prompts."""
+    from training.encoder.embed import embed_dataset
+
+    which = [("robot", None), ("play", demo), ("paired", demo), ("eval", demo), ("eval", "robot")]
+    embed_dataset(encoder, data, which, progress=progress)
+
+
+def stage_store(run: Path, data: Path, encoder: Path, demo: str, out: Path | None = None) -> Path:
     from training.policy.prompts import build_play_store
 
-    out = run / "stores" / demo
+    out = out or run / "stores" / demo
     build_play_store(encoder, data, demo, out).close()
     return out
 
@@ -147,14 +153,15 @@ def stage_policy(
     demo: str,
     mode: str,
     progress: bool,
+    out: Path | None = None,
 ) -> Path:
     from training.policy.config import preset
     from training.policy.trainer import train
 
     pol_cfg = preset(cfg.policy_preset, mode=mode, steps=cfg.policy_steps)
-    out = run / "policies" / demo / mode
+    out = out or run / "policies" / demo / mode
     if not _finished(out, pol_cfg.steps, pol_cfg.max_minutes):
-        _log(f"policy {demo}/{mode}: {pol_cfg.steps} steps -> {out}")
+        log(f"policy {demo}/{mode}: {pol_cfg.steps} steps -> {out}")
         train(pol_cfg, data, encoder, demo, out, store_dir=store, progress=progress)
     return out
 
@@ -163,19 +170,21 @@ def train_policies(
     cfg: ReproduceConfig, run: Path, data: Path, encoder: Path, store: Path, demo: str, progress: bool
 ) -> dict[str, Path]:
     """Every mode's policy for one demonstrator, ``policy_jobs`` at a time in worker processes."""
-    if cfg.policy_jobs <= 1:
-        return {
-            mode: stage_policy(cfg, run, data, encoder, store, demo, mode, progress) for mode in cfg.modes
-        }
+    common = dict(cfg=cfg, run=run, data=data, encoder=encoder, store=store, demo=demo)
+    return run_policy_jobs(cfg.policy_jobs, {mode: {**common, "mode": mode} for mode in cfg.modes}, progress)
+
+
+def run_policy_jobs(n_jobs: int, jobs: dict[str, dict], progress: bool) -> dict[str, Path]:
+    """``{key: stage_policy(**kwargs)}`` for ``jobs = {key: kwargs}``, ``n_jobs`` at a time in
+    spawned processes (one torch thread each; no progress bars from the workers)."""
+    if n_jobs <= 1:
+        return {key: stage_policy(**kwargs, progress=progress) for key, kwargs in jobs.items()}
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
-    with ProcessPoolExecutor(cfg.policy_jobs, mp.get_context("spawn")) as pool:
-        futures = {
-            mode: pool.submit(stage_policy, cfg, run, data, encoder, store, demo, mode, False)
-            for mode in cfg.modes
-        }
-        return {mode: future.result() for mode, future in futures.items()}
+    with ProcessPoolExecutor(n_jobs, mp.get_context("spawn")) as pool:
+        futures = {key: pool.submit(stage_policy, **kwargs, progress=False) for key, kwargs in jobs.items()}
+        return {key: future.result() for key, future in futures.items()}
 
 
 def stage_eval(
@@ -188,14 +197,15 @@ def stage_eval(
     mode: str,
     prompts_of: str,
     progress: bool,
+    path: Path | None = None,
 ) -> dict:
     from training.evaluation.evaluate import evaluate_policy, write_result
 
     suffix = "" if prompts_of == demo else f"-{prompts_of}"
-    path = run / "eval" / demo / f"{mode}{suffix}.json"
+    path = path or run / "eval" / demo / f"{mode}{suffix}.json"
     if path.is_file():
         return json.loads(path.read_text())
-    _log(f"eval {demo}/{mode} with {prompts_of} prompts")
+    log(f"eval {demo}/{mode} with {prompts_of} prompts")
     result = evaluate_policy(
         policy,
         encoder,
@@ -213,7 +223,7 @@ def stage_eval(
     return result
 
 
-def _summary(result: dict) -> dict:
+def summary(result: dict) -> dict:
     """The results-document entry of one evaluation: the paper's metrics plus diagnostics."""
     from training.evaluation.metrics import diagnostics
 
@@ -221,6 +231,28 @@ def _summary(result: dict) -> dict:
         **{k: result[k] for k in ("task_recall", "task_imprecision", "trials")},
         "diagnostics": result.get("diagnostics") or diagnostics(result["per_trial"]),
     }
+
+
+def with_earlier_evaluations(run: Path, results: dict, robot_results: dict) -> tuple[dict, dict]:
+    """``results`` / ``robot_results`` plus every evaluation in ``RUN/eval/`` they lack (from an
+    earlier invocation over other demonstrators or modes), in the canonical orders."""
+    for demo in DEMONSTRATORS:
+        for path in sorted((run / "eval" / demo).glob("*.json")):
+            robot = path.stem.endswith("-robot")
+            mode = path.stem.removesuffix("-robot")
+            table = (robot_results if robot else results).setdefault(demo, {})
+            if mode in MODES and mode not in table:
+                table[mode] = summary(json.loads(path.read_text()))
+
+    def ordered(table: dict) -> dict:
+        demos = [d for d in DEMONSTRATORS if d in table] + [d for d in table if d not in DEMONSTRATORS]
+        return {d: {m: table[d][m] for m in sorted(table[d], key=_mode_rank)} for d in demos}
+
+    return ordered(results), ordered(robot_results)
+
+
+def _mode_rank(mode: str) -> int:
+    return MODES.index(mode) if mode in MODES else len(MODES)
 
 
 def reproduce(
@@ -235,7 +267,9 @@ def reproduce(
     clock = StageTimes(run / "timings.json")
     with clock.stage("data"):
         data_dir = stage_data(cfg, run, Path(data) if data else None, progress)
-    manifest = Manifest(data=str(data_dir))
+    # A resumed invocation that runs only some demonstrators or modes keeps the others' entries.
+    manifest = Manifest.load(run / "manifest.json") if (run / "manifest.json").is_file() else Manifest()
+    manifest.data, manifest.path = str(data_dir), None
     results: dict = {}
     robot_results: dict = {}
     for demo in cfg.demonstrators:
@@ -254,10 +288,11 @@ def reproduce(
             for mode in cfg.modes:
                 policy = policies[mode]
                 res = stage_eval(cfg, run, data_dir, encoder, policy, demo, mode, demo, progress)
-                results[demo][mode] = _summary(res)
+                results[demo][mode] = summary(res)
                 if mode in cfg.robot_eval_modes:
                     res = stage_eval(cfg, run, data_dir, encoder, policy, demo, mode, "robot", progress)
-                    robot_results[demo][mode] = _summary(res)
+                    robot_results[demo][mode] = summary(res)
+    results, robot_results = with_earlier_evaluations(run, results, robot_results)
     document = {
         "preset": cfg.preset,
         "results": results,
@@ -272,5 +307,5 @@ def reproduce(
     (run / "results.json").write_text(json.dumps(document, indent=2) + "\n")
     manifest.save(run / "manifest.json")
     write_report(document, run / "REPORT.md", run / "results.png")
-    _log(f"done: {run / 'results.json'}")
+    log(f"done: {run / 'results.json'}")
     return document
