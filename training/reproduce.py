@@ -240,9 +240,9 @@ def with_earlier_evaluations(run: Path, results: dict, robot_results: dict) -> t
         for path in sorted((run / "eval" / demo).glob("*.json")):
             robot = path.stem.endswith("-robot")
             mode = path.stem.removesuffix("-robot")
-            table = (robot_results if robot else results).setdefault(demo, {})
-            if mode in MODES and mode not in table:
-                table[mode] = summary(json.loads(path.read_text()))
+            table = robot_results if robot else results
+            if mode in MODES and mode not in table.get(demo, {}):
+                table.setdefault(demo, {})[mode] = summary(json.loads(path.read_text()))
 
     def ordered(table: dict) -> dict:
         demos = [d for d in DEMONSTRATORS if d in table] + [d for d in table if d not in DEMONSTRATORS]
