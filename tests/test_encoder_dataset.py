@@ -142,5 +142,17 @@ def test_q5_fine_tunes_one_run_per_share_from_the_same_weights(run, tiny_dataset
         # Started from the base weights: close to them after 2 steps, not a fresh initialisation.
         drift = max((tuned["model"][k] - v).abs().max().item() for k, v in base["model"].items())
         assert drift < 0.1
+    # A rerun reads each share's scores from its cache, until the checkpoint changes.
+    cache = out / "share-000" / "retrieval.json"
+    saved = json.loads(cache.read_text())
+    assert saved["key"]["checkpoint"] == "step_000002.pt" and saved["scores"]["ot"] == curve["ot"][0]
+    saved["scores"]["ot"] = 0.123
+    cache.write_text(json.dumps(saved))
+    assert runner.invoke(app, [*args, "--quiet"]).exit_code == 0
+    assert json.loads(curve_json.read_text())["ot"][0] == 0.123
+    longer = [a if a != "2" else "3" for a in args]  # --steps 3: one more step, a new checkpoint
+    assert runner.invoke(app, [*longer, "--quiet"]).exit_code == 0
+    assert json.loads(cache.read_text())["key"]["checkpoint"] == "step_000003.pt"
+    assert json.loads(curve_json.read_text())["ot"][0] != 0.123
     bad = runner.invoke(app, [*args[:-2], "--shares", "0,2", "--quiet"])
     assert bad.exit_code == 2 and "within [0, 1]" in bad.output

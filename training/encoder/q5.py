@@ -7,12 +7,14 @@ those steps on the unpaired objective alone, so the curve measures the pairs, no
 training. The shares' paired episodes are nested (``data.paired_subset``).
 
 Layout: ``OUT/share-NNN/`` (an encoder run per share, NNN the share in percent), and the
-figures the caller asks for. Each share's run resumes and its embeddings are cached, so a
-rerun only does what is missing.
+figures the caller asks for. Each share's run resumes, and its embeddings and its scores
+(``share-NNN/retrieval.json``, keyed by checkpoint, data and query cap) are cached, so a rerun
+only does what is missing.
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +25,7 @@ from training.runs import latest_checkpoint
 
 SHARES = (0.0, 0.1, 0.25, 0.5, 1.0)
 METHODS = ("ot", "tcc", "frame_centroid")
+SCORES = "retrieval.json"  # a share run's cached retrieval scores
 
 
 def share_run(out: str | Path, share: float) -> Path:
@@ -67,13 +70,11 @@ def paired_share_curve(
             whiten=whiten,
         )
         run = share_run(out, share)
-        train(cfg, data_dir, demonstrator, run, progress=progress, init=start)
-        result = evaluate_run(
-            run, data_dir, [demonstrator], None, max_queries=max_queries, progress=progress, diagnostics=False
-        )
+        checkpoint = train(cfg, data_dir, demonstrator, run, progress=progress, init=start)
+        scores = share_scores(run, checkpoint, data_dir, demonstrator, max_queries, progress)
         for m in METHODS:
-            curve[m].append(round(float(result[demonstrator][m]), 4))
-        curve["queries"] = result[demonstrator]["queries"]
+            curve[m].append(scores[m])
+        curve["queries"] = scores["queries"]
     curve.update(
         demonstrator=demonstrator,
         base=str(base),
@@ -90,3 +91,32 @@ def paired_share_curve(
             title=f"{demonstrator}: fine-tuned {steps} steps from {Path(base).name} (step {base_step})",
         )
     return curve
+
+
+def share_scores(
+    run: Path,
+    checkpoint: Path,
+    data_dir: str | Path,
+    demonstrator: str,
+    max_queries: int | None,
+    progress: bool,
+) -> dict[str, Any]:
+    """One share run's retrieval scores (``METHODS`` and ``queries``), from its cache when that
+    was scored on the same checkpoint, data, demonstrator and query cap."""
+    key = {
+        "checkpoint": checkpoint.name,
+        "data": str(Path(data_dir).resolve()),
+        "demonstrator": demonstrator,
+        "max_queries": max_queries,
+    }
+    cache = run / SCORES
+    if cache.is_file():
+        saved = json.loads(cache.read_text())
+        if saved.get("key") == key:
+            return saved["scores"]
+    result = evaluate_run(
+        run, data_dir, [demonstrator], None, max_queries=max_queries, progress=progress, diagnostics=False
+    )[demonstrator]
+    scores = {m: round(float(result[m]), 4) for m in METHODS} | {"queries": result["queries"]}
+    cache.write_text(json.dumps({"key": key, "scores": scores}, indent=2) + "\n")
+    return scores
