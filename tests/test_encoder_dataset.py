@@ -146,6 +146,8 @@ def test_q5_fine_tunes_one_run_per_share_from_the_same_weights(run, tiny_dataset
     cache = out / "share-000" / "retrieval.json"
     saved = json.loads(cache.read_text())
     assert saved["key"]["checkpoint"] == "step_000002.pt" and saved["scores"]["ot"] == curve["ot"][0]
+    # The data is named by its card hash, as the share's embedding cache is.
+    assert (out / "share-000" / "embeddings" / saved["key"]["data"]).is_dir()
     saved["scores"]["ot"] = 0.123
     cache.write_text(json.dumps(saved))
     assert runner.invoke(app, [*args, "--quiet"]).exit_code == 0

@@ -8,8 +8,8 @@ training. The shares' paired episodes are nested (``data.paired_subset``).
 
 Layout: ``OUT/share-NNN/`` (an encoder run per share, NNN the share in percent), and the
 figures the caller asks for. Each share's run resumes, and its embeddings and its scores
-(``share-NNN/retrieval.json``, keyed by checkpoint, data and query cap) are cached, so a rerun
-only does what is missing.
+(``share-NNN/retrieval.json``, keyed by checkpoint, dataset card, demonstrator and query cap)
+are cached, so a rerun only does what is missing.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from training.encoder.embed import cache_dir
 from training.encoder.evaluate import evaluate_run
 from training.encoder.plots import plot_paired_share
 from training.encoder.trainer import load_encoder, train
@@ -105,7 +106,9 @@ def share_scores(
     was scored on the same checkpoint, data, demonstrator and query cap."""
     key = {
         "checkpoint": checkpoint.name,
-        "data": str(Path(data_dir).resolve()),
+        # The dataset by its card hash, as the embedding cache names it: a dataset regenerated
+        # at the same path misses the cache, a moved one still hits it.
+        "data": cache_dir(run, data_dir, checkpoint).name,
         "demonstrator": demonstrator,
         "max_queries": max_queries,
     }
