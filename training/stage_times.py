@@ -3,13 +3,18 @@
 ``RUN/timings.json`` holds the seconds spent in each stage (summed over every invocation
 that worked on it: a stage resumed after an interruption adds its remaining time; a stage
 skipped because its output exists adds ~0) and each invocation's wall time, so
-``wall_time_s`` is the whole run's time however many times it was resumed. Written after
-every stage, so an interrupted invocation keeps what it measured.
+``wall_time_s`` is the whole run's time however many times it was resumed.
+
+Written after every stage and, while a stage runs, every ``heartbeat_s`` seconds with that
+stage's time so far under ``running``: an invocation killed mid-stage (SIGKILL, a lost
+session) keeps its time to the last beat, and the next invocation adds it to the stage, so
+a resumed run's total counts the interrupted stage's work on both sides of the kill.
 """
 
 from __future__ import annotations
 
 import json
+import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -19,21 +24,39 @@ from sim.atomic import write_text_atomic
 
 
 class StageTimes:
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, heartbeat_s: float = 30.0) -> None:
         self.path = Path(path)
+        self.heartbeat_s = heartbeat_s
         doc = json.loads(self.path.read_text()) if self.path.is_file() else {}
         self.stages: dict[str, float] = dict(doc.get("stages", {}))
+        if running := doc.get("running"):  # an invocation died in this stage: keep its time
+            self._add(running["stage"], running["seconds"])
         self.invocations: list[float] = list(doc.get("invocations_s", []))
         self._started = time.perf_counter()
+        self._running: tuple[str, float] | None = None
         self.invocations.append(0.0)  # this one, updated as it goes
+
+    def _add(self, name: str, seconds: float) -> None:
+        self.stages[name] = round(self.stages.get(name, 0.0) + seconds, 2)
 
     @contextmanager
     def stage(self, name: str) -> Iterator[None]:
         started = time.perf_counter()
+        self._running = (name, started)
+        stop = threading.Event()
+        beat = threading.Thread(target=self._beat, args=(stop,), name=f"timings {name}", daemon=True)
+        beat.start()
         try:
             yield
         finally:
-            self.stages[name] = round(self.stages.get(name, 0.0) + time.perf_counter() - started, 2)
+            stop.set()
+            beat.join()
+            self._running = None
+            self._add(name, time.perf_counter() - started)
+            self.save()
+
+    def _beat(self, stop: threading.Event) -> None:
+        while not stop.wait(self.heartbeat_s):
             self.save()
 
     @property
@@ -42,7 +65,10 @@ class StageTimes:
         return round(sum(self.invocations[:-1]) + time.perf_counter() - self._started, 2)
 
     def save(self) -> None:
-        self.invocations[-1] = round(time.perf_counter() - self._started, 2)
-        write_text_atomic(
-            self.path, json.dumps({"stages": self.stages, "invocations_s": self.invocations}, indent=2)
-        )
+        now = time.perf_counter()
+        self.invocations[-1] = round(now - self._started, 2)
+        doc: dict = {"stages": self.stages, "invocations_s": self.invocations}
+        if self._running:
+            name, started = self._running
+            doc["running"] = {"stage": name, "seconds": round(now - started, 2)}
+        write_text_atomic(self.path, json.dumps(doc, indent=2))
