@@ -183,3 +183,26 @@ def test_an_option_given_also_as_a_setting_is_merged_when_they_agree():
         "sampler": "ddim",
     }
     assert config_overrides(None, max_minutes=0.0) == {"max_minutes": 0.0}
+
+
+def test_a_built_store_is_shared_and_a_locked_one_refused_by_name(
+    tiny_reproduction, tiny_dataset, tiny_encoder, tmp_path
+):
+    """Policies trained side by side share one built store (read-only); a store another
+    process writes to, which still lacks clips, is refused with the lock's message."""
+    import shutil
+
+    from retrieval.store import ClipStore
+    from training.policy.prompts import build_play_store
+
+    built = tmp_path / "built"
+    shutil.copytree(tiny_reproduction / "stores" / "sphere-easy", built)
+    with ClipStore(built) as writer:  # another run holding the writer
+        build_play_store(tiny_encoder, tiny_dataset, "sphere-easy", built)
+        dim = writer.dim
+    empty = tmp_path / "empty"
+    with ClipStore(empty, dim=dim):
+        args = ["policy", "train", "--mode", "rhyme-ot", "--preset", "tiny", "--data", str(tiny_dataset)]
+        args += ["--encoder", str(tiny_encoder), "--demonstrator", "sphere-easy", "--store", str(empty)]
+        result = runner.invoke(app, [*args, "--out", str(tmp_path / "p"), "--steps", "2", "--quiet"])
+    assert result.exit_code == 2 and "already open for writing" in result.output

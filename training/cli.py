@@ -286,6 +286,7 @@ def policy_train(
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
 ) -> None:
     """Train a policy on the robot episodes, prompted as the mode says."""
+    from retrieval.errors import RetrievalError
     from training.policy.config import preset
     from training.policy.prompts import build_play_store
     from training.policy.trainer import train
@@ -309,9 +310,9 @@ def policy_train(
         )
         if cfg.metric and imagine_url is None:
             store = store or out / "store"
-            build_play_store(encoder, data, demonstrator, store).close()
+            build_play_store(encoder, data, demonstrator, store)
         ckpt = train(cfg, data, encoder, demonstrator, out, store, imagine_url, progress=not quiet)
-    except (ValueError, FileNotFoundError, RuntimeError) as exc:
+    except (ValueError, FileNotFoundError, RuntimeError, RetrievalError) as exc:
         fail(str(exc))
     typer.echo(f"checkpoint: {ckpt}")
 

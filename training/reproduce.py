@@ -140,7 +140,7 @@ def stage_store(run: Path, data: Path, encoder: Path, demo: str, out: Path | Non
     from training.policy.prompts import build_play_store
 
     out = out or run / "stores" / demo
-    build_play_store(encoder, data, demo, out).close()
+    build_play_store(encoder, data, demo, out)
     return out
 
 

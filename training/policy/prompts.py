@@ -30,32 +30,42 @@ def clip_id_of(group_path: str) -> str:
     return group_path.replace("/", ":")
 
 
-def build_play_store(encoder_run: str | Path, data_dir: str | Path, demonstrator: str, store_dir: str | Path):
+def build_play_store(
+    encoder_run: str | Path, data_dir: str | Path, demonstrator: str, store_dir: str | Path
+) -> None:
     """The demonstrator's play clips, embedded by the encoder, in a durable ``ClipStore``.
 
-    Idempotent: clips already in the store are skipped. Task labels are stored for
-    evaluation and inspection only (training never reads them).
+    Idempotent: clips already in the store are skipped. A store that holds them all is only
+    opened read-only, so runs sharing a built store (policies trained side by side) do not
+    contend for its one writer. Task labels are stored for evaluation and inspection only
+    (training never reads them).
     """
-    from retrieval.store import ClipStore, NewClip
+    from retrieval.store import DB_NAME, ClipStore, NewClip
 
     embeddings = load_embeddings(encoder_run, data_dir, "play", demonstrator)
+    have: set[str] = set()
+    if (Path(store_dir) / DB_NAME).exists():
+        with ClipStore(store_dir, read_only=True) as store:
+            have = set(store.clip_ids())
+    missing = {path: z for path, z in embeddings.items() if clip_id_of(path) not in have}
+    if not missing:
+        return
     labels = {ep.path: ep.tasks for ep in KitchenDataset(data_dir).episodes("play", demonstrator)}
-    store = ClipStore(store_dir)
-    have = set(store.clip_ids())
-    new = [
-        NewClip(
-            z,
-            clip_id_of(path),
-            task="+".join(labels.get(path, [])),
-            demonstrator=demonstrator,
-            meta={"path": path},
-        )
-        for path, z in sorted(embeddings.items())
-        if clip_id_of(path) not in have
-    ]
-    if new:
-        store.add_many(new)
-    return store
+    with ClipStore(store_dir) as store:
+        have = set(store.clip_ids())  # a writer may have added some since the read
+        new = [
+            NewClip(
+                z,
+                clip_id_of(path),
+                task="+".join(labels.get(path, [])),
+                demonstrator=demonstrator,
+                meta={"path": path},
+            )
+            for path, z in sorted(missing.items())
+            if clip_id_of(path) not in have
+        ]
+        if new:
+            store.add_many(new)
 
 
 def imagined_prompts(
