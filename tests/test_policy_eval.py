@@ -7,7 +7,7 @@ import pytest
 
 import sim  # noqa: F401  (MUJOCO_GL before mujoco)
 from sim.expert import run_expert
-from training.evaluation.metrics import diagnostics, summarise, task_imprecision, task_recall
+from training.evaluation.metrics import diagnostics, pool_seeds, summarise, task_imprecision, task_recall
 from training.policy.runner import rollout
 
 TASKS = ["microwave", "kettle", "light switch", "slide cabinet"]
@@ -90,3 +90,25 @@ def test_diagnostics_separate_reading_the_prompt_from_executing_it():
     assert d["first_task_attempted"] == 0.5 and d["first_task_completed"] == 0.25
     assert d["tasks_completed_per_trial"] == 0.5
     assert abs(d["task_recall_stderr"] - 0.125) < 1e-12  # sd 0.25 over 4 trials
+
+
+def test_pooling_seeds_reports_the_spread_between_seeds_not_between_trials():
+    def evaluation(recalls: list[float]) -> dict:
+        trials = [
+            {"prompted": ["kettle"], "attempted": ["kettle"] * (r > 0), "completed": ["kettle"] * (r > 0)}
+            | {"recall": r, "imprecision": 0.0}
+            for r in recalls
+        ]
+        return {**summarise(trials), "per_trial": trials}
+
+    cell = pool_seeds({0: evaluation([1, 1, 0, 0]), 2: evaluation([1, 1, 1, 1]), 1: evaluation([0, 0, 0, 1])})
+    assert [s["seed"] for s in cell["seeds"]] == [0, 1, 2]
+    assert cell["task_recall"] == pytest.approx(7 / 12) and cell["trials"] == 12
+    # seed recalls 0.5, 0.25, 1.0: sd 0.382, over sqrt(3) seeds
+    assert cell["task_recall_seed_stderr"] == pytest.approx(np.std([0.5, 0.25, 1.0], ddof=1) / 3**0.5)
+    assert cell["diagnostics"]["first_task_completed"] == pytest.approx(7 / 12)  # every trial pooled
+    assert cell["seeds"][1]["task_recall_stderr"] == pytest.approx(0.25)  # seed 1 over its 4 trials
+    one = pool_seeds({0: evaluation([1, 0])})
+    assert one["task_recall_seed_stderr"] is None and one["task_recall"] == 0.5
+    with pytest.raises(ValueError, match="no evaluations"):
+        pool_seeds({})

@@ -44,8 +44,10 @@ def test_tiny_pipeline_writes_results_manifest_and_report(tiny_reproduction):
             assert answers and all(a["metric"] == metric for a in answers.values())
     report = (run / "REPORT.md").read_text()
     assert "RHyME-OT" in report and "sphere-hard" in report
-    # 3 orderings, RHyME-OT > XSkill, widest gap, OT recall on hard, 3 robot-prompt checks.
-    assert len(doc["targets"]) == 9 and all(t["met"] in (True, False) for t in doc["targets"])
+    # 2 orderings x 3, RHyME-OT > XSkill, widest gap, OT recall on hard, 3 robot-prompt checks;
+    # one policy seed per cell decides none of them.
+    assert len(doc["targets"]) == 12 and all(t["met"] in (True, False) for t in doc["targets"])
+    assert all(t["decided"] is None for t in doc["targets"])
     assert "RHyME-OT task recall on sphere-hard >= 53%" in report
     assert (run / "results.png").stat().st_size > 10_000
     per_trial = json.loads((run / "eval" / "sphere-hard" / "rhyme-ot.json").read_text())["per_trial"]
@@ -114,8 +116,9 @@ def test_parallel_evaluation_matches_serial(tiny_reproduction):
     assert parallel["per_trial"] == serial["per_trial"]
 
 
-def test_policies_train_in_parallel_jobs(tiny_dataset, tmp_path):
-    """policy_jobs > 1 trains the modes in worker processes; the results document is the same shape."""
+def test_policies_of_several_seeds_train_in_parallel_jobs(tiny_dataset, tmp_path):
+    """policy_jobs > 1 trains in worker processes; policy_seeds 2 trains and evaluates each
+    cell twice, with seed k's run beside seed 0's, and reports the cell over both seeds."""
     import dataclasses
 
     from training.reproduce import PRESETS, reproduce
@@ -123,16 +126,30 @@ def test_policies_train_in_parallel_jobs(tiny_dataset, tmp_path):
     cfg = dataclasses.replace(
         PRESETS["tiny"],
         policy_jobs=2,
+        policy_seeds=2,
         demonstrators=("sphere-easy",),
         modes=("xskill", "rhyme-ot"),
-        robot_eval_modes=(),
+        robot_eval_modes=("xskill",),
     )
-    doc = reproduce(cfg, tmp_path / "run", data=tiny_dataset, progress=False)
+    run = tmp_path / "run"
+    doc = reproduce(cfg, run, data=tiny_dataset, progress=False)
     assert set(doc["results"]["sphere-easy"]) == {"xskill", "rhyme-ot"}
     for mode in ("xskill", "rhyme-ot"):
-        assert list(
-            (tmp_path / "run" / "policies" / "sphere-easy" / mode / "checkpoints").glob("step_000040.pt")
-        )
+        for seed, name in ((0, mode), (1, f"{mode}-s1")):
+            policy = run / "policies" / "sphere-easy" / name
+            assert list((policy / "checkpoints").glob("step_000040.pt"))
+            assert json.loads((policy / "config.json").read_text())["seed"] == seed
+        cell = doc["results"]["sphere-easy"][mode]
+        assert [s["seed"] for s in cell["seeds"]] == [0, 1] and cell["trials"] == 4
+        assert cell["task_recall_seed_stderr"] is not None
+    assert (run / "eval" / "sphere-easy" / "xskill-s1-robot.json").is_file()
+    assert len(doc["robot_prompts"]["sphere-easy"]["xskill"]["seeds"]) == 2
+    # the served model is seed 0's
+    manifest = json.loads((run / "manifest.json").read_text())
+    assert manifest["policies"]["sphere-easy"]["rhyme-ot"] == str(
+        run / "policies" / "sphere-easy" / "rhyme-ot"
+    )
+    assert "2 seeds, n=4" in (run / "REPORT.md").read_text()
 
 
 def test_eval_cli_overrides_the_sampler_and_rejects_unknown_ones(tiny_reproduction, tmp_path):
@@ -202,21 +219,27 @@ def test_the_demo_preset_is_one_demonstrators_rhyme_ot_on_its_own_dataset():
         ), name
 
 
-def test_a_resumed_run_over_one_demonstrator_keeps_the_others_results(tiny_reproduction, tmp_path):
-    """``rhyme reproduce --demonstrator X`` on a finished run reports every evaluation on disk."""
+def test_the_results_table_is_every_evaluation_on_disk(tiny_reproduction, tmp_path):
+    """``rhyme reproduce --demonstrator X`` on a finished run reports every evaluation in
+    RUN/eval, earlier invocations' included; a cell's seed files pool into it."""
     import shutil
 
-    from training.reproduce import with_earlier_evaluations
+    from training.reproduce import collect_evaluations
 
     shutil.copytree(tiny_reproduction / "eval", tmp_path / "eval")
     full = json.loads((tiny_reproduction / "results.json").read_text())
-    only_easy = {"sphere-easy": full["results"]["sphere-easy"]}
-    results, robot = with_earlier_evaluations(tmp_path, only_easy, {})
+    results, robot = collect_evaluations(tmp_path)
     assert results == full["results"] and robot == full["robot_prompts"]
     assert list(results) == list(DEMONSTRATORS) and list(results["sphere-hard"]) == list(MODES)
-    # what this invocation measured wins over a file of an earlier one
-    changed = {"sphere-easy": {"xskill": {**only_easy["sphere-easy"]["xskill"], "task_recall": -1.0}}}
-    assert with_earlier_evaluations(tmp_path, changed, {})[0]["sphere-easy"]["xskill"]["task_recall"] == -1.0
+    # a second seed of one cell (here: a copy of seed 0 with its recall changed)
+    seed0 = json.loads((tmp_path / "eval" / "sphere-easy" / "xskill.json").read_text())
+    seed1 = {**seed0, "task_recall": seed0["task_recall"] + 0.5}
+    (tmp_path / "eval" / "sphere-easy" / "xskill-s1.json").write_text(json.dumps(seed1))
+    (tmp_path / "eval" / "sphere-easy" / "notes.json").write_text("{}")  # not an evaluation
+    cell = collect_evaluations(tmp_path)[0]["sphere-easy"]["xskill"]
+    assert [s["seed"] for s in cell["seeds"]] == [0, 1] and cell["trials"] == 2 * seed0["trials"]
+    assert cell["task_recall"] == pytest.approx(seed0["task_recall"] + 0.25)
+    assert cell["task_recall_seed_stderr"] == pytest.approx(0.25)
 
 
 def test_q5_end_to_end_trains_and_scores_one_rhyme_ot_policy_per_share(

@@ -434,6 +434,12 @@ def reproduce_command(
     workers: int | None = typer.Option(None, "--workers", help="Data-generation processes."),
     demonstrator: list[str] = typer.Option(None, "--demonstrator", help="Only these demonstrators."),
     mode: list[str] = typer.Option(None, "--mode", help="Only these modes."),
+    policy_seeds: int | None = typer.Option(
+        None,
+        "--policy-seeds",
+        min=1,
+        help="Policies per cell (seeds 0..N-1); cells report mean ± SE over seeds (default: the preset's).",
+    ),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
 ) -> None:
     """Data -> encoders -> stores -> imagined pairs -> 4 modes x 3 demonstrators -> evaluation -> report."""
@@ -451,6 +457,8 @@ def reproduce_command(
         changes["demonstrators"] = tuple(demonstrator)
     if mode:
         changes["modes"] = tuple(mode)
+    if policy_seeds:
+        changes["policy_seeds"] = policy_seeds
     try:
         document = reproduce(cfg.replace(**changes), out, data, progress=not quiet)
     except (ValueError, FileNotFoundError) as exc:

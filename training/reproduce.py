@@ -10,18 +10,25 @@ interrupted run resumes where it stopped (trainers resume from their last checkp
     RUN/encoders/<demo>/              encoder runs (with their embedding caches)
     RUN/stores/<demo>/                play-clip stores for Imagine-Demo
     RUN/policies/<demo>/<mode>/       policy runs (imagined prompts under prompts/)
-    RUN/eval/<demo>/<mode>.json       evaluation with demonstrator prompts
+    RUN/policies/<demo>/<mode>-s<k>/  ... trained with policy seed k >= 1 (``policy_seeds``)
+    RUN/eval/<demo>/<mode>.json       evaluation with demonstrator prompts (-s<k>: seed k)
     RUN/eval/<demo>/<mode>-robot.json  ... with held-out robot prompts (sanity check)
     RUN/results.json, RUN/manifest.json, RUN/REPORT.md, RUN/results.png
+
+With ``policy_seeds`` k > 1 every cell is trained k times (same encoder, store and imagined
+pairs; only the policy's seed changes) and reported as the mean over seeds with its standard
+error over seeds, which is what decides whether one mode beats another (training.report).
+The served model (manifest) is seed 0's.
 """
 
 from __future__ import annotations
 
 import json
+import re
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import ClassVar
+from typing import Any, ClassVar
 
 from sim.configs import Config
 from sim.constants import EVAL_STEPS, SPHERE_DEMONSTRATORS
@@ -50,8 +57,13 @@ class ReproduceConfig(Config):
     workers: int = 2  # data-generation processes
     eval_workers: int = 1  # rollout processes (one torch thread each)
     policy_jobs: int = 1  # policies trained at once, one process each (the small nets use one thread)
+    policy_seeds: int = 1  # policies per cell, seeds 0..k-1 (a cell's spread over seeds needs k >= 2)
     demonstrators: tuple[str, ...] = DEMONSTRATORS
     modes: tuple[str, ...] = MODES
+
+    def __post_init__(self) -> None:
+        if self.policy_seeds < 1:
+            raise ValueError(f"policy_seeds must be >= 1, got {self.policy_seeds}")
 
 
 PRESETS = {
@@ -77,6 +89,20 @@ PRESETS = {
     ),
     "paper": ReproduceConfig("paper", "paper", "paper", "paper"),
 }
+
+
+def policy_dir(run: Path, demo: str, mode: str, seed: int = 0) -> Path:
+    return run / "policies" / demo / (mode if seed == 0 else f"{mode}-s{seed}")
+
+
+def eval_path(run: Path, demo: str, mode: str, seed: int = 0, prompts_of: str | None = None) -> Path:
+    seed_part = "" if seed == 0 else f"-s{seed}"
+    prompts_part = "" if prompts_of in (None, demo) else f"-{prompts_of}"
+    return run / "eval" / demo / f"{mode}{seed_part}{prompts_part}.json"
+
+
+# eval_path's file names: <mode>[-s<seed>][-robot].json
+EVAL_NAME = re.compile(r"^(?P<mode>.+?)(?:-s(?P<seed>\d+))?(?P<robot>-robot)?$")
 
 
 def log(message: str) -> None:
@@ -154,27 +180,34 @@ def stage_policy(
     mode: str,
     progress: bool,
     out: Path | None = None,
+    seed: int = 0,
 ) -> Path:
     from training.policy.config import preset
     from training.policy.trainer import train
 
-    pol_cfg = preset(cfg.policy_preset, mode=mode, steps=cfg.policy_steps)
-    out = out or run / "policies" / demo / mode
+    pol_cfg = preset(cfg.policy_preset, mode=mode, steps=cfg.policy_steps, seed=seed)
+    out = out or policy_dir(run, demo, mode, seed)
     if not _finished(out, pol_cfg.steps, pol_cfg.max_minutes):
-        log(f"policy {demo}/{mode}: {pol_cfg.steps} steps -> {out}")
+        log(f"policy {demo}/{mode} seed {seed}: {pol_cfg.steps} steps -> {out}")
         train(pol_cfg, data, encoder, demo, out, store_dir=store, progress=progress)
     return out
 
 
 def train_policies(
     cfg: ReproduceConfig, run: Path, data: Path, encoder: Path, store: Path, demo: str, progress: bool
-) -> dict[str, Path]:
-    """Every mode's policy for one demonstrator, ``policy_jobs`` at a time in worker processes."""
+) -> dict[tuple[str, int], Path]:
+    """``{(mode, seed): run}``: every mode's policies for one demonstrator, ``policy_jobs`` at a
+    time in worker processes. Seed-major, so a run stopped early has whole rows of seed 0."""
     common = dict(cfg=cfg, run=run, data=data, encoder=encoder, store=store, demo=demo)
-    return run_policy_jobs(cfg.policy_jobs, {mode: {**common, "mode": mode} for mode in cfg.modes}, progress)
+    jobs = {
+        (mode, seed): {**common, "mode": mode, "seed": seed}
+        for seed in range(cfg.policy_seeds)
+        for mode in cfg.modes
+    }
+    return run_policy_jobs(cfg.policy_jobs, jobs, progress)
 
 
-def run_policy_jobs(n_jobs: int, jobs: dict[str, dict], progress: bool) -> dict[str, Path]:
+def run_policy_jobs(n_jobs: int, jobs: dict[Any, dict], progress: bool) -> dict[Any, Path]:
     """``{key: stage_policy(**kwargs)}`` for ``jobs = {key: kwargs}``, ``n_jobs`` at a time in
     spawned processes (one torch thread each; no progress bars from the workers)."""
     if n_jobs <= 1:
@@ -198,14 +231,14 @@ def stage_eval(
     prompts_of: str,
     progress: bool,
     path: Path | None = None,
+    seed: int = 0,
 ) -> dict:
     from training.evaluation.evaluate import evaluate_policy, write_result
 
-    suffix = "" if prompts_of == demo else f"-{prompts_of}"
-    path = path or run / "eval" / demo / f"{mode}{suffix}.json"
+    path = path or eval_path(run, demo, mode, seed, prompts_of)
     if path.is_file():
         return json.loads(path.read_text())
-    log(f"eval {demo}/{mode} with {prompts_of} prompts")
+    log(f"eval {demo}/{mode} seed {seed} with {prompts_of} prompts")
     result = evaluate_policy(
         policy,
         encoder,
@@ -223,32 +256,27 @@ def stage_eval(
     return result
 
 
-def summary(result: dict) -> dict:
-    """The results-document entry of one evaluation: the paper's metrics plus diagnostics."""
-    from training.evaluation.metrics import diagnostics
+def collect_evaluations(run: Path) -> tuple[dict, dict]:
+    """``(results, robot_results)``: every evaluation in ``RUN/eval/``, this invocation's and
+    earlier ones' (over other demonstrators, modes or seeds), one cell per demonstrator and
+    mode pooling its seeds (``pool_seeds``), in the canonical orders."""
+    from training.evaluation.metrics import pool_seeds
 
-    return {
-        **{k: result[k] for k in ("task_recall", "task_imprecision", "trials")},
-        "diagnostics": result.get("diagnostics") or diagnostics(result["per_trial"]),
-    }
-
-
-def with_earlier_evaluations(run: Path, results: dict, robot_results: dict) -> tuple[dict, dict]:
-    """``results`` / ``robot_results`` plus every evaluation in ``RUN/eval/`` they lack (from an
-    earlier invocation over other demonstrators or modes), in the canonical orders."""
-    for demo in DEMONSTRATORS:
-        for path in sorted((run / "eval" / demo).glob("*.json")):
-            robot = path.stem.endswith("-robot")
-            mode = path.stem.removesuffix("-robot")
-            table = robot_results if robot else results
-            if mode in MODES and mode not in table.get(demo, {}):
-                table.setdefault(demo, {})[mode] = summary(json.loads(path.read_text()))
-
-    def ordered(table: dict) -> dict:
-        demos = [d for d in DEMONSTRATORS if d in table] + [d for d in table if d not in DEMONSTRATORS]
-        return {d: {m: table[d][m] for m in sorted(table[d], key=_mode_rank)} for d in demos}
-
-    return ordered(results), ordered(robot_results)
+    found: dict[tuple[str, str, str], dict[int, dict]] = {}
+    for path in sorted((run / "eval").glob("*/*.json")):
+        name = EVAL_NAME.match(path.stem)
+        if name is None or name["mode"] not in MODES:
+            continue
+        table = "robot" if name["robot"] else "demo"
+        cell = found.setdefault((table, path.parent.name, name["mode"]), {})
+        cell[int(name["seed"] or 0)] = json.loads(path.read_text())
+    tables: dict[str, dict] = {"demo": {}, "robot": {}}
+    demo_rank = {d: i for i, d in enumerate(DEMONSTRATORS)}
+    for table, demo, mode in sorted(
+        found, key=lambda k: (k[0], demo_rank.get(k[1], len(demo_rank)), k[1], _mode_rank(k[2]))
+    ):
+        tables[table].setdefault(demo, {})[mode] = pool_seeds(found[table, demo, mode])
+    return tables["demo"], tables["robot"]
 
 
 def _mode_rank(mode: str) -> int:
@@ -270,8 +298,6 @@ def reproduce(
     # A resumed invocation that runs only some demonstrators or modes keeps the others' entries.
     manifest = Manifest.load(run / "manifest.json") if (run / "manifest.json").is_file() else Manifest()
     manifest.data, manifest.path = str(data_dir), None
-    results: dict = {}
-    robot_results: dict = {}
     for demo in cfg.demonstrators:
         with clock.stage(f"encoder/{demo}"):
             encoder = stage_encoder(cfg, run, data_dir, demo, progress)
@@ -279,20 +305,17 @@ def reproduce(
             store = stage_store(run, data_dir, encoder, demo)
         manifest.encoders[demo] = str(encoder)
         manifest.stores[demo] = str(store)
-        results[demo], robot_results[demo] = {}, {}
         with clock.stage(f"policies/{demo}"):
             policies = train_policies(cfg, run, data_dir, encoder, store, demo, progress)
-        manifest.policies[demo] = {mode: str(policies[mode]) for mode in cfg.modes}
+        manifest.policies[demo] = {mode: str(policies[mode, 0]) for mode in cfg.modes}
         manifest.save(run / "manifest.json")
         with clock.stage(f"eval/{demo}"):
-            for mode in cfg.modes:
-                policy = policies[mode]
-                res = stage_eval(cfg, run, data_dir, encoder, policy, demo, mode, demo, progress)
-                results[demo][mode] = summary(res)
-                if mode in cfg.robot_eval_modes:
-                    res = stage_eval(cfg, run, data_dir, encoder, policy, demo, mode, "robot", progress)
-                    robot_results[demo][mode] = summary(res)
-    results, robot_results = with_earlier_evaluations(run, results, robot_results)
+            for (mode, seed), policy in policies.items():
+                for prompts_of in (demo, "robot") if mode in cfg.robot_eval_modes else (demo,):
+                    stage_eval(
+                        cfg, run, data_dir, encoder, policy, demo, mode, prompts_of, progress, seed=seed
+                    )
+    results, robot_results = collect_evaluations(run)
     document = {
         "preset": cfg.preset,
         "results": results,

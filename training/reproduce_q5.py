@@ -22,6 +22,7 @@ import json
 from pathlib import Path
 
 from training.encoder.q5 import SHARES, paired_share_curve, share_run
+from training.evaluation.metrics import pool_seeds
 from training.reproduce import (
     ReproduceConfig,
     embed_for_policies,
@@ -31,7 +32,6 @@ from training.reproduce import (
     stage_encoder,
     stage_eval,
     stage_store,
-    summary,
 )
 from training.stage_times import StageTimes
 
@@ -111,7 +111,7 @@ def reproduce_q5(
                 progress,
                 path,
             )
-            cells.append(summary(res))
+            cells.append(pool_seeds({0: res}))
     document = {
         "demonstrator": demonstrator,
         "mode": MODE,

@@ -73,3 +73,52 @@ def diagnostics(trials: list[dict]) -> dict:
         "task_recall_stderr": (var / n) ** 0.5,
         "per_task_completion": per_task_completion(trials),
     }
+
+
+def pool_seeds(evaluations: dict[int, dict]) -> dict:
+    """One results-table cell from its evaluations, one per policy seed: ``{seed: result}``,
+    each result with ``task_recall``, ``task_imprecision``, ``trials`` and ``per_trial``.
+
+    For k seeds with recalls r_1..r_k:
+
+    * ``task_recall`` = mean_i r_i and ``task_imprecision`` likewise (every seed weighs the
+      same, whatever its trial count);
+    * ``task_recall_seed_stderr`` = s / sqrt(k), s the sample standard deviation of the r_i
+      (None for one seed). This is the spread a comparison of training modes has to beat:
+      retraining a policy with another seed moves its recall by more than the standard error
+      over its trials says;
+    * ``diagnostics`` pool every trial of every seed;
+    * ``seeds`` keeps each seed's recall, imprecision, trials and standard error over trials.
+    """
+    if not evaluations:
+        raise ValueError("no evaluations to pool")
+    seeds = sorted(evaluations)
+    per_seed = [
+        {
+            "seed": s,
+            **{k: evaluations[s][k] for k in ("task_recall", "task_imprecision", "trials")},
+            "task_recall_stderr": _trial_diagnostics(evaluations[s])["task_recall_stderr"],
+        }
+        for s in seeds
+    ]
+    k = len(seeds)
+    recalls = [p["task_recall"] for p in per_seed]
+    mean = sum(recalls) / k
+    seed_se = (sum((r - mean) ** 2 for r in recalls) / (k - 1) / k) ** 0.5 if k > 1 else None
+    pooled = (
+        _trial_diagnostics(evaluations[seeds[0]])
+        if k == 1
+        else diagnostics([t for s in seeds for t in evaluations[s]["per_trial"]])
+    )
+    return {
+        "task_recall": mean,
+        "task_imprecision": sum(p["task_imprecision"] for p in per_seed) / k,
+        "trials": sum(p["trials"] for p in per_seed),
+        "task_recall_seed_stderr": seed_se,
+        "diagnostics": pooled,
+        "seeds": per_seed,
+    }
+
+
+def _trial_diagnostics(result: dict) -> dict:
+    return result.get("diagnostics") or diagnostics(result["per_trial"])
