@@ -5,6 +5,13 @@ of a robot episode and the play clip retrieved for it) is scored against the rob
 segment labels: a hit when the clip's task(s) include the task the robot spends most of
 that window on. Chance is the share of play clips that would hit at random.
 
+Per episode, ``episodes_complete`` is the share of robot episodes whose imagined demo shows
+exactly the robot's tasks, none missing and none extra (as sets: sphere-hard's clips show two
+at once), and ``chop_bound`` the share whose segments' dominant tasks cover the robot's
+tasks: the ceiling the segmentation alone sets, had every clip been a hit. Equal segments
+that are too few drop a short task between two long ones, so the imagined demo omits a task
+the robot then does.
+
     python benchmarks/imagined_pairs.py --run runs/reproduce-small --data data/small --out runs/imagined-pairs.json
 """
 
@@ -28,13 +35,27 @@ def dominant_task(segments: list[tuple[str, int, int]], start: int, end: int) ->
 
 def score_run(answers: dict, robot_segments: dict, clip_tasks: dict[str, set[str]]) -> dict:
     hits, total, chance = 0, 0, 0.0
+    complete = bound = 0
     for episode, answer in answers.items():
+        shown: set[str] = set()
+        truths: set[str] = set()
         for seg in answer["segments"]:
             truth = dominant_task(robot_segments[episode], seg["start"], seg["end"])
             hits += truth in clip_tasks[seg["clip_id"]]
             chance += sum(truth in t for t in clip_tasks.values()) / len(clip_tasks)
             total += 1
-    return {"segments": total, "task_hit_rate": hits / total, "chance": chance / total}
+            shown |= clip_tasks[seg["clip_id"]]
+            truths.add(truth)
+        robot_tasks = {task for task, _, _ in robot_segments[episode]}
+        complete += shown == robot_tasks
+        bound += truths == robot_tasks
+    return {
+        "segments": total,
+        "task_hit_rate": hits / total,
+        "chance": chance / total,
+        "episodes_complete": complete / len(answers),
+        "chop_bound": bound / len(answers),
+    }
 
 
 def main() -> None:

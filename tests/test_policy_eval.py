@@ -90,6 +90,25 @@ def test_diagnostics_separate_reading_the_prompt_from_executing_it():
     assert d["first_task_attempted"] == 0.5 and d["first_task_completed"] == 0.25
     assert d["tasks_completed_per_trial"] == 0.5
     assert abs(d["task_recall_stderr"] - 0.125) < 1e-12  # sd 0.25 over 4 trials
+    # both compositions hold the same two tasks: recall cannot tell the prompts apart
+    assert d["cross_prompt_recall"] == 0.125 and d["prompt_specific_recall"] == 0.0
+
+
+def test_prompt_specific_recall_is_what_reading_the_prompt_adds_over_ignoring_it():
+    def trial(prompted: list[str], completed: list[str]) -> dict:
+        return {"prompted": prompted, "attempted": completed, "completed": completed}
+
+    a, b = ["kettle", "microwave"], ["kettle", "light switch"]
+    follows = [trial(a, a), trial(b, b)]  # does what each prompt shows
+    blind = [trial(a, ["kettle", "microwave"]), trial(b, ["kettle", "microwave"])]  # always the same
+    for trials in (follows, blind):
+        for t in trials:
+            t["recall"] = task_recall(t["prompted"], t["completed"])
+    d_follow, d_blind = diagnostics(follows), diagnostics(blind)
+    assert d_follow["cross_prompt_recall"] == 0.5 and d_follow["prompt_specific_recall"] == 0.5
+    # 0.75 recall, all of it from the kettle the two prompts share
+    assert d_blind["cross_prompt_recall"] == 0.75 and d_blind["prompt_specific_recall"] == 0.0
+    assert diagnostics(follows[:1])["prompt_specific_recall"] is None  # one composition
 
 
 def test_pooling_seeds_reports_the_spread_between_seeds_not_between_trials():

@@ -36,7 +36,7 @@ def markdown_table(results: dict, key: str | None = None) -> str:
         cells = []
         for m in modes:
             r = per_mode.get(m)
-            if not r or (key and key not in r.get("diagnostics", {})):
+            if not r or (key and r.get("diagnostics", {}).get(key) is None):
                 cells.append("-")
             elif key:
                 cells.append(f"{r['diagnostics'][key]:.0%}")
@@ -285,6 +285,12 @@ def write_report(document: dict, markdown_path: str | Path, chart_path: str | Pa
             "Prompt following: the share of rollouts that moved the prompt's first task.",
             "",
             markdown_table(results, "first_task_attempted"),
+            "",
+            "Prompt-specific recall: task recall minus the recall the same rollouts score against"
+            " the other held-out compositions (what reading the prompt added; 0: the prompt was"
+            " ignored, since held-out compositions share tasks).",
+            "",
+            markdown_table(results, "prompt_specific_recall"),
             "",
         ]
     lines += [

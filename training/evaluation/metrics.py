@@ -58,7 +58,12 @@ def diagnostics(trials: list[dict]) -> dict:
     * ``tasks_completed_per_trial``: any task, prompted or not;
     * ``task_recall_stderr``: standard error of the mean recall over trials (trials that
       share a prompt are correlated, so this understates the spread between runs);
-    * ``per_task_completion``: for each prompted task, the share of its trials that did it.
+    * ``per_task_completion``: for each prompted task, the share of its trials that did it;
+    * ``cross_prompt_recall``: the recall each rollout would score against the *other*
+      compositions prompted in the evaluation (mean over them), i.e. the recall of the same
+      behaviour had the prompt been ignored. Held-out compositions share tasks, so this floor
+      is far above 0; ``prompt_specific_recall`` = task recall - cross_prompt_recall is what
+      reading the prompt bought (None with fewer than two compositions).
     """
     if not trials:
         raise ValueError("no trials to summarise")
@@ -72,7 +77,22 @@ def diagnostics(trials: list[dict]) -> dict:
         "tasks_completed_per_trial": sum(len(t["completed"]) for t in trials) / n,
         "task_recall_stderr": (var / n) ** 0.5,
         "per_task_completion": per_task_completion(trials),
+        **prompt_specificity(trials),
     }
+
+
+def prompt_specificity(trials: list[dict]) -> dict[str, float | None]:
+    """``cross_prompt_recall`` and ``prompt_specific_recall`` of ``diagnostics``."""
+    compositions = sorted({tuple(t["prompted"]) for t in trials})
+    if len(compositions) < 2:
+        return {"cross_prompt_recall": None, "prompt_specific_recall": None}
+    cross = []
+    for t in trials:
+        others = [c for c in compositions if c != tuple(t["prompted"])]
+        cross.append(sum(task_recall(c, t["completed"]) for c in others) / len(others))
+    mean_cross = sum(cross) / len(cross)
+    mean_own = sum(t["recall"] for t in trials) / len(trials)
+    return {"cross_prompt_recall": mean_cross, "prompt_specific_recall": mean_own - mean_cross}
 
 
 def pool_seeds(evaluations: dict[int, dict]) -> dict:
@@ -121,4 +141,5 @@ def pool_seeds(evaluations: dict[int, dict]) -> dict:
 
 
 def _trial_diagnostics(result: dict) -> dict:
-    return result.get("diagnostics") or diagnostics(result["per_trial"])
+    """Recomputed from the trials where the result keeps them (older results lack newer keys)."""
+    return diagnostics(result["per_trial"]) if result.get("per_trial") else result["diagnostics"]
