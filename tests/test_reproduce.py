@@ -100,6 +100,32 @@ def test_rerun_reuses_every_stage(tiny_reproduction, tiny_dataset):
     assert after["invocations"] == 2 and after["wall_time_s"] > first["wall_time_s"]
 
 
+def test_report_only_rewrites_the_report_from_disk_and_trains_nothing(tiny_reproduction, tmp_path):
+    """``rhyme reproduce --report-only``: results.json from RUN/eval, the run's own config
+    and timings; no data, encoder or policy stage runs (the copy holds none of them)."""
+    import shutil
+
+    from typer.testing import CliRunner
+
+    from rhyme_cli import app
+
+    run = tmp_path / "run"
+    shutil.copytree(tiny_reproduction / "eval", run / "eval")
+    for name in ("reproduce.json", "timings.json"):
+        shutil.copy(tiny_reproduction / name, run / name)
+    timings = (run / "timings.json").read_text()
+    result = CliRunner().invoke(app, ["reproduce", "--preset", "small", "--out", str(run), "--report-only"])
+    assert result.exit_code == 0, result.output
+    full = json.loads((tiny_reproduction / "results.json").read_text())
+    doc = json.loads((run / "results.json").read_text())
+    assert doc["results"] == full["results"] and doc["targets"] == full["targets"]
+    assert doc["preset"] == "tiny" and doc["invocations"] == full["invocations"]  # the run's, not --preset's
+    assert (run / "timings.json").read_text() == timings and not (run / "policies").exists()
+    assert (run / "REPORT.md").is_file() and (run / "results.png").is_file()
+    empty = CliRunner().invoke(app, ["reproduce", "--out", str(tmp_path / "none"), "--report-only"])
+    assert empty.exit_code != 0 and "holds no evaluations" in empty.output
+
+
 def test_parallel_evaluation_matches_serial(tiny_reproduction):
     """Trials are seeded per prompt: two worker processes give exactly the serial answers."""
     from training.evaluation.evaluate import evaluate_policy

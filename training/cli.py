@@ -440,11 +440,26 @@ def reproduce_command(
         min=1,
         help="Policies per cell (seeds 0..N-1); cells report mean ± SE over seeds (default: the preset's).",
     ),
+    report_only: bool = typer.Option(
+        False,
+        "--report-only",
+        help="Only rewrite results.json / REPORT.md / results.png from the run's evaluations on disk.",
+    ),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
 ) -> None:
     """Data -> encoders -> stores -> imagined pairs -> 4 modes x 3 demonstrators -> evaluation -> report."""
     from sim.configs import preset
-    from training.reproduce import PRESETS, reproduce
+    from training.report import markdown_table
+    from training.reproduce import PRESETS, report_from_disk, reproduce
+
+    if report_only:
+        try:
+            document = report_from_disk(out)
+        except (ValueError, FileNotFoundError) as exc:
+            fail(str(exc))
+        typer.echo(markdown_table(document["results"]))
+        typer.echo(f"results: {out / 'results.json'}  report: {out / 'REPORT.md'}")
+        return
 
     try:
         cfg = preset(PRESETS, preset_name)
@@ -463,8 +478,6 @@ def reproduce_command(
         document = reproduce(cfg.replace(**changes), out, data, progress=not quiet)
     except (ValueError, FileNotFoundError) as exc:
         fail(str(exc))
-    from training.report import markdown_table
-
     typer.echo(markdown_table(document["results"]))
     typer.echo(f"results: {out / 'results.json'}  report: {out / 'REPORT.md'}")
 

@@ -287,8 +287,6 @@ def reproduce(
     cfg: ReproduceConfig, out: str | Path, data: str | Path | None = None, progress: bool = True
 ) -> dict:
     """Run (or resume) the whole experiment in ``out``; returns the results document."""
-    from training.report import check_targets, write_report
-
     run = Path(out)
     run.mkdir(parents=True, exist_ok=True)
     cfg.save(run / "reproduce.json")
@@ -315,6 +313,37 @@ def reproduce(
                     stage_eval(
                         cfg, run, data_dir, encoder, policy, demo, mode, prompts_of, progress, seed=seed
                     )
+    timing = {
+        "wall_time_s": clock.wall_time_s,  # the whole run, summed over resumed invocations
+        "stage_seconds": dict(clock.stages),
+        "invocations": len(clock.invocations),
+    }
+    return write_results(run, cfg, timing)
+
+
+def report_from_disk(out: str | Path) -> dict:
+    """Rewrite a run's results.json, REPORT.md and results.png from the evaluations it holds,
+    training and evaluating nothing (e.g. to see a multi-seed run that is not finished)."""
+    run = Path(out)
+    if not any((run / "eval").glob("*/*.json")):
+        raise FileNotFoundError(f"{run} holds no evaluations (RUN/eval/<demo>/<mode>.json)")
+    cfg = ReproduceConfig.load(run / "reproduce.json")
+    times = json.loads((run / "timings.json").read_text()) if (run / "timings.json").is_file() else {}
+    stages = dict(times.get("stages", {}))
+    if running := times.get("running"):  # an invocation died in this stage: its time so far
+        stages[running["stage"]] = round(stages.get(running["stage"], 0.0) + running["seconds"], 2)
+    invocations = times.get("invocations_s", [])
+    timing = {
+        "wall_time_s": round(sum(invocations), 2),
+        "stage_seconds": stages,
+        "invocations": len(invocations),
+    }
+    return write_results(run, cfg, timing)
+
+
+def write_results(run: Path, cfg: ReproduceConfig, timing: dict) -> dict:
+    from training.report import check_targets, write_report
+
     results, robot_results = collect_evaluations(run)
     document = {
         "preset": cfg.preset,
@@ -322,13 +351,11 @@ def reproduce(
         "robot_prompts": robot_results,
         "targets": check_targets(results, robot_results),
         "config": cfg.to_dict(),
-        "wall_time_s": clock.wall_time_s,  # the whole run, summed over resumed invocations
-        "wall_time_s_after_data": round(clock.wall_time_s - clock.stages.get("data", 0.0), 1),
-        "stage_seconds": dict(clock.stages),
-        "invocations": len(clock.invocations),
+        "wall_time_s": timing["wall_time_s"],
+        "wall_time_s_after_data": round(timing["wall_time_s"] - timing["stage_seconds"].get("data", 0.0), 1),
+        **timing,
     }
     (run / "results.json").write_text(json.dumps(document, indent=2) + "\n")
-    manifest.save(run / "manifest.json")
     write_report(document, run / "REPORT.md", run / "results.png")
     log(f"done: {run / 'results.json'}")
     return document
