@@ -41,7 +41,7 @@ from training.encoder.embed import load_embeddings  # noqa: E402
 from training.policy.prompts import PROMPTS  # noqa: E402
 
 
-def task_indexes(store: ClipStore, frames: int) -> dict[str, tuple[ClipIndex, list[str]]]:
+def task_indexes(store: ClipStore, frames: int) -> dict[str, ClipIndex]:
     """One exact-search index per task over the store's clips that show it."""
     by_task: dict[str, list[str]] = {}
     for clip_id in store.clip_ids():
@@ -50,7 +50,7 @@ def task_indexes(store: ClipStore, frames: int) -> dict[str, tuple[ClipIndex, li
     out = {}
     for task, members in by_task.items():
         clips = np.stack([resample_frames(z, frames) for z in store.fetch_embeddings(members)])
-        out[task] = (ClipIndex.from_arrays(normalise_batch(clips), members, frames_per_clip=frames), members)
+        out[task] = ClipIndex.from_arrays(normalise_batch(clips), members, frames_per_clip=frames)
     return out
 
 
@@ -77,10 +77,9 @@ def main() -> None:
                 truth = dominant_task(segments[episode], seg["start"], seg["end"])
                 total += 1
                 if truth not in (seg.get("task") or "").split("+"):
-                    index, _ = indexes[truth]
                     chunk = robot[episode][seg["start"] : seg["end"]]
                     hit = imagine_demo(
-                        index, chunk, segments=1, frames_per_segment=frames, metric=args.metric
+                        indexes[truth], chunk, segments=1, frames_per_segment=frames, metric=args.metric
                     )
                     seg = {**seg, "clip_id": hit.segments[0].clip_id, "task": truth, "corrected": True}
                     replaced += 1

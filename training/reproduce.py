@@ -34,7 +34,7 @@ from sim.configs import Config
 from sim.constants import EVAL_STEPS, SPHERE_DEMONSTRATORS
 from training.manifest import Manifest
 from training.modes import MODES
-from training.stage_times import StageTimes
+from training.stage_times import StageTimes, recorded_times
 
 DEMONSTRATORS = SPHERE_DEMONSTRATORS  # the demonstrators a reproduction trains for
 
@@ -328,11 +328,7 @@ def report_from_disk(out: str | Path) -> dict:
     if not any((run / "eval").glob("*/*.json")):
         raise FileNotFoundError(f"{run} holds no evaluations (RUN/eval/<demo>/<mode>.json)")
     cfg = ReproduceConfig.load(run / "reproduce.json")
-    times = json.loads((run / "timings.json").read_text()) if (run / "timings.json").is_file() else {}
-    stages = dict(times.get("stages", {}))
-    if running := times.get("running"):  # an invocation died in this stage: its time so far
-        stages[running["stage"]] = round(stages.get(running["stage"], 0.0) + running["seconds"], 2)
-    invocations = times.get("invocations_s", [])
+    stages, invocations = recorded_times(run / "timings.json")
     timing = {
         "wall_time_s": round(sum(invocations), 2),
         "stage_seconds": stages,

@@ -23,15 +23,22 @@ from pathlib import Path
 from sim.atomic import write_text_atomic
 
 
+def recorded_times(path: str | Path) -> tuple[dict[str, float], list[float]]:
+    """``(seconds per stage, wall seconds per invocation)`` as ``path`` records them, a stage
+    that an invocation died in included with its time to the last beat."""
+    path = Path(path)
+    doc = json.loads(path.read_text()) if path.is_file() else {}
+    stages: dict[str, float] = dict(doc.get("stages", {}))
+    if running := doc.get("running"):  # an invocation died in this stage: keep its time
+        stages[running["stage"]] = round(stages.get(running["stage"], 0.0) + running["seconds"], 2)
+    return stages, list(doc.get("invocations_s", []))
+
+
 class StageTimes:
     def __init__(self, path: str | Path, heartbeat_s: float = 30.0) -> None:
         self.path = Path(path)
         self.heartbeat_s = heartbeat_s
-        doc = json.loads(self.path.read_text()) if self.path.is_file() else {}
-        self.stages: dict[str, float] = dict(doc.get("stages", {}))
-        if running := doc.get("running"):  # an invocation died in this stage: keep its time
-            self._add(running["stage"], running["seconds"])
-        self.invocations: list[float] = list(doc.get("invocations_s", []))
+        self.stages, self.invocations = recorded_times(self.path)
         self._started = time.perf_counter()
         self._running: tuple[str, float] | None = None
         self.invocations.append(0.0)  # this one, updated as it goes

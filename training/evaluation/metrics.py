@@ -113,20 +113,21 @@ def pool_seeds(evaluations: dict[int, dict]) -> dict:
     if not evaluations:
         raise ValueError("no evaluations to pool")
     seeds = sorted(evaluations)
+    per_seed_diagnostics = [_trial_diagnostics(evaluations[s]) for s in seeds]
     per_seed = [
         {
             "seed": s,
             **{k: evaluations[s][k] for k in ("task_recall", "task_imprecision", "trials")},
-            "task_recall_stderr": _trial_diagnostics(evaluations[s])["task_recall_stderr"],
+            "task_recall_stderr": d["task_recall_stderr"],
         }
-        for s in seeds
+        for s, d in zip(seeds, per_seed_diagnostics, strict=True)
     ]
     k = len(seeds)
     recalls = [p["task_recall"] for p in per_seed]
     mean = sum(recalls) / k
     seed_se = (sum((r - mean) ** 2 for r in recalls) / (k - 1) / k) ** 0.5 if k > 1 else None
     pooled = (
-        _trial_diagnostics(evaluations[seeds[0]])
+        per_seed_diagnostics[0]
         if k == 1
         else diagnostics([t for s in seeds for t in evaluations[s]["per_trial"]])
     )
