@@ -12,6 +12,10 @@ tasks: the ceiling the segmentation alone sets, had every clip been a hit. Equal
 that are too few drop a short task between two long ones, so the imagined demo omits a task
 the robot then does.
 
+With ``--keep 0.25,0.5`` each run is scored again on the episodes a policy trained with
+``imagine_keep`` would use: the share Imagine-Demo is surest of (lowest largest-segment
+distance, ``training.policy.prompts.confident_episodes``).
+
     python benchmarks/imagined_pairs.py --run runs/reproduce-small --data data/small --out runs/imagined-pairs.json
 """
 
@@ -23,6 +27,7 @@ from collections import Counter
 from pathlib import Path
 
 from sim.dataset import KitchenDataset
+from training.policy.prompts import confident_episodes
 
 
 def dominant_task(segments: list[tuple[str, int, int]], start: int, end: int) -> str:
@@ -63,7 +68,9 @@ def main() -> None:
     p.add_argument("--run", type=Path, required=True, help="A `rhyme reproduce` output folder.")
     p.add_argument("--data", type=Path, required=True)
     p.add_argument("--out", type=Path)
+    p.add_argument("--keep", default="", help="Comma-separated shares of surest episodes to score too.")
     args = p.parse_args()
+    keeps = [float(k) for k in args.keep.split(",") if k]
     ds = KitchenDataset(args.data)
     robot_segments = {ep.path: ep.segments for ep in ds.episodes("robot")}
     report: dict = {}
@@ -74,9 +81,14 @@ def main() -> None:
         }
         for answers_file in sorted(demo_dir.glob("rhyme-*/prompts/imagined-*.json")):
             mode = answers_file.parents[1].name
-            report.setdefault(demo, {})[mode] = score_run(
-                json.loads(answers_file.read_text()), robot_segments, clip_tasks
-            )
+            answers = json.loads(answers_file.read_text())
+            scores = score_run(answers, robot_segments, clip_tasks)
+            for keep in keeps:
+                kept = confident_episodes(answers, keep)
+                scores[f"keep_{keep:g}"] = score_run(
+                    {e: a for e, a in answers.items() if e in kept}, robot_segments, clip_tasks
+                )
+            report.setdefault(demo, {})[mode] = scores
     text = json.dumps(report, indent=2)
     print(text)
     if args.out:

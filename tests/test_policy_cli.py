@@ -206,3 +206,24 @@ def test_a_built_store_is_shared_and_a_locked_one_refused_by_name(
         args += ["--encoder", str(tiny_encoder), "--demonstrator", "sphere-easy", "--store", str(empty)]
         result = runner.invoke(app, [*args, "--out", str(tmp_path / "p"), "--steps", "2", "--quiet"])
     assert result.exit_code == 2 and "already open for writing" in result.output
+
+
+def test_imagine_keep_prompts_only_the_surest_episodes_with_their_imagined_demo(
+    tiny_dataset, tiny_encoder, tiny_reproduction, tmp_path
+):
+    """prepare_data leaves the imagined demo out for all but the surest share of episodes."""
+    import math
+
+    from training.policy.config import preset
+    from training.policy.prompts import PROMPTS
+    from training.policy.trainer import prepare_data
+
+    cfg = preset("tiny").replace(mode="rhyme-ot", imagine_keep=0.5)
+    store = tiny_reproduction / "stores" / "sphere-easy"
+    data = prepare_data(cfg, tmp_path, tiny_dataset, tiny_encoder, "sphere-easy", store, None, False)
+    answers = json.loads((tmp_path / PROMPTS / "imagined-ot.json").read_text())
+    worst = {n: max(s["distance"] for s in answers[n]["segments"]) for n in data.names}
+    kept = [n for n, z in zip(data.names, data.prompts["imagined"], strict=True) if z is not None]
+    assert len(kept) == math.ceil(0.5 * len(data.names)) < len(data.names)
+    assert max(worst[n] for n in kept) <= min(worst[n] for n in data.names if n not in kept)
+    assert all(z is not None for z in data.prompts["robot"])

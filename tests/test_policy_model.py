@@ -160,6 +160,41 @@ def test_batch_windows_are_clamped_slices_of_one_episode():
     assert batch["snapshot"].shape == (8, 4, 4)
 
 
+def test_an_episode_without_an_imagined_demo_is_prompted_by_its_own_video():
+    states = [np.zeros((10, 30), np.float32) + e for e in range(2)]
+    skills = [np.full((10, 3), e, np.float32) for e in range(2)]
+    imagined = [np.full((6, 3), 7.0, np.float32), None]  # episode 1's demo was left out
+    data = PolicyData(
+        ["a", "b"], states, [s[:, :9] for s in states], skills, {"robot": skills, "imagined": imagined}
+    )
+    batch = sample_batch(data, 400, 2, 4, 5, np.random.default_rng(0))
+    episode = batch["skill"][:, 0].long()
+    source = batch["source"]
+    value = batch["snapshot"][:, 0, 0]
+    assert torch.all(source[episode == 1] == 0) and torch.all(value[episode == 1] == 1.0)
+    from_a = episode == 0
+    assert set(source[from_a].tolist()) == {0, 1}  # both sources still take turns for episode 0
+    assert torch.all(value[from_a & (source == 1)] == 7.0) and torch.all(value[from_a & (source == 0)] == 0.0)
+
+
+def test_confident_episodes_keep_the_lowest_worst_segment_distance():
+    from training.policy.prompts import confident_episodes
+
+    answers = {
+        "e1": {"segments": [{"distance": 0.1}, {"distance": 0.9}]},  # one bad segment: worst 0.9
+        "e2": {"segments": [{"distance": 0.4}, {"distance": 0.5}]},
+        "e3": {"segments": [{"distance": 0.3}, {"distance": 0.3}]},
+        "e4": {"segments": [{"distance": 0.6}]},
+    }
+    assert confident_episodes(answers, 0.5) == {"e3", "e2"}
+    assert confident_episodes(answers, 0.6) == {"e3", "e2", "e4"}  # ceil(2.4)
+    assert confident_episodes(answers, 1.0) == set(answers)
+    with pytest.raises(ValueError, match="keep"):
+        confident_episodes(answers, 0.0)
+    with pytest.raises(ValueError, match="imagine_keep"):
+        PolicyConfig(imagine_keep=1.5)
+
+
 def test_start_weights_lift_rare_first_tasks_to_an_even_share():
     # 3 episodes start with "a" (10 first-segment steps each), 1 with "b" (6), 1 unlabelled
     firsts = [("a", 10)] * 3 + [("b", 6), None]

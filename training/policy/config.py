@@ -105,6 +105,10 @@ class PolicyConfig(Config):
     # --- imagine-demo (rhyme modes) -------------------------------------------------------
     imagine_segments: int = 4
     imagine_frames: int = 30
+    # Share of the robot episodes whose imagined demo prompts the policy: those Imagine-Demo is
+    # surest of (lowest largest-segment distance, prompts.confident_episodes); the others are
+    # prompted by their own robot video only. 1: every episode, as the paper does.
+    imagine_keep: float = 1.0
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -121,6 +125,8 @@ class PolicyConfig(Config):
             raise ValueError(f"peer_prompt_share must be within [0, 1], got {self.peer_prompt_share}")
         if not 0.0 <= self.start_balance <= 1.0:
             raise ValueError(f"start_balance must be within [0, 1], got {self.start_balance}")
+        if not 0.0 < self.imagine_keep <= 1.0:
+            raise ValueError(f"imagine_keep must be within (0, 1], got {self.imagine_keep}")
         if self.skill_lookahead < 0:
             raise ValueError(f"skill_lookahead must be >= 0 steps, got {self.skill_lookahead}")
         if self.skill_noise < 0:

@@ -29,7 +29,7 @@ class PolicyData:
     states: list[np.ndarray]  # [T, obs_dim] per episode
     actions: list[np.ndarray]  # [T, action_dim]
     skills: list[np.ndarray]  # [T, D] the robot's own embeddings
-    prompts: dict[str, list[np.ndarray]]  # source -> per episode [T', D]
+    prompts: dict[str, list[np.ndarray | None]]  # source -> per episode [T', D] (None: not this one)
     # Per episode, the other episodes of the same composition (for peer prompts); empty lists
     # when unknown.
     peers: list[list[int]] | None = None
@@ -206,19 +206,22 @@ def sample_batch(
     def window(steps: np.ndarray) -> np.ndarray:  # [B, len(steps)] flat rows, clamped to each episode
         return start + np.clip(t_idx[:, None] + steps, 0, last)
 
-    snaps = []
+    snaps, used = [], []
     sources = list(data.prompts.values())
     for row, e in enumerate(ep_idx[:snapshot_rows]):
         src = row % len(sources)
         prompt = sources[src][e]
+        if prompt is None:  # a source this episode lacks (imagine_keep): its own video instead
+            src, prompt = robot_source, sources[robot_source][e]
         peers = data.peers[e] if data.peers else []
         if src == robot_source and peers and peer_share > 0 and rng.random() < peer_share:
             prompt = sources[src][peers[rng.integers(len(peers))]]
         snaps.append(prompt[snapshot_indices(len(prompt), snapshot, rng)])
+        used.append(src)
     return {
         "obs": torch.from_numpy(states[window(np.arange(1 - obs_horizon, 1))]),
         "actions": torch.from_numpy(actions[window(np.arange(pred_horizon))]),
         "skill": torch.from_numpy(skills[flat]),
         "snapshot": torch.from_numpy(np.stack(snaps)),
-        "source": torch.arange(snapshot_rows) % len(sources),
+        "source": torch.tensor(used, dtype=torch.int64),
     }

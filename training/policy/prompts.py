@@ -14,6 +14,7 @@ The imagined demos are computed once per policy run and cached in ``RUN/prompts/
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -124,6 +125,22 @@ def imagined_prompts(
             prompts[name] = result.embeddings
             answers[name] = result.to_dict()
     return prompts, answers
+
+
+def confident_episodes(answers: dict[str, dict], keep: float) -> set[str]:
+    """The ``ceil(keep * n)`` episodes whose imagined demo Imagine-Demo is surest of.
+
+    An imagined demo is as right as its worst segment, so an episode scores
+    ``max_i d_i``, the largest distance (OT or TCC) between one of its segments and the
+    clip retrieved for it; the lowest scores are kept (ties by name). No labels are read:
+    on the `small` data the kept quarter shows exactly the robot's tasks about twice as
+    often as all episodes do (docs/RESULTS.md, "Keeping the surest imagined demos").
+    """
+    if not 0.0 < keep <= 1.0:
+        raise ValueError(f"keep must be within (0, 1], got {keep}")
+    scores = {name: max(s["distance"] for s in answer["segments"]) for name, answer in answers.items()}
+    ranked = sorted(scores, key=lambda name: (scores[name], name))
+    return set(ranked[: math.ceil(keep * len(ranked))])
 
 
 def paired_prompts(encoder_run: str | Path, data_dir: str | Path, demonstrator: str) -> dict[str, np.ndarray]:

@@ -26,6 +26,7 @@ import torch
 from sim.dataset import KitchenDataset
 from training.encoder.embed import load_embeddings
 from training.encoder.plots import plot_losses
+from training.modes import metric_of
 from training.policy.config import PolicyConfig
 from training.policy.data import (
     PolicyData,
@@ -38,7 +39,7 @@ from training.policy.data import (
     start_weights,
 )
 from training.policy.model import PromptPolicy
-from training.policy.prompts import mode_prompts
+from training.policy.prompts import PROMPTS, confident_episodes, mode_prompts
 from training.runs import CONFIG, METRICS, latest_checkpoint, read_metrics, save_checkpoint, seed_everything
 
 LOSS_PLOT = "losses.png"
@@ -159,6 +160,10 @@ def prepare_data(
         cfg.imagine_frames,
         progress,
     )
+    if cfg.imagine_keep < 1.0 and "imagined" in sources:
+        answers = json.loads((run / PROMPTS / f"imagined-{metric_of(cfg.mode)}.json").read_text())
+        kept = confident_episodes({n: answers[n] for n in names}, cfg.imagine_keep)
+        sources["imagined"] = {n: (z if n in kept else None) for n, z in sources["imagined"].items()}
     peers = composition_peers([tuple(episodes[n].tasks) for n in names])
     weights = None
     if cfg.start_balance > 0:
