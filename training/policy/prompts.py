@@ -132,9 +132,10 @@ def confident_episodes(answers: dict[str, dict], keep: float) -> set[str]:
 
     An imagined demo is as right as its worst segment, so an episode scores
     ``max_i d_i``, the largest distance (OT or TCC) between one of its segments and the
-    clip retrieved for it; the lowest scores are kept (ties by name). No labels are read:
-    on the `small` data the kept quarter shows exactly the robot's tasks about twice as
-    often as all episodes do (docs/RESULTS.md, "Keeping the surest imagined demos").
+    clip retrieved for it; the lowest scores are kept (ties by name). No labels are read.
+    On the `small` data the kept quarter shows exactly the robot's tasks about twice as
+    often as all episodes do, yet a policy prompted so scored no better (docs/RESULTS.md,
+    "Keeping the surest imagined demos").
     """
     if not 0.0 < keep <= 1.0:
         raise ValueError(f"keep must be within (0, 1], got {keep}")
