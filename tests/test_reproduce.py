@@ -301,3 +301,23 @@ def test_q5_end_to_end_trains_and_scores_one_rhyme_ot_policy_per_share(
         assert Path(cfg["encoder"]).name == name  # each share's own encoder imagines and prompts
     assert (root / "q5.png").stat().st_size > 10_000
     assert {p: p.stat().st_mtime_ns for p in base_stamps} == base_stamps  # the base encoder reused
+
+
+def test_encoder_set_changes_every_encoder_of_the_run_and_bad_fields_fail_first(tmp_path):
+    """``--encoder-set whiten=false`` reaches the encoder config (and survives reproduce.json);
+    an unknown field is refused with its name before any stage runs."""
+    from typer.testing import CliRunner
+
+    from rhyme_cli import app
+    from training.reproduce import PRESETS, ReproduceConfig, encoder_config
+
+    cfg = PRESETS["small"].replace(encoder_set=(("whiten", False), ("steps", 50)))
+    assert encoder_config(PRESETS["small"]).whiten and not encoder_config(cfg).whiten
+    assert encoder_config(cfg).steps == 50
+    cfg.save(tmp_path / "reproduce.json")
+    assert ReproduceConfig.load(tmp_path / "reproduce.json") == cfg
+    out = tmp_path / "run"
+    result = CliRunner().invoke(
+        app, ["reproduce", "--preset", "tiny", "--out", str(out), "--encoder-set", "whitten=false"]
+    )
+    assert result.exit_code == 2 and "whitten" in result.output and not out.exists()

@@ -440,6 +440,13 @@ def reproduce_command(
         min=1,
         help="Policies per cell (seeds 0..N-1); cells report mean ± SE over seeds (default: the preset's).",
     ),
+    encoder_set: list[str] = typer.Option(
+        None,
+        "--encoder-set",
+        help="An EncoderConfig field for every encoder of the run, KEY=VALUE (JSON value), "
+        "e.g. --encoder-set whiten=false (the paper's unwhitened embeddings). A new --out: "
+        "encoders already trained there keep their own config.",
+    ),
     report_only: bool = typer.Option(
         False,
         "--report-only",
@@ -450,7 +457,7 @@ def reproduce_command(
     """Data -> encoders -> stores -> imagined pairs -> 4 modes x 3 demonstrators -> evaluation -> report."""
     from sim.configs import preset
     from training.report import markdown_table
-    from training.reproduce import PRESETS, report_from_disk, reproduce
+    from training.reproduce import PRESETS, encoder_config, report_from_disk, reproduce
 
     if report_only:
         try:
@@ -475,6 +482,11 @@ def reproduce_command(
     if policy_seeds:
         changes["policy_seeds"] = policy_seeds
     try:
+        if encoder_set:
+            changes["encoder_set"] = tuple(parse_settings(encoder_set).items())
+            encoder_config(
+                cfg.replace(**changes)
+            )  # an unknown field or bad value fails here, before any stage
         document = reproduce(cfg.replace(**changes), out, data, progress=not quiet)
     except (ValueError, FileNotFoundError) as exc:
         fail(str(exc))

@@ -48,6 +48,9 @@ class ReproduceConfig(Config):
     encoder_preset: str
     policy_preset: str
     encoder_steps: int | None = None  # None: the encoder preset's
+    # EncoderConfig fields changed from the encoder preset's for every encoder of the run, e.g.
+    # (("whiten", False),): the paper's unwhitened embeddings (docs/RESULTS.md).
+    encoder_set: tuple[tuple[str, Any], ...] = ()
     policy_steps: int | None = None
     eval_checkpoints: int = 5
     eval_max_steps: int = EVAL_STEPS
@@ -140,11 +143,17 @@ def stage_data(cfg: ReproduceConfig, run: Path, data: Path | None, progress: boo
     return out
 
 
-def stage_encoder(cfg: ReproduceConfig, run: Path, data: Path, demo: str, progress: bool) -> Path:
+def encoder_config(cfg: ReproduceConfig):  # -> EncoderConfig (imported lazily, as the stages do)
+    """The encoder preset with the run's ``encoder_steps`` and ``encoder_set`` applied."""
     from training.encoder.config import preset
+
+    return preset(cfg.encoder_preset, **{"steps": cfg.encoder_steps, **dict(cfg.encoder_set)})
+
+
+def stage_encoder(cfg: ReproduceConfig, run: Path, data: Path, demo: str, progress: bool) -> Path:
     from training.encoder.trainer import train
 
-    enc_cfg = preset(cfg.encoder_preset, **({"steps": cfg.encoder_steps} if cfg.encoder_steps else {}))
+    enc_cfg = encoder_config(cfg)
     out = run / "encoders" / demo
     if not _finished(out, enc_cfg.steps, enc_cfg.max_minutes):
         log(f"encoder {demo}: {enc_cfg.steps} steps -> {out}")
