@@ -321,3 +321,16 @@ def test_encoder_set_changes_every_encoder_of_the_run_and_bad_fields_fail_first(
         app, ["reproduce", "--preset", "tiny", "--out", str(out), "--encoder-set", "whitten=false"]
     )
     assert result.exit_code == 2 and "whitten" in result.output and not out.exists()
+    from training.reproduce import check_encoder_set
+
+    encoder = tmp_path / "encoders" / "sphere-easy"
+    encoder.mkdir(parents=True)
+    (encoder / "config.json").write_text(
+        json.dumps({**encoder_config(PRESETS["small"]).to_dict(), "data": "d"})
+    )
+    check_encoder_set(PRESETS["small"], encoder)  # no encoder_set: nothing to compare
+    check_encoder_set(
+        PRESETS["small"].replace(encoder_set=(("whiten", True), ("jitter", [0.4, 0.4, 0.1, 0.1]))), encoder
+    )
+    with pytest.raises(ValueError, match="trained with whiten=True, not False"):
+        check_encoder_set(cfg, encoder)

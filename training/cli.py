@@ -444,8 +444,8 @@ def reproduce_command(
         None,
         "--encoder-set",
         help="An EncoderConfig field for every encoder of the run, KEY=VALUE (JSON value), "
-        "e.g. --encoder-set whiten=false (the paper's unwhitened embeddings). A new --out: "
-        "encoders already trained there keep their own config.",
+        "e.g. --encoder-set whiten=false (the paper's unwhitened embeddings); an encoder already "
+        "in --out trained otherwise is refused.",
     ),
     report_only: bool = typer.Option(
         False,
@@ -484,9 +484,8 @@ def reproduce_command(
     try:
         if encoder_set:
             changes["encoder_set"] = tuple(parse_settings(encoder_set).items())
-            encoder_config(
-                cfg.replace(**changes)
-            )  # an unknown field or bad value fails here, before any stage
+            # an unknown field or a bad value fails here, before any stage runs
+            encoder_config(cfg.replace(**changes))
         document = reproduce(cfg.replace(**changes), out, data, progress=not quiet)
     except (ValueError, FileNotFoundError) as exc:
         fail(str(exc))

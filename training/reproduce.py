@@ -28,13 +28,16 @@ import re
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 from sim.configs import Config
 from sim.constants import EVAL_STEPS, SPHERE_DEMONSTRATORS
 from training.manifest import Manifest
 from training.modes import MODES
 from training.stage_times import StageTimes, recorded_times
+
+if TYPE_CHECKING:
+    from training.encoder.config import EncoderConfig
 
 DEMONSTRATORS = SPHERE_DEMONSTRATORS  # the demonstrators a reproduction trains for
 
@@ -143,11 +146,27 @@ def stage_data(cfg: ReproduceConfig, run: Path, data: Path | None, progress: boo
     return out
 
 
-def encoder_config(cfg: ReproduceConfig):  # -> EncoderConfig (imported lazily, as the stages do)
+def encoder_config(cfg: ReproduceConfig) -> EncoderConfig:
     """The encoder preset with the run's ``encoder_steps`` and ``encoder_set`` applied."""
     from training.encoder.config import preset
 
     return preset(cfg.encoder_preset, **{"steps": cfg.encoder_steps, **dict(cfg.encoder_set)})
+
+
+def check_encoder_set(cfg: ReproduceConfig, encoder: Path) -> None:
+    """Refuse an encoder already in the run that was trained with other ``encoder_set`` values
+    (resuming would silently keep its own)."""
+    saved_path = encoder / "config.json"
+    if not cfg.encoder_set or not saved_path.is_file():
+        return
+    saved = json.loads(saved_path.read_text())
+    wanted = json.loads(json.dumps(encoder_config(cfg).to_dict()))  # tuples as the saved lists
+    for key, _ in cfg.encoder_set:
+        if key in saved and saved[key] != wanted[key]:
+            raise ValueError(
+                f"{encoder} was trained with {key}={saved[key]!r}, not {wanted[key]!r}: "
+                "give a new --out for other encoder settings"
+            )
 
 
 def stage_encoder(cfg: ReproduceConfig, run: Path, data: Path, demo: str, progress: bool) -> Path:
@@ -155,6 +174,7 @@ def stage_encoder(cfg: ReproduceConfig, run: Path, data: Path, demo: str, progre
 
     enc_cfg = encoder_config(cfg)
     out = run / "encoders" / demo
+    check_encoder_set(cfg, out)
     if not _finished(out, enc_cfg.steps, enc_cfg.max_minutes):
         log(f"encoder {demo}: {enc_cfg.steps} steps -> {out}")
         train(enc_cfg, data, demo, out, progress=progress)
