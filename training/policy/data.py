@@ -8,7 +8,9 @@ embedding ``z_t`` as the skill target, and, for the first ``snapshot_rows`` rows
 the skill transformer trains on), one prompt snapshot: a sorted random sample of
 ``snapshot`` frames (with replacement when shorter) of one of the episode's prompts. The
 prompt sources take turns row by row, so every batch holds each source equally (an update
-sees both the robot video and the imagined demo) at the cost of one transformer pass.
+sees both the robot video and the imagined demo) at the cost of one transformer pass; a row
+whose episode lacks its turn's source (``imagine_keep`` left its imagined demo out) is
+prompted by the episode's own video.
 """
 
 from __future__ import annotations
