@@ -33,6 +33,7 @@ def test_train_writes_run(run):
     assert [r["step"] for r in rows] == [3]
     for key in ("knn_purity", "paired_match", "prototype_overlap", "prototype_span"):
         assert 0.0 <= rows[0][key] <= 1.0, key
+    assert -1.0 <= rows[0]["centroid_cosine"] <= 1.0
     assert (run / "alignment.png").read_bytes()[:4] == b"\x89PNG"
 
 
@@ -84,6 +85,7 @@ def test_eval_json(run, tiny_dataset, tmp_path):
         assert (run / f"eval-tsne-{demo}.png").is_file() and (run / f"eval-ot-{demo}.png").is_file()
         for key in ("knn_purity", "paired_match", "prototype_overlap", "prototype_span"):
             assert 0.0 <= report[demo][key] <= 1.0, key
+        assert -1.0 <= report[demo]["centroid_cosine"] <= 1.0
         assert report[demo]["ln_k"] == pytest.approx(np.log(32), abs=1e-3)  # the tiny preset's 32 prototypes
         assert report[demo]["swav_loss_final"] > 0
 

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from training.encoder.diagnostics import (
+    centroid_cosine,
     corresponding_frame,
     knn_purity,
     linear_probe_r2,
@@ -26,6 +27,15 @@ def test_knn_purity_separate_clouds_versus_one_mixed_cloud():
     assert knn_purity(a, b, k=10) == 1.0  # two clouds
     mixed = _unit(rng.normal(size=(600, 16)))
     assert abs(knn_purity(mixed[:300], mixed[300:], k=10) - 0.5) < 0.05  # one cloud: chance
+
+
+def test_centroid_cosine_measures_how_far_apart_the_clouds_sit():
+    rng = np.random.default_rng(0)
+    noise = rng.normal(scale=0.1, size=(400, 8))
+    a = _unit(noise[:200] + np.eye(8)[0])
+    assert centroid_cosine(a, _unit(noise[200:] + np.eye(8)[0])) > 0.99  # the same cloud
+    assert abs(centroid_cosine(a, _unit(noise[200:] + np.eye(8)[1]))) < 0.05  # orthogonal offsets
+    assert centroid_cosine(a, _unit(noise[200:] - np.eye(8)[0])) < -0.99  # opposite sides
 
 
 def test_prototype_overlap_and_span():

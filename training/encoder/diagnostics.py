@@ -14,6 +14,9 @@ not. All are pure functions of unit embeddings (numpy arrays):
   demonstrator frame, over all paired demonstrator frames, lies in the same episode's
   pair within ``window`` frames of where that robot frame's moment falls there (the same
   task segment, at the same fraction of it). Chance is about ``(2 window + 1) / frames``.
+* ``centroid_cosine(a, b)``: the cosine between the two embodiments' mean embeddings: how
+  far apart the clouds sit as a whole (1.0: same direction). A policy that only ever read
+  one embodiment's embeddings sees the other's as out of distribution when this is low.
 * ``prototype_span(z, prototypes)``: the mean share of ``||z||^2`` inside the span of the
   prototypes; SwAV's scores, and so its gradient, only see this part.
 * ``linear_probe_r2(x, y)``: how much of ``y`` (e.g. the object joints a task moves) a ridge
@@ -53,6 +56,12 @@ def prototype_histogram(z: np.ndarray, prototypes: np.ndarray) -> np.ndarray:
 def prototype_overlap(a: np.ndarray, b: np.ndarray, prototypes: np.ndarray) -> float:
     """``sum_k min(h_a(k), h_b(k))`` of the argmax-prototype histograms of two embodiments."""
     return float(np.minimum(prototype_histogram(a, prototypes), prototype_histogram(b, prototypes)).sum())
+
+
+def centroid_cosine(a: np.ndarray, b: np.ndarray) -> float:
+    """Cosine between the mean rows of ``a [N, D]`` and ``b [M, D]``."""
+    ma, mb = np.asarray(a, np.float64).mean(0), np.asarray(b, np.float64).mean(0)
+    return float(ma @ mb / max(np.linalg.norm(ma) * np.linalg.norm(mb), 1e-12))
 
 
 def prototype_span(z: np.ndarray, prototypes: np.ndarray) -> float:

@@ -32,7 +32,13 @@ from retrieval.distances.ot import sinkhorn_distances
 from retrieval.distances.tcc import tcc_distances
 from retrieval.resample import resample_frames
 from sim.dataset import KitchenDataset
-from training.encoder.diagnostics import knn_purity, paired_match, prototype_overlap, prototype_span
+from training.encoder.diagnostics import (
+    centroid_cosine,
+    knn_purity,
+    paired_match,
+    prototype_overlap,
+    prototype_span,
+)
 
 METHODS = ("ot", "tcc", "frame_centroid", "frame_best")
 
@@ -147,7 +153,8 @@ def alignment_of_run(
     """The ``diagnostics`` module's figures for one demonstrator, plus the run's last SwAV loss.
 
     ``raw`` (robot, play) are the unwhitened embeddings of whitened ones: the prototype
-    figures are taken from them, since the prototypes live in phi's own space.
+    figures and the centroid cosine are taken from them, since the prototypes live in phi's
+    own space and whitened clouds are centred (their means are zero by construction).
     """
     import math
 
@@ -161,7 +168,7 @@ def alignment_of_run(
     out = alignment_diagnostics(robot_frames, play_frames, protos)
     if raw is not None:
         raw_figures = alignment_diagnostics(*(np.concatenate(list(r.values())) for r in raw), protos)
-        out.update({k: v for k, v in raw_figures.items() if k.startswith("prototype")})
+        out.update({k: v for k, v in raw_figures.items() if k.startswith(("prototype", "centroid"))})
     pairs = paired_episodes(ds, robot, paired, demonstrator)
     out["paired_match"] = round(paired_match(*pairs), 4) if pairs[0] else None
     rows = read_metrics(Path(run) / METRICS)
@@ -171,9 +178,11 @@ def alignment_of_run(
 
 
 def alignment_diagnostics(robot_frames: np.ndarray, demo_frames: np.ndarray, prototypes: np.ndarray) -> dict:
-    """``knn_purity``, ``prototype_overlap`` and ``prototype_span`` of two embodiments' frames."""
+    """``knn_purity``, ``centroid_cosine``, ``prototype_overlap`` and ``prototype_span`` of two
+    embodiments' frames."""
     return {
         "knn_purity": round(knn_purity(robot_frames, demo_frames), 4),
+        "centroid_cosine": round(centroid_cosine(robot_frames, demo_frames), 4),
         "prototype_overlap": round(prototype_overlap(robot_frames, demo_frames, prototypes), 4),
         "prototype_span": round(prototype_span(np.concatenate([robot_frames, demo_frames]), prototypes), 4),
     }

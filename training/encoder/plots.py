@@ -55,6 +55,7 @@ def plot_alignment(
     left.grid(alpha=0.3)
     for key, label in (
         ("knn_purity", "10-NN embodiment purity (0.5 = mixed)"),
+        ("centroid_cosine", "cosine of the two mean embeddings"),
         ("paired_match", "paired-frame match (+-8 frames)"),
         ("prototype_overlap", "prototype-usage overlap"),
         ("prototype_span", "share of z in the prototypes' span"),

@@ -3,7 +3,8 @@
 ``AlignmentProbe.from_dataset`` takes the first ``robot_episodes`` robot episodes, their
 paired episodes of the demonstrator (evaluation only: the encoder never trains on them)
 and the first ``clips`` play clips; ``measure(model)`` embeds them without augmentation
-and returns ``knn_purity``, ``paired_match``, ``prototype_overlap`` and ``prototype_span``
+and returns ``knn_purity``, ``centroid_cosine``, ``paired_match``, ``prototype_overlap`` and
+``prototype_span``
 (``training.encoder.diagnostics``). The trainer writes one row per checkpoint to
 ``RUN/alignment.jsonl`` and plots ``RUN/alignment.png``.
 """
@@ -16,11 +17,17 @@ from pathlib import Path
 import numpy as np
 
 from sim.dataset import KitchenDataset
-from training.encoder.diagnostics import knn_purity, paired_match, prototype_overlap, prototype_span
+from training.encoder.diagnostics import (
+    centroid_cosine,
+    knn_purity,
+    paired_match,
+    prototype_overlap,
+    prototype_span,
+)
 
 ALIGNMENT = "alignment.jsonl"
 ALIGNMENT_PLOT = "alignment.png"
-ALIGNMENT_KEYS = ("knn_purity", "paired_match", "prototype_overlap", "prototype_span")
+ALIGNMENT_KEYS = ("knn_purity", "centroid_cosine", "paired_match", "prototype_overlap", "prototype_span")
 
 
 @dataclass
@@ -58,6 +65,7 @@ class AlignmentProbe:
         protos = model.prototypes.detach().numpy()
         return {
             "knn_purity": knn_purity(robot_frames, demo),
+            "centroid_cosine": centroid_cosine(robot_frames, demo),
             "paired_match": paired_match(robot, paired) if paired else None,
             "prototype_overlap": prototype_overlap(robot_frames, demo, protos),
             "prototype_span": prototype_span(np.concatenate([robot_frames, demo]), protos),
