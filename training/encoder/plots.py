@@ -63,7 +63,11 @@ def plot_alignment(
         pts = [(r["step"], r[key]) for r in alignment if r.get(key) is not None]
         if pts:
             right.plot(*zip(*pts, strict=True), marker="o", ms=3, lw=1.2, label=label)
-    right.set_ylim(0, 1.02)
+    # Every figure lies in [0, 1] but the centroid cosine, which can go below 0.
+    lowest = min(
+        (r["centroid_cosine"] for r in alignment if r.get("centroid_cosine") is not None), default=0.0
+    )
+    right.set_ylim(min(0.0, lowest - 0.02), 1.02)
     right.set_xlabel("step")
     right.legend(frameon=False, fontsize=7)
     right.grid(alpha=0.3)
