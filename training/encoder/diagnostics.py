@@ -72,6 +72,17 @@ def prototype_span(z: np.ndarray, prototypes: np.ndarray) -> float:
     return float(np.mean(inside / np.maximum(np.square(z).sum(1), 1e-12)))
 
 
+def embodiment_figures(robot: np.ndarray, demo: np.ndarray, prototypes: np.ndarray) -> dict[str, float]:
+    """``knn_purity``, ``centroid_cosine``, ``prototype_overlap`` and ``prototype_span`` of two
+    embodiments' frames (the figures that need no pairing)."""
+    return {
+        "knn_purity": knn_purity(robot, demo),
+        "centroid_cosine": centroid_cosine(robot, demo),
+        "prototype_overlap": prototype_overlap(robot, demo, prototypes),
+        "prototype_span": prototype_span(np.concatenate([robot, demo]), prototypes),
+    }
+
+
 def corresponding_frame(t: int, robot_segments, demo_segments) -> int | None:
     """Where robot frame ``t`` falls in the paired demonstrator episode: the same task's segment,
     at the same fraction of it. None when ``t`` lies in no segment the demonstrator also has."""

@@ -32,13 +32,7 @@ from retrieval.distances.ot import sinkhorn_distances
 from retrieval.distances.tcc import tcc_distances
 from retrieval.resample import resample_frames
 from sim.dataset import KitchenDataset
-from training.encoder.diagnostics import (
-    centroid_cosine,
-    knn_purity,
-    paired_match,
-    prototype_overlap,
-    prototype_span,
-)
+from training.encoder.diagnostics import embodiment_figures, paired_match
 
 METHODS = ("ot", "tcc", "frame_centroid", "frame_best")
 
@@ -178,14 +172,8 @@ def alignment_of_run(
 
 
 def alignment_diagnostics(robot_frames: np.ndarray, demo_frames: np.ndarray, prototypes: np.ndarray) -> dict:
-    """``knn_purity``, ``centroid_cosine``, ``prototype_overlap`` and ``prototype_span`` of two
-    embodiments' frames."""
-    return {
-        "knn_purity": round(knn_purity(robot_frames, demo_frames), 4),
-        "centroid_cosine": round(centroid_cosine(robot_frames, demo_frames), 4),
-        "prototype_overlap": round(prototype_overlap(robot_frames, demo_frames, prototypes), 4),
-        "prototype_span": round(prototype_span(np.concatenate([robot_frames, demo_frames]), prototypes), 4),
-    }
+    """``diagnostics.embodiment_figures`` of two embodiments' frames, rounded for the report."""
+    return {k: round(v, 4) for k, v in embodiment_figures(robot_frames, demo_frames, prototypes).items()}
 
 
 def paired_episodes(

@@ -17,13 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from sim.dataset import KitchenDataset
-from training.encoder.diagnostics import (
-    centroid_cosine,
-    knn_purity,
-    paired_match,
-    prototype_overlap,
-    prototype_span,
-)
+from training.encoder.diagnostics import embodiment_figures, paired_match
 
 ALIGNMENT = "alignment.jsonl"
 ALIGNMENT_PLOT = "alignment.png"
@@ -63,10 +57,5 @@ class AlignmentProbe:
         model.train(was_training)
         robot_frames = np.concatenate([z for z, _ in robot])
         protos = model.prototypes.detach().numpy()
-        return {
-            "knn_purity": knn_purity(robot_frames, demo),
-            "centroid_cosine": centroid_cosine(robot_frames, demo),
-            "paired_match": paired_match(robot, paired) if paired else None,
-            "prototype_overlap": prototype_overlap(robot_frames, demo, protos),
-            "prototype_span": prototype_span(np.concatenate([robot_frames, demo]), protos),
-        }
+        figures = embodiment_figures(robot_frames, demo, protos)
+        return {**figures, "paired_match": paired_match(robot, paired) if paired else None}
