@@ -7,7 +7,10 @@ quickstart's prompt video (sphere-easy eval prompt 0, exactly as the README does
 to ``/act`` once per seed, counting the prompted tasks each rollout completes::
 
     git clone -q . /tmp/fresh && python benchmarks/serve_demo.py --repo /tmp/fresh \\
-        --seeds 0,1,2,3,4 --out runs/bench/serve-demo.json
+        --seeds 0,1,2,3,4 --note "fresh clone, quiet 2-core machine" --out runs/bench/serve-demo.json
+
+``measured`` in the JSON is the UTC date of the run, followed by ``--note`` (the conditions
+it ran under, which the script cannot see: what else was running, the machine).
 
 The server is stopped at the end; the models stay in ``REPO/artifacts/demo`` for the next run.
 """
@@ -15,8 +18,10 @@ The server is stopped at the end; the models stay in ``REPO/artifacts/demo`` for
 from __future__ import annotations
 
 import argparse
+import datetime as dt
 import json
 import os
+import shlex
 import signal
 import subprocess
 import sys
@@ -67,6 +72,7 @@ def main() -> None:
     parser.add_argument(
         "--strip", type=Path, help="PNG: the prompt above the first seed's rollout, 8 frames each"
     )
+    parser.add_argument("--note", default="", help="The conditions of the run, after its date in `measured`")
     args = parser.parse_args()
     repo = args.repo.resolve()
     url = f"http://127.0.0.1:{args.port}"
@@ -74,6 +80,7 @@ def main() -> None:
     had_models = (repo / "artifacts/demo/results.json").is_file()
 
     t0 = time.monotonic()
+    started = dt.datetime.now(dt.UTC).date().isoformat()
     log = open(args.out.with_suffix(".log"), "w")  # noqa: SIM115 (the server writes to it until killed)
     proc = subprocess.Popen(
         ["bash", "scripts/serve.sh"],
@@ -116,7 +123,7 @@ def main() -> None:
     counts = [r["prompted_completed"] for r in rollouts]
     timings = repo / "artifacts/demo/timings.json"
     document = {
-        "command": "python " + " ".join(sys.argv),
+        "command": "python " + shlex.join(sys.argv),
         "models_built_now": not had_models,
         "first_healthz_s": round(first_health_s, 1),
         # rhyme reproduce's stages when this run built the models; the rest of first_healthz_s is
@@ -127,6 +134,7 @@ def main() -> None:
         "rollouts": rollouts,
         "mean_prompted_completed": sum(counts) / len(counts),
         "seed0_prompted_completed": next((r["prompted_completed"] for r in rollouts if r["seed"] == 0), None),
+        "measured": ", ".join(filter(None, (started, args.note))),
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(document, indent=2) + "\n")

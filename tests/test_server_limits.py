@@ -8,6 +8,8 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Awaitable, Callable
+from typing import TypeVar
 
 import httpx
 import numpy as np
@@ -19,7 +21,30 @@ from server.limits import Admission, ClientGone, raise_if_disconnected
 from server.rollout_videos import RolloutVideos
 from server.sessions import SessionManager
 
+# Every wait below is bounded: a regressed gate (a turn never handed on, a full queue that
+# blocks instead of refusing) then fails the test in seconds instead of hanging the suite.
+WAIT_S = 5.0
+T = TypeVar("T")
 
+
+async def _bounded(awaitable: Awaitable[T], what: str) -> T:
+    """``awaitable``'s result, or a test failure naming ``what`` after ``WAIT_S``."""
+    try:
+        return await asyncio.wait_for(awaitable, WAIT_S)
+    except TimeoutError:
+        pytest.fail(f"admission hung: {what} did not finish within {WAIT_S:g} s")
+
+
+async def _until(condition: Callable[[], bool], what: str) -> None:
+    """Poll ``condition()`` on the event loop until it holds, at most ``WAIT_S``."""
+    deadline = asyncio.get_running_loop().time() + WAIT_S
+    while not condition():
+        if asyncio.get_running_loop().time() > deadline:
+            pytest.fail(f"admission hung: {what} within {WAIT_S:g} s")
+        await asyncio.sleep(0.005)
+
+
+@pytest.mark.timeout(30)
 def test_admission_runs_some_queues_some_and_refuses_the_rest_with_retry_after() -> None:
     async def scenario() -> tuple[list[int], HTTPException]:
         gate = Admission("searches", running=1, queued=1, retry_after_s=3)
@@ -33,13 +58,21 @@ def test_admission_runs_some_queues_some_and_refuses_the_rest_with_retry_after()
 
         first = asyncio.create_task(job(1))
         second = asyncio.create_task(job(2))  # queued behind the first
-        await asyncio.sleep(0.01)
-        with pytest.raises(HTTPException) as refused:
-            async with gate.slot():
-                pass
-        assert gate.inflight == 2 and order == [1]
-        release.set()
-        await asyncio.gather(first, second)
+        try:
+            await _until(lambda: gate.inflight == 2 and order == [1], "one job running and one queued")
+
+            async def third() -> None:
+                async with gate.slot():
+                    pass
+
+            with pytest.raises(HTTPException) as refused:
+                await _bounded(third(), "a request beyond running + queued")
+            assert gate.inflight == 2 and order == [1]
+            release.set()
+            await _bounded(asyncio.gather(first, second), "the queued job after the first released its turn")
+        finally:
+            for task in (first, second):
+                task.cancel()  # no-op once done; a hung job must not outlive the test
         assert gate.inflight == 0
         return order, refused.value
 
@@ -118,12 +151,17 @@ def test_long_rollout_videos_are_rendered_at_a_stride() -> None:
     assert video_stride(401, 100) == 5  # never more than max_frames (+ the start frame)
 
 
+@pytest.mark.timeout(30)
 def test_an_admitted_request_still_reading_its_upload_holds_no_worker() -> None:
     async def scenario() -> bool:
         gate = Admission("video uploads", running=1, queued=1)
+
         # A slow upload (admitted, still arriving) and another that decodes meanwhile.
-        async with gate.slot(), gate.slot(), gate.turn():
-            return gate.inflight == 2
+        async def both() -> bool:
+            async with gate.slot(), gate.slot(), gate.turn():
+                return gate.inflight == 2
+
+        return await _bounded(both(), "a turn while another admitted request holds only a slot")
 
     assert asyncio.run(scenario())
 
