@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
+import sys
 from collections import Counter
 from pathlib import Path
 
@@ -73,7 +75,9 @@ def main() -> None:
     keeps = [float(k) for k in args.keep.split(",") if k]
     ds = KitchenDataset(args.data)
     robot_segments = {ep.path: ep.segments for ep in ds.episodes("robot")}
-    report: dict = {}
+    report: dict = {
+        "command": " ".join(["python", "benchmarks/imagined_pairs.py", *map(shlex.quote, sys.argv[1:])])
+    }
     for demo_dir in sorted((args.run / "policies").iterdir()):
         demo = demo_dir.name
         clip_tasks = {

@@ -55,7 +55,7 @@ def resolve_models(settings: Settings) -> ModelPaths:
             if settings.mode not in MODES:
                 raise ModelConfigError(f"unknown mode {settings.mode!r}; modes are {list(MODES)}")
             mode = settings.mode
-            encoder = encoder or manifest.encoder(demonstrator)
+            encoder = encoder or manifest.encoder(demonstrator, mode)
             policy = policy or manifest.policy(demonstrator, mode)
             store = manifest.store(demonstrator)
         except ManifestError as exc:

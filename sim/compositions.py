@@ -25,10 +25,20 @@ CANONICAL_ORDER = (
     "hinge cabinet",
 )
 TASKS_PER_EPISODE = 4
+# The default held-out set: six compositions, two starting with each of the microwave and the
+# kettle and one with each of the burners (a canonical 4-task composition can start with no
+# other task), every task held out 2-4 times, every adjacent pair in at least two training
+# compositions, and the reference's own test composition (microwave, kettle, light switch,
+# slide cabinet) among them. Against these prompts (spread evenly over the six), the best any
+# one fixed composition can do, executed perfectly, is 0.67 task recall and 1/6 exact match
+# (training.evaluation.prompting.blind_ceiling): a policy must read its prompt to beat it.
 DEFAULT_HOLDOUT = (
     ("microwave", "kettle", "light switch", "slide cabinet"),
-    ("kettle", "bottom burner", "top burner", "hinge cabinet"),
-    ("microwave", "top burner", "light switch", "hinge cabinet"),
+    ("microwave", "kettle", "bottom burner", "top burner"),
+    ("kettle", "bottom burner", "top burner", "light switch"),
+    ("kettle", "bottom burner", "slide cabinet", "hinge cabinet"),
+    ("bottom burner", "light switch", "slide cabinet", "hinge cabinet"),
+    ("top burner", "light switch", "slide cabinet", "hinge cabinet"),
 )
 
 Composition = tuple[str, ...]

@@ -74,7 +74,7 @@ PRESETS: dict[str, DatasetPreset] = {
         "small",
         robot_episodes=240,
         play_clips=360,
-        eval_prompts=20,
+        eval_prompts=24,  # 4 per default held-out composition
         image_size=64,
         noisy_share=0.4,
         short_episodes=168,
@@ -85,7 +85,7 @@ PRESETS: dict[str, DatasetPreset] = {
         "demo",
         robot_episodes=40,
         play_clips=42,
-        eval_prompts=3,
+        eval_prompts=6,  # one per default held-out composition
         image_size=64,
         noisy_share=0.4,
         short_episodes=14,
@@ -97,7 +97,7 @@ PRESETS: dict[str, DatasetPreset] = {
         "paper",
         robot_episodes=580,
         play_clips=800,
-        eval_prompts=20,
+        eval_prompts=24,
         image_size=128,
         noisy_share=0.4,
         short_episodes=70,

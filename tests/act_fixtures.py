@@ -21,7 +21,7 @@ from retrieval_fixtures import REPO, ServerProcess, free_port
 from typer.testing import CliRunner
 
 DEMONSTRATOR = "sphere-easy"
-MODE = "xskill"
+MODE = "xskill+whiten"  # the tiny encoder whitens per embodiment
 # Reduced steps keep CI short; the service is tested, not the policy's quality.
 ENCODER_STEPS = 3
 POLICY_STEPS = 4

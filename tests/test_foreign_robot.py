@@ -51,7 +51,7 @@ def foreign(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     (tmp / "video_labels.json").write_text(json.dumps(rows))
     assert import_videos(videos, tmp / "video_labels.json", "human", data).to_dict()["imported"] == 6
     train_encoder(encoder_preset("tiny"), data, "human", tmp / "enc", progress=False)
-    cfg = policy_preset("tiny", mode="xskill", steps=4, checkpoint_every=2)
+    cfg = policy_preset("tiny", mode="xskill+whiten", steps=4, checkpoint_every=2)
     train_policy(cfg, data, tmp / "enc", "human", tmp / "pol", progress=False)
     return {"data": data, "encoder": tmp / "enc", "policy": tmp / "pol", "video": videos / "h0.mp4"}
 

@@ -163,7 +163,7 @@ def test_models_trained_on_a_lerobot_import_serve_act(tiny_dataset: Path, tmp_pa
     data = tmp_path / "imported"
     import_lerobot(tmp_path / "lerobot", data)
     train_encoder(encoder_preset("tiny"), data, "sphere-easy", tmp_path / "enc", progress=False)
-    cfg = policy_preset("tiny", mode="xskill", steps=4, checkpoint_every=2)
+    cfg = policy_preset("tiny", mode="xskill+whiten", steps=4, checkpoint_every=2)
     train_policy(cfg, data, tmp_path / "enc", "sphere-easy", tmp_path / "pol", progress=False)
     prompt = next(KitchenDataset(data).episodes("eval", "sphere-easy"))["frames"]
     video = write_video(tmp_path / "prompt.mp4", prompt).read_bytes()

@@ -22,7 +22,7 @@ def tiny_encoder(tiny_reproduction) -> Path:
 
 
 def _train(head: str, data: Path, encoder: Path, out: Path) -> None:
-    args = ["policy", "train", "--mode", "xskill", "--head", head, "--preset", "tiny"]
+    args = ["policy", "train", "--mode", "xskill+whiten", "--head", head, "--preset", "tiny"]
     args += ["--data", str(data), "--encoder", str(encoder), "--demonstrator", "sphere-easy"]
     result = runner.invoke(app, [*args, "--out", str(out), "--steps", "30", "--quiet"])
     assert result.exit_code == 0, result.output
@@ -51,7 +51,7 @@ def test_both_heads_train_and_record_their_head(tiny_policies):
 
 
 def test_resuming_with_another_head_is_refused(tiny_policies, tiny_dataset, tiny_encoder):
-    args = ["policy", "train", "--mode", "xskill", "--head", "diffusion", "--preset", "tiny"]
+    args = ["policy", "train", "--mode", "xskill+whiten", "--head", "diffusion", "--preset", "tiny"]
     args += ["--data", str(tiny_dataset), "--encoder", str(tiny_encoder), "--demonstrator", "sphere-easy"]
     result = runner.invoke(app, [*args, "--out", str(tiny_policies["chunk"]), "--quiet"])
     assert result.exit_code == 2 and "chunk head, not diffusion" in result.output
@@ -94,7 +94,7 @@ def test_report_measures_every_figure(tiny_policies, tiny_dataset, tiny_encoder,
     ],
 )
 def test_bad_policy_options(extra, message, tiny_dataset, tiny_encoder, tmp_path):
-    args = ["policy", "train", "--mode", "xskill", "--preset", "tiny", "--data", str(tiny_dataset)]
+    args = ["policy", "train", "--mode", "xskill+whiten", "--preset", "tiny", "--data", str(tiny_dataset)]
     args += ["--encoder", str(tiny_encoder), "--demonstrator", "sphere-easy", "--out", str(tmp_path / "p")]
     result = runner.invoke(app, [*args, *extra])
     assert result.exit_code == 2 and message in result.output

@@ -7,7 +7,8 @@ import pytest
 
 import sim  # noqa: F401  (MUJOCO_GL before mujoco)
 from sim.expert import run_expert
-from training.evaluation.metrics import diagnostics, pool_seeds, summarise, task_imprecision, task_recall
+from training.evaluation.metrics import task_imprecision, task_recall
+from training.evaluation.summary import diagnostics, pool_seeds, summarise
 from training.policy.runner import rollout
 
 TASKS = ["microwave", "kettle", "light switch", "slide cabinet"]

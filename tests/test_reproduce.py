@@ -23,9 +23,17 @@ def test_tiny_pipeline_writes_results_manifest_and_report(tiny_reproduction):
     for demo in DEMONSTRATORS:
         assert set(doc["results"][demo]) == set(MODES)
         for r in doc["results"][demo].values():
-            assert 0.0 <= r["task_recall"] <= 1.0 and 0.0 <= r["task_imprecision"] <= 1.0
-            assert r["trials"] == 2  # 2 eval prompts x 1 checkpoint
+            assert r["trials"] == 2 and len(r["per_trial"]) == 2  # 2 eval prompts x 1 checkpoint
+            _figures_recompute_from_records(r)
+            assert r["null_prompt"]["trials"] == 2  # a still of each prompt's start, 1 checkpoint
         assert doc["robot_prompts"][demo]["xskill"]["trials"] == 2
+    # the prompt design: the first two default held-out compositions, one prompt each
+    from sim.compositions import DEFAULT_HOLDOUT
+
+    assert doc["holdout"] == [list(c) for c in DEFAULT_HOLDOUT[:2]]
+    assert doc["prompts_per_composition"] == {", ".join(c): 1 for c in sorted(DEFAULT_HOLDOUT[:2])}
+    assert doc["blind_ceiling"]["exact_match"] == 0.5  # either composition matches one of two prompts
+    assert doc["command"] is None  # the fixture called reproduce() itself: no command line
     manifest = json.loads((run / "manifest.json").read_text())
     for demo in DEMONSTRATORS:
         assert (Path(manifest["encoders"][demo]) / "checkpoints").is_dir()
@@ -44,14 +52,37 @@ def test_tiny_pipeline_writes_results_manifest_and_report(tiny_reproduction):
             assert answers and all(a["metric"] == metric for a in answers.values())
     report = (run / "REPORT.md").read_text()
     assert "RHyME-OT" in report and "sphere-hard" in report
-    # 2 orderings x 3, RHyME-OT > XSkill, widest gap, OT recall on hard, 3 robot-prompt checks;
-    # one policy seed per cell decides none of them.
-    assert len(doc["targets"]) == 12 and all(t["met"] in (True, False) for t in doc["targets"])
-    assert all(t["decided"] is None for t in doc["targets"])
+    # 2 orderings x 3, RHyME-OT > XSkill (prompt-specific and exact), widest gap, OT recall on
+    # hard, 3 robot-prompt checks: each one's verdict is the one its cells' figures give.
+    targets = {t["target"]: t for t in doc["targets"]}
+    assert len(targets) == 13
+    res = doc["results"]
+    for demo in DEMONSTRATORS:
+        psr = {m: res[demo][m]["prompt_specific_recall"] for m in MODES}
+        assert targets[f"{demo}: OraclePairing >= RHyME-OT"]["met"] == (psr["oracle"] >= psr["rhyme-ot"])
+        assert targets[f"{demo}: RHyME-OT > RHyME-TCC"]["met"] == (psr["rhyme-ot"] > psr["rhyme-tcc"])
+        robot = doc["robot_prompts"][demo]["xskill"]["task_recall"]
+        assert targets[f"{demo}/xskill with robot prompts: task recall >= 80%"]["met"] == (robot >= 0.8)
+    exact_gaps = [res[d]["rhyme-ot"]["exact_match"] - res[d]["xskill"]["exact_match"] for d in DEMONSTRATORS]
+    assert targets["RHyME-OT > XSkill in exact match on every demonstrator"]["met"] == (min(exact_gaps) > 0)
+    hard_recall = res["sphere-hard"]["rhyme-ot"]["task_recall"]
+    assert targets["RHyME-OT task recall on sphere-hard >= 53%"]["met"] == (hard_recall >= 0.53)
     assert "RHyME-OT task recall on sphere-hard >= 53%" in report
     assert (run / "results.png").stat().st_size > 10_000
     per_trial = json.loads((run / "eval" / "sphere-hard" / "rhyme-ot.json").read_text())["per_trial"]
-    assert all(len(t["prompted"]) == 4 and t["steps"] == 96 for t in per_trial)
+    assert [t["prompt_index"] for t in per_trial] == [0, 1]
+    assert all(len(t["prompt_tasks"]) == 4 and t["steps"] == 96 for t in per_trial)
+    assert all(
+        t["seed"] == 50_000 + t["prompt_index"] and t["checkpoint"].startswith("step_") for t in per_trial
+    )
+    # the xskill row trained on the encoder's raw embeddings (a view: tiny's encoder whitens)
+    assert manifest["policy_encoders"]["sphere-easy"] == {
+        "xskill": manifest["encoders"]["sphere-easy"] + "+raw"
+    }
+    view = json.loads(
+        (Path(manifest["policy_encoders"]["sphere-easy"]["xskill"]) / "config.json").read_text()
+    )
+    assert view["whiten"] is False and view["view_of"] == manifest["encoders"]["sphere-easy"]
     stages = doc["stage_seconds"]  # where the time went, and all of it
     assert {
         "data",
@@ -63,6 +94,30 @@ def test_tiny_pipeline_writes_results_manifest_and_report(tiny_reproduction):
     assert 0 < sum(stages.values()) <= doc["wall_time_s"] + 0.01 * len(stages)  # each rounded to 0.01 s
     assert doc["invocations"] == 1
     assert "| policies/sphere-easy |" in report
+
+
+def _figures_recompute_from_records(cell: dict) -> None:
+    """A cell's headline figures are the means of its per-trial records (one policy seed)."""
+    from training.evaluation.metrics import exact_match, task_recall
+    from training.evaluation.prompting import cross_recall
+
+    rows = cell["per_trial"]
+    comps = sorted({tuple(t["prompt_tasks"]) for t in rows})
+    recall = [task_recall(t["prompt_tasks"], t["completed_tasks"]) for t in rows]
+    exact = [float(exact_match(t["prompt_tasks"], t["completed_tasks"])) for t in rows]
+    cross = [
+        cross_recall(t["completed_tasks"], [c for c in comps if c != tuple(t["prompt_tasks"])]) for t in rows
+    ]
+    assert cell["task_recall"] == pytest.approx(sum(recall) / len(rows), abs=1e-12)
+    assert cell["exact_match"] == pytest.approx(sum(exact) / len(rows), abs=1e-12)
+    specific = (sum(recall) - sum(cross)) / len(rows)
+    assert cell["prompt_specific_recall"] == pytest.approx(specific, abs=1e-12)
+    nulls = cell["null_prompt"]["per_trial"]
+    null_recall = sum(cross_recall(t["completed_tasks"], comps) for t in nulls) / len(nulls)
+    assert cell["null_prompt"]["task_recall"] == pytest.approx(null_recall, abs=1e-12)
+    assert cell["null_prompt"]["tasks_per_trial"] == sum(len(t["completed_tasks"]) for t in nulls) / len(
+        nulls
+    )
 
 
 def test_rerun_reuses_every_stage(tiny_reproduction, tiny_dataset):
@@ -95,6 +150,7 @@ def test_rerun_reuses_every_stage(tiny_reproduction, tiny_dataset):
     assert "| sphere-hard |" in out.stdout
     after = json.loads((run / "results.json").read_text())
     assert after["results"] == before
+    assert after["command"] == f"rhyme reproduce --preset tiny --out {run} --data {tiny_dataset} --quiet"
     assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
     # A resumed run adds its own (short) invocation to the whole run's time.
     assert after["invocations"] == 2 and after["wall_time_s"] > first["wall_time_s"]
@@ -189,7 +245,7 @@ def test_eval_cli_overrides_the_sampler_and_rejects_unknown_ones(tiny_reproducti
         "--policy",
         manifest["policies"]["sphere-easy"]["xskill"],
         "--encoder",
-        manifest["encoders"]["sphere-easy"],
+        manifest["policy_encoders"]["sphere-easy"]["xskill"],
         "--data",
         manifest["data"],
         "--demonstrator",
@@ -257,15 +313,19 @@ def test_the_results_table_is_every_evaluation_on_disk(tiny_reproduction, tmp_pa
     results, robot = collect_evaluations(tmp_path)
     assert results == full["results"] and robot == full["robot_prompts"]
     assert list(results) == list(DEMONSTRATORS) and list(results["sphere-hard"]) == list(MODES)
-    # a second seed of one cell (here: a copy of seed 0 with its recall changed)
+    # a second seed of one cell (here: seed 0's trials, each completing exactly its prompt)
     seed0 = json.loads((tmp_path / "eval" / "sphere-easy" / "xskill.json").read_text())
-    seed1 = {**seed0, "task_recall": seed0["task_recall"] + 0.5}
+    perfect = [
+        {**t, "completed_tasks": t["prompt_tasks"], "recall": 1.0, "exact": True} for t in seed0["per_trial"]
+    ]
+    seed1 = {**seed0, "task_recall": 1.0, "per_trial": perfect}
     (tmp_path / "eval" / "sphere-easy" / "xskill-s1.json").write_text(json.dumps(seed1))
     (tmp_path / "eval" / "sphere-easy" / "notes.json").write_text("{}")  # not an evaluation
     cell = collect_evaluations(tmp_path)[0]["sphere-easy"]["xskill"]
     assert [s["seed"] for s in cell["seeds"]] == [0, 1] and cell["trials"] == 2 * seed0["trials"]
-    assert cell["task_recall"] == pytest.approx(seed0["task_recall"] + 0.25)
-    assert cell["task_recall_seed_stderr"] == pytest.approx(0.25)
+    assert cell["task_recall"] == pytest.approx((seed0["task_recall"] + 1.0) / 2)
+    assert cell["task_recall_seed_stderr"] == pytest.approx((1.0 - seed0["task_recall"]) / 2)
+    assert cell["exact_match"] == pytest.approx((seed0["exact_match"] + 1.0) / 2)
 
 
 def test_q5_end_to_end_trains_and_scores_one_rhyme_ot_policy_per_share(
@@ -304,15 +364,15 @@ def test_q5_end_to_end_trains_and_scores_one_rhyme_ot_policy_per_share(
 
 
 def test_encoder_set_changes_every_encoder_of_the_run_and_bad_fields_fail_first(tmp_path):
-    """``--encoder-set whiten=false`` reaches the encoder config (and survives reproduce.json);
+    """``--encoder-set whiten=true`` reaches the encoder config (and survives reproduce.json);
     an unknown field is refused with its name before any stage runs."""
     from typer.testing import CliRunner
 
     from rhyme_cli import app
     from training.reproduce import PRESETS, ReproduceConfig, encoder_config
 
-    cfg = PRESETS["small"].replace(encoder_set=(("whiten", False), ("steps", 50)))
-    assert encoder_config(PRESETS["small"]).whiten and not encoder_config(cfg).whiten
+    cfg = PRESETS["small"].replace(encoder_set=(("whiten", True), ("steps", 50)))
+    assert not encoder_config(PRESETS["small"]).whiten and encoder_config(cfg).whiten
     assert encoder_config(cfg).steps == 50
     cfg.save(tmp_path / "reproduce.json")
     assert ReproduceConfig.load(tmp_path / "reproduce.json") == cfg
@@ -330,7 +390,7 @@ def test_encoder_set_changes_every_encoder_of_the_run_and_bad_fields_fail_first(
     )
     check_encoder_set(PRESETS["small"], encoder)  # no encoder_set: nothing to compare
     check_encoder_set(
-        PRESETS["small"].replace(encoder_set=(("whiten", True), ("jitter", [0.4, 0.4, 0.1, 0.1]))), encoder
+        PRESETS["small"].replace(encoder_set=(("whiten", False), ("jitter", [0.4, 0.4, 0.1, 0.1]))), encoder
     )
-    with pytest.raises(ValueError, match="trained with whiten=True, not False"):
+    with pytest.raises(ValueError, match="trained with whiten=False, not True"):
         check_encoder_set(cfg, encoder)

@@ -115,6 +115,24 @@ def encoder_embed(
     typer.echo(str(folder))
 
 
+@encoder_app.command("view")
+def encoder_view_cmd(
+    encoder: Path = typer.Option(..., "--encoder", help="Trained encoder run."),
+    out: Path = typer.Option(..., "--out", help="The view's run directory."),
+    whiten: bool = typer.Option(
+        ..., "--whiten/--no-whiten", help="Whiten per embodiment (ours) or not (the paper's raw embeddings)."
+    ),
+) -> None:
+    """Make a view of an encoder run: its checkpoints, with whitening switched on or off."""
+    from training.encoder.views import encoder_view
+
+    try:
+        view = encoder_view(encoder, out, whiten)
+    except (ValueError, FileNotFoundError) as exc:
+        fail(str(exc))
+    typer.echo(str(view))
+
+
 @encoder_app.command("whiten")
 def encoder_whiten(
     encoder: Path = typer.Option(..., "--encoder", help="Encoder run directory (its config has whiten on)."),
@@ -128,12 +146,12 @@ def encoder_whiten(
 ) -> None:
     """Fit per-embodiment whitening for a new embodiment from its unlabelled videos (RUN/whitening/)."""
     from sim.video_decode import VideoError, VideoLimits, decode_video
-    from training.encoder.embed import whiten_from_videos
+    from training.encoder.embed import run_whitens, whiten_from_videos
     from training.encoder.trainer import load_encoder
 
     try:
         _, cfg, _ = load_encoder(encoder)
-        if not cfg.whiten:
+        if not run_whitens(encoder):
             raise ValueError(f"{encoder} does not whiten its embeddings (whiten is off in its config)")
         files = sorted(f for f in videos.iterdir() if f.is_file() and not f.name.startswith("."))
         if not files:
@@ -251,7 +269,9 @@ policy_app = typer.Typer(help="The prompt-conditioned policy: train, evaluate, r
 
 @policy_app.command("train")
 def policy_train(
-    mode: str = typer.Option(..., "--mode", help="xskill, rhyme-ot, rhyme-tcc or oracle."),
+    mode: str = typer.Option(
+        ..., "--mode", help="xskill, xskill+whiten, rhyme-ot, rhyme-tcc or oracle (training.modes)."
+    ),
     data: Path = typer.Option(..., "--data", help="Dataset directory."),
     encoder: Path = typer.Option(..., "--encoder", help="Encoder run (its embeddings are the prompts)."),
     demonstrator: str = typer.Option(..., "--demonstrator", help="Whose play store / paired videos to use."),
@@ -391,9 +411,14 @@ def eval_command(
     action_horizon: int | None = typer.Option(
         None, "--action-horizon", help="Actions run per predicted chunk (default: the policy's own)."
     ),
+    null_prompts: int = typer.Option(
+        6,
+        "--null-prompts",
+        help="Null-prompt control rollouts per checkpoint (a still start frame; 0: none).",
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON only."),
 ) -> None:
-    """Task Recall and Task Imprecision over prompts x checkpoints."""
+    """Task recall, prompt-specific recall, exact match and the null-prompt control over prompts x checkpoints."""
     from training.evaluation.evaluate import evaluate_policy, write_result
     from training.policy.runner import DEFAULT_MAX_STEPS, Execution
 
@@ -411,18 +436,67 @@ def eval_command(
             progress=not as_json,
             workers=workers,
             execution=Execution(inference_steps, sampler, action_horizon),
+            null_prompts=null_prompts,
         )
     except (ValueError, FileNotFoundError) as exc:
         fail(str(exc))
     write_result(result, out or policy / f"eval-{demonstrator}.json")
-    summary = {k: result[k] for k in ("task_recall", "task_imprecision", "trials")}
+    summary = eval_summary(result)
     if as_json:
         typer.echo(json.dumps(summary))
     else:
-        typer.echo(
-            f"{demonstrator}: task recall {summary['task_recall']:.1%}, "
-            f"task imprecision {summary['task_imprecision']:.1%} ({summary['trials']} trials)"
+        typer.echo(eval_summary_text(demonstrator, summary))
+
+
+def eval_summary(result: dict) -> dict:
+    """The headline figures of an evaluation (no per-trial records)."""
+    keys = (
+        "task_recall",
+        "task_recall_stderr",
+        "task_imprecision",
+        "prompt_specific_recall",
+        "prompt_specific_recall_stderr",
+        "exact_match",
+        "exact_match_stderr",
+        "trials",
+        "blind_ceiling",
+    )
+    summary = {k: result.get(k) for k in keys}
+    null = result.get("null_prompt")
+    summary["null_prompt"] = None if null is None else {k: v for k, v in null.items() if k != "per_trial"}
+    return summary
+
+
+def eval_summary_text(demonstrator: str, s: dict) -> str:
+    def pct(key: str) -> str:
+        value, se = s.get(key), s.get(f"{key}_stderr")
+        return "-" if value is None else f"{value:.1%}" + (f" ± {se:.1%}" if se is not None else "")
+
+    lines = [
+        f"{demonstrator} ({s['trials']} trials): prompt-specific recall {pct('prompt_specific_recall')}, "
+        f"exact match {pct('exact_match')}, task recall {pct('task_recall')}, "
+        f"task imprecision {s['task_imprecision']:.1%}"
+    ]
+    if s.get("null_prompt"):
+        n = s["null_prompt"]
+        lines.append(
+            f"  null prompt ({n['trials']} trials): task recall {n['task_recall']:.1%}, "
+            f"{n['tasks_per_trial']:.2f} tasks per trial"
         )
+    if s.get("blind_ceiling"):
+        b = s["blind_ceiling"]
+        lines.append(
+            f"  blind ceiling of these prompts: task recall {b['task_recall']:.1%}, exact match {b['exact_match']:.1%}"
+        )
+    return "\n".join(lines)
+
+
+def command_line() -> str:
+    """This invocation as a ``rhyme ...`` command line (what a results file names as its command)."""
+    import shlex
+    import sys
+
+    return " ".join(["rhyme", *(shlex.quote(a) for a in sys.argv[1:])])
 
 
 def reproduce_command(
@@ -461,7 +535,7 @@ def reproduce_command(
 
     if report_only:
         try:
-            document = report_from_disk(out)
+            document = report_from_disk(out, command_line())
         except (ValueError, FileNotFoundError) as exc:
             fail(str(exc))
         typer.echo(markdown_table(document["results"]))
@@ -486,7 +560,7 @@ def reproduce_command(
             changes["encoder_set"] = tuple(parse_settings(encoder_set).items())
             # an unknown field or a bad value fails here, before any stage runs
             encoder_config(cfg.replace(**changes))
-        document = reproduce(cfg.replace(**changes), out, data, progress=not quiet)
+        document = reproduce(cfg.replace(**changes), out, data, progress=not quiet, command=command_line())
     except (ValueError, FileNotFoundError) as exc:
         fail(str(exc))
     typer.echo(markdown_table(document["results"]))

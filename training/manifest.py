@@ -3,7 +3,13 @@
 ``rhyme reproduce`` writes ``RUN/manifest.json``; ``rhyme serve --manifest`` reads it::
 
     {"data": DIR, "encoders": {demonstrator: RUN}, "stores": {demonstrator: STORE},
-     "policies": {demonstrator: {mode: RUN}}}
+     "policies": {demonstrator: {mode: RUN}},
+     "policy_encoders": {demonstrator: {mode: RUN}}}
+
+``policy_encoders`` names, for a mode whose policies were trained on another view of the
+encoder (``training.encoder.views``: the ``xskill`` row on raw embeddings when the preset
+whitens, ``xskill+whiten`` on whitened ones), the encoder run that serves it; a mode it does
+not name is served by ``encoders[demonstrator]``.
 
 Paths are written as given; a reader resolves relative ones against the manifest's folder
 first, then the working directory (``Manifest.resolve``).
@@ -26,6 +32,7 @@ class Manifest:
     encoders: dict[str, str] = field(default_factory=dict)
     stores: dict[str, str] = field(default_factory=dict)
     policies: dict[str, dict[str, str]] = field(default_factory=dict)
+    policy_encoders: dict[str, dict[str, str]] = field(default_factory=dict)
     path: Path | None = field(default=None, compare=False)  # where it was read from
 
     def save(self, path: str | Path) -> None:
@@ -44,7 +51,7 @@ class Manifest:
         if not isinstance(doc, dict):
             raise ManifestError(f"manifest {path} is not a JSON object")
         tables = {}
-        for name in ("encoders", "stores", "policies"):
+        for name in ("encoders", "stores", "policies", "policy_encoders"):
             table = doc.get(name)
             table = {} if table is None else table
             if not isinstance(table, dict):
@@ -52,7 +59,11 @@ class Manifest:
             tables[name] = table
         return cls(data=str(doc.get("data", "")), **tables, path=path)
 
-    def encoder(self, demonstrator: str) -> Path:
+    def encoder(self, demonstrator: str, mode: str | None = None) -> Path:
+        """The encoder that serves ``demonstrator``'s policy of ``mode`` (default: its base encoder)."""
+        view = self.policy_encoders.get(demonstrator)
+        if mode is not None and isinstance(view, dict) and mode in view:
+            return self.resolve(str(view[mode]), f"{demonstrator} {mode} encoder")
         return self.resolve(self._entry(self.encoders, demonstrator, "encoder"), "encoder")
 
     def store(self, demonstrator: str) -> Path | None:

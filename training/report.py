@@ -1,16 +1,26 @@
-"""The reproduction report: a markdown table and a grouped bar chart (as the paper's Fig. 3)."""
+"""The reproduction report: markdown tables and a bar chart (as the paper's Fig. 3), led by
+prompt following (prompt-specific recall, exact match), the paper's metrics beside them."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
+from training.claims import DECIDED_AT_SE, cell_stderr, check_targets, targets_table
+
 MODE_LABELS = {
     "xskill": "XSkill",
+    "xskill+whiten": "XSkill+whiten",
     "rhyme-tcc": "RHyME-TCC",
     "rhyme-ot": "RHyME-OT",
     "oracle": "OraclePairing",
 }
-ORDER = ("xskill", "rhyme-tcc", "rhyme-ot", "oracle")
+ORDER = ("xskill", "xskill+whiten", "rhyme-tcc", "rhyme-ot", "oracle")
+# The figures of a results cell, in the order the report leads with them.
+FIGURES = {
+    "prompt_specific_recall": "Prompt-specific recall",
+    "exact_match": "Exact match",
+    "task_recall": "Task recall",
+}
 
 
 def _modes(results: dict) -> list[str]:
@@ -18,185 +28,55 @@ def _modes(results: dict) -> list[str]:
     return [m for m in ORDER if m in seen] + sorted(seen - set(ORDER))
 
 
-def recall_stderr(entry: dict) -> float | None:
-    """A cell's standard error of recall: over policy seeds where it has several, else over
-    its trials (which understates how far a retrained policy moves)."""
-    seed_se = entry.get("task_recall_seed_stderr")
-    return seed_se if seed_se is not None else entry.get("diagnostics", {}).get("task_recall_stderr")
+def figure_cell(entry: dict | None, figure: str) -> str:
+    """ "x% ± se%" for one cell (the SE over seeds where it has several, else over trials)."""
+    value = None if entry is None else entry.get(figure)
+    if value is None:
+        return "-"
+    se, _ = cell_stderr(entry, figure)  # type: ignore[arg-type]
+    return f"{value:.1%}" + (f" ± {se:.1%}" if se is not None else "")
 
 
-def markdown_table(results: dict, key: str | None = None) -> str:
-    """Recall ± SE / imprecision (trials) per cell, or one diagnostic ``key`` as a percentage.
-    A cell of several policy seeds shows their mean, the SE over seeds and the seed count."""
+def markdown_table(results: dict, figure: str = "prompt_specific_recall") -> str:
+    """One figure per cell (``FIGURES``; ± its SE), with trials and seeds in the recall table."""
     modes = _modes(results)
-    head = "| demonstrator | " + " | ".join(MODE_LABELS.get(m, m) for m in modes) + " |"
-    rule = "|---|" + "---|" * len(modes)
-    rows = [head, rule]
+    rows = [
+        "| demonstrator | " + " | ".join(MODE_LABELS.get(m, m) for m in modes) + " |",
+        "|---|" + "---|" * len(modes),
+    ]
     for demo, per_mode in results.items():
         cells = []
         for m in modes:
             r = per_mode.get(m)
-            if not r or (key and r.get("diagnostics", {}).get(key) is None):
-                cells.append("-")
-            elif key:
-                cells.append(f"{r['diagnostics'][key]:.0%}")
-            else:
-                se = recall_stderr(r)
-                recall = f"{r['task_recall']:.1%}" + (f" ± {se:.1%}" if se is not None else "")
+            cell = figure_cell(r, figure)
+            if r and figure == "task_recall":
                 n_seeds = len(r.get("seeds", ()))
                 count = f"{n_seeds} seeds, n={r['trials']}" if n_seeds > 1 else f"n={r['trials']}"
-                cells.append(f"{recall} / {r['task_imprecision']:.0%} ({count})")
+                cell += f" / {r['task_imprecision']:.0%} ({count})"
+            cells.append(cell)
         rows.append(f"| {demo} | " + " | ".join(cells) + " |")
     return "\n".join(rows)
 
 
-# The paper's claims, as the reproduction checks them (issue #5; paper Fig. 3).
-HARD = "sphere-hard"
-OT_RECALL_ON_HARD = 0.53
-ROBOT_PROMPT_RECALL = 0.80
-DECIDED_AT_SE = 2.0  # a difference decides a claim when it is this many standard errors from 0
-
-
-def check_targets(results: dict, robot_prompts: dict | None = None) -> list[dict]:
-    """Each target as ``{"target", "measured", "met", "decided", "margins"}``.
-
-    Orderings compare mean task recall per demonstrator: OraclePairing >= RHyME-OT,
-    RHyME-OT > RHyME-TCC, RHyME-OT > XSkill everywhere with the widest margin on sphere-hard;
-    then RHyME-OT's recall on sphere-hard and the robot-prompt recall of the sanity check.
-    ``met`` is None when a result is missing.
-
-    A claim is a conjunction of contrasts c_j (each > 0 when its part holds, e.g. recall(OT)
-    - recall(TCC)), each with a standard error se_j from the cells' SEs over policy seeds
-    (independent cells: se_j^2 = sum of their SE^2). The measurement ``decided`` the claim when
-    every c_j > 2 se_j (it holds) or some c_j < -2 se_j (it fails); otherwise the difference
-    is inside the seeds' spread and ``decided`` is False. ``decided`` is None when a cell has
-    fewer than two seeds, since one policy's trials say nothing of the spread between
-    retrainings. ``margins`` gives each c_j / se_j.
-    """
-
-    def cell(demo: str, mode: str, source: dict | None = None) -> dict | None:
-        return (source if source is not None else results).get(demo, {}).get(mode)
-
-    def recall(demo: str, mode: str, source: dict | None = None) -> float | None:
-        entry = cell(demo, mode, source)
-        return None if entry is None else float(entry["task_recall"])
-
-    def contrast(
-        plus: list, minus: list, offset: float = 0.0, source: dict | None = None
-    ) -> tuple[float, float | None] | None:
-        """sum(recall of plus) - sum(recall of minus) - offset, with its SE over seeds."""
-        entries = [cell(*k, source) for k in plus + minus]
-        if any(e is None for e in entries):
-            return None
-        value = sum(float(e["task_recall"]) for e in entries[: len(plus)]) - offset
-        value -= sum(float(e["task_recall"]) for e in entries[len(plus) :])
-        ses = [e.get("task_recall_seed_stderr") for e in entries]
-        return value, None if None in ses else sum(se**2 for se in ses) ** 0.5
-
-    def check(target: str, values: dict, test, contrasts: list, signed: bool = False) -> dict:
-        known = all(v is not None for v in values.values()) and None not in contrasts
-        met = bool(test(values)) if known else None
-        decided, margins = None, None
-        if known and all(se for _, se in contrasts):
-            margins = [round(c / se, 2) for c, se in contrasts]
-            decided = all(m > DECIDED_AT_SE for m in margins) or any(m < -DECIDED_AT_SE for m in margins)
-        return {
-            "target": target,
-            "measured": values,
-            "met": met,
-            "decided": decided,
-            "margins": margins,
-            "signed": signed,
-        }
-
-    out = []
-    for demo in results:
-        out.append(
-            check(
-                f"{demo}: OraclePairing >= RHyME-OT",
-                {m: recall(demo, m) for m in ("oracle", "rhyme-ot")},
-                lambda v: v["oracle"] >= v["rhyme-ot"],
-                [contrast([(demo, "oracle")], [(demo, "rhyme-ot")])],
-            )
-        )
-        out.append(
-            check(
-                f"{demo}: RHyME-OT > RHyME-TCC",
-                {m: recall(demo, m) for m in ("rhyme-ot", "rhyme-tcc")},
-                lambda v: v["rhyme-ot"] > v["rhyme-tcc"],
-                [contrast([(demo, "rhyme-ot")], [(demo, "rhyme-tcc")])],
-            )
-        )
-    gaps = {
-        d: (
-            None
-            if None in (recall(d, "rhyme-ot"), recall(d, "xskill"))
-            else recall(d, "rhyme-ot") - recall(d, "xskill")
-        )
-        for d in results
-    }
-    out.append(
-        check(
-            "RHyME-OT > XSkill on every demonstrator",
-            gaps,
-            lambda v: min(v.values()) > 0,
-            [contrast([(d, "rhyme-ot")], [(d, "xskill")]) for d in results],
-            signed=True,
-        )
-    )
-    if HARD in gaps:
-        out.append(
-            check(
-                "the RHyME-OT - XSkill gap is widest on sphere-hard",
-                gaps,
-                lambda v: all(v[HARD] > g for d, g in v.items() if d != HARD),
-                [
-                    contrast([(HARD, "rhyme-ot"), (d, "xskill")], [(HARD, "xskill"), (d, "rhyme-ot")])
-                    for d in results
-                    if d != HARD
-                ],
-                signed=True,
-            )
-        )
-        out.append(
-            check(
-                f"RHyME-OT task recall on sphere-hard >= {OT_RECALL_ON_HARD:.0%}",
-                {"rhyme-ot": recall(HARD, "rhyme-ot")},
-                lambda v: v["rhyme-ot"] >= OT_RECALL_ON_HARD,
-                [contrast([(HARD, "rhyme-ot")], [], OT_RECALL_ON_HARD)],
-            )
-        )
-    for demo, per_mode in (robot_prompts or {}).items():
-        for mode in per_mode:
-            rp = robot_prompts
-            out.append(
-                check(
-                    f"{demo}/{mode} with robot prompts: task recall >= {ROBOT_PROMPT_RECALL:.0%}",
-                    {mode: recall(demo, mode, rp)},
-                    lambda v: next(iter(v.values())) >= ROBOT_PROMPT_RECALL,
-                    [contrast([(demo, mode)], [], ROBOT_PROMPT_RECALL, rp)],
-                )
-            )
-    return out
-
-
-def targets_table(targets: list[dict]) -> str:
-    rows = ["| target | measured | met | decided over seeds |", "|---|---|---|---|"]
-    for t in targets:
-        fmt = "{:+.0%}" if t.get("signed") else "{:.0%}"
-        measured = ", ".join(f"{k} {'-' if v is None else fmt.format(v)}" for k, v in t["measured"].items())
-        met = {True: "yes", False: "**no**", None: "not measured"}[t["met"]]
-        margins = ", ".join(f"{m:+.1f}" for m in t.get("margins") or ())
-        decided = {
-            True: f"yes ({margins} SE)",
-            False: f"no: within {DECIDED_AT_SE:.0f} SE ({margins})",
-            None: "- (needs 2+ seeds per cell)" if t["met"] is not None else "-",
-        }[t.get("decided")]
-        rows.append(f"| {t['target']} | {measured} | {met} | {decided} |")
+def null_prompt_table(results: dict) -> str:
+    """Each cell's null-prompt control: task recall (vs the held-out compositions) / tasks per trial."""
+    modes = _modes(results)
+    rows = [
+        "| demonstrator | " + " | ".join(MODE_LABELS.get(m, m) for m in modes) + " |",
+        "|---|" + "---|" * len(modes),
+    ]
+    for demo, per_mode in results.items():
+        cells = []
+        for m in modes:
+            null = (per_mode.get(m) or {}).get("null_prompt")
+            cells.append("-" if not null else f"{null['task_recall']:.1%} / {null['tasks_per_trial']:.2f}")
+        rows.append(f"| {demo} | " + " | ".join(cells) + " |")
     return "\n".join(rows)
 
 
-def plot_results(results: dict, path: str | Path) -> None:
+def plot_results(results: dict, path: str | Path, blind: dict | None = None) -> None:
+    """Prompt-specific recall, exact match and task recall per demonstrator and mode (± SE),
+    with the prompt set's blind ceiling drawn on the exact-match and recall panels."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -205,29 +85,36 @@ def plot_results(results: dict, path: str | Path) -> None:
 
     modes, demos = _modes(results), list(results)
     width = 0.8 / max(1, len(modes))
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), dpi=110)
-    for ax, key, title in zip(
-        axes, ("task_recall", "task_imprecision"), ("Task recall", "Task imprecision"), strict=True
-    ):
+    fig, axes = plt.subplots(1, len(FIGURES), figsize=(14, 3.8), dpi=110)
+    for ax, (key, title) in zip(axes, FIGURES.items(), strict=True):
         x = np.arange(len(demos))
         for i, m in enumerate(modes):
-            cells = [results[d].get(m, {}) for d in demos]
-            vals = [c.get(key, np.nan) for c in cells]
-            # Recall carries its standard error (over seeds, else over trials) where recorded.
-            err = [recall_stderr(c) or 0.0 for c in cells]
+            cells = [results[d].get(m) or {} for d in demos]
+            vals = [np.nan if c.get(key) is None else c[key] for c in cells]
+            err = [cell_stderr(c, key)[0] or 0.0 for c in cells]
             ax.bar(
                 x + (i - (len(modes) - 1) / 2) * width,
                 vals,
                 width,
-                yerr=err if key == "task_recall" and any(err) else None,
+                yerr=err if any(err) else None,
                 capsize=2,
                 label=MODE_LABELS.get(m, m),
             )
+        if blind and key in blind:
+            ax.axhline(blind[key], color="k", ls="--", lw=1, label="blind ceiling")
         ax.set_xticks(x, demos)
-        ax.set_ylim(0, 1)
+        ax.set_ylim(
+            min(0.0, np.nanmin([c.get(key) or 0 for d in demos for c in results[d].values()]) - 0.05), 1
+        )
+        ax.axhline(0, color="k", lw=0.5)
         ax.set_title(title)
         ax.grid(axis="y", alpha=0.3)
-    axes[0].legend(frameon=False, fontsize=8)
+    axes[0].legend(frameon=False, fontsize=7)
+    axes[1].legend(
+        frameon=False,
+        fontsize=7,
+        handles=[h for h in axes[1].get_lines() if h.get_label() == "blind ceiling"],
+    )
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
@@ -260,43 +147,64 @@ def plot_q5(document: dict, path: str | Path) -> None:
 
 def write_report(document: dict, markdown_path: str | Path, chart_path: str | Path) -> None:
     results = document["results"]
-    plot_results(results, chart_path)
-    lines = [
-        f"# RHyME reproduction ({document['preset']} preset)",
-        "",
-        "Task recall (± its standard error: over policy seeds where a cell has several, else over"
-        " trials) / task imprecision per demonstrator and training mode (trials = prompts x"
-        " checkpoints, summed over seeds).",
-        "",
-        markdown_table(results),
-        "",
-    ]
-    if document.get("robot_prompts"):
-        robot = {d: r for d, r in document["robot_prompts"].items() if r}
-        if robot:
-            lines += [
-                "Sanity check: the same policies prompted with held-out robot videos.",
-                "",
-                markdown_table(robot),
-                "",
-            ]
-    if any("diagnostics" in r for per_mode in results.values() for r in per_mode.values()):
+    blind = document.get("blind_ceiling")
+    plot_results(results, chart_path, blind)
+    lines = [f"# RHyME reproduction ({document['preset']} preset)", ""]
+    if document.get("holdout"):
+        per = document.get("prompts_per_composition") or {}
         lines += [
-            "Prompt following: the share of rollouts that moved the prompt's first task.",
+            f"Held-out compositions ({len(document['holdout'])}; prompts per composition per demonstrator:"
+            f" {', '.join(str(v) for v in per.values()) or '-'}):",
             "",
-            markdown_table(results, "first_task_attempted"),
+            *(f"- {', '.join(c)}" for c in document["holdout"]),
             "",
-            "Prompt-specific recall: task recall minus the recall the same rollouts score against"
-            " the other held-out compositions (what reading the prompt added; 0: the prompt was"
-            " ignored, since held-out compositions share tasks).",
-            "",
-            markdown_table(results, "prompt_specific_recall"),
+        ]
+    if blind:
+        lines += [
+            f"Blind ceiling of these prompts (the best one fixed composition, executed perfectly,"
+            f" scores without reading them): task recall {blind['task_recall']:.1%}"
+            f" ({', '.join(blind['task_recall_by'])}), exact match {blind['exact_match']:.1%}.",
             "",
         ]
     lines += [
-        "The paper's claims on this run (mean task recall over policy seeds; gaps are RHyME-OT minus"
+        "Prompt-specific recall: task recall minus the recall the same rollouts score against the"
+        " other held-out compositions (what reading the prompt bought; 0: the prompt was ignored)."
+        " ± its standard error over policy seeds where a cell has several, else over trials.",
+        "",
+        markdown_table(results, "prompt_specific_recall"),
+        "",
+        "Exact match: the share of trials that completed every prompted task and no other.",
+        "",
+        markdown_table(results, "exact_match"),
+        "",
+        "Task recall (the paper's metric) / task imprecision (trials = prompts x checkpoints,"
+        " summed over seeds).",
+        "",
+        markdown_table(results, "task_recall"),
+        "",
+    ]
+    if any((r or {}).get("null_prompt") for per_mode in results.values() for r in per_mode.values()):
+        lines += [
+            "Null-prompt control (the same checkpoints prompted with a still of the start state in the"
+            " demonstrator's embodiment): task recall against the held-out compositions / tasks completed"
+            " per trial.",
+            "",
+            null_prompt_table(results),
+            "",
+        ]
+    robot = {d: r for d, r in (document.get("robot_prompts") or {}).items() if r}
+    if robot:
+        lines += [
+            "Sanity check: the same policies prompted with held-out robot videos (task recall).",
+            "",
+            markdown_table(robot, "task_recall"),
+            "",
+        ]
+    lines += [
+        "The paper's claims on this run, judged on prompt-specific recall (gaps are RHyME-OT minus"
         f" XSkill). A claim is decided when each of its differences lies more than {DECIDED_AT_SE:.0f}"
-        " standard errors over seeds from zero (margins in SE).",
+        " standard errors from zero (margins in SE; over seeds where every cell has several, else"
+        " over trials).",
         "",
         targets_table(check_targets(results, document.get("robot_prompts"))),
         "",

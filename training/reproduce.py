@@ -1,19 +1,27 @@
 """``rhyme reproduce``: the paper's simulation experiment, one stage after another.
 
     data -> encoder per demonstrator -> play store -> imagined pairs
-         -> 4 modes x 3 demonstrators of policies -> evaluation -> results, manifest, report
+         -> 5 modes x 3 demonstrators of policies -> evaluation -> results, manifest, report
 
 Every stage writes under ``RUN/`` and is skipped when its output is already there, so an
 interrupted run resumes where it stopped (trainers resume from their last checkpoint)::
 
     RUN/data/                         the dataset (or --data DIR, used as is)
     RUN/encoders/<demo>/              encoder runs (with their embedding caches)
+    RUN/encoders/<demo>+raw|+whiten/  views of it for a mode defined on the other embeddings
     RUN/stores/<demo>/                play-clip stores for Imagine-Demo
     RUN/policies/<demo>/<mode>/       policy runs (imagined prompts under prompts/)
     RUN/policies/<demo>/<mode>-s<k>/  ... trained with policy seed k >= 1 (``policy_seeds``)
     RUN/eval/<demo>/<mode>.json       evaluation with demonstrator prompts (-s<k>: seed k)
     RUN/eval/<demo>/<mode>-robot.json  ... with held-out robot prompts (sanity check)
     RUN/results.json, RUN/manifest.json, RUN/REPORT.md, RUN/results.png
+    RUN/commands.txt                  every invocation's command line (results.json's "command")
+
+Each mode's policies train on the embeddings the mode is defined on
+(``training.modes.encoder_whitening``): the ``xskill`` row on the encoder's raw embeddings
+(the paper's XSkill), ``xskill+whiten`` on embeddings whitened per embodiment, the others on
+the encoder as its preset trained it. One encoder is trained per demonstrator; a mode that
+needs the other embeddings gets a view of it (``training.encoder.views``).
 
 With ``policy_seeds`` k > 1 every cell is trained k times (same encoder, store and imagined
 pairs; only the policy's seed changes) and reported as the mean over seeds with its standard
@@ -33,7 +41,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 from sim.configs import Config
 from sim.constants import EVAL_STEPS, SPHERE_DEMONSTRATORS
 from training.manifest import Manifest
-from training.modes import MODES
+from training.modes import MODES, encoder_whitening
 from training.stage_times import StageTimes, recorded_times
 
 if TYPE_CHECKING:
@@ -182,6 +190,20 @@ def stage_encoder(cfg: ReproduceConfig, run: Path, data: Path, demo: str, progre
     return out
 
 
+def mode_encoder(encoder: Path, data: Path, demo: str, mode: str, progress: bool) -> Path:
+    """The encoder run ``mode``'s policies train and are evaluated on: ``encoder`` itself, or
+    a view of it whitened (or not) as the mode is defined (made, and embedded, once)."""
+    from training.encoder.embed import run_whitens
+    from training.encoder.views import encoder_view, view_path
+
+    wanted = encoder_whitening(mode)
+    if wanted is None or wanted == run_whitens(encoder):
+        return encoder
+    view = encoder_view(encoder, view_path(encoder, wanted), wanted)
+    embed_for_policies(view, data, demo, progress)
+    return view
+
+
 def embed_for_policies(encoder: Path, data: Path, demo: str, progress: bool) -> None:
     """Cache the embeddings the policies and evaluations read: robot, this demonstrator's
     play/paired/eval videos and the robot eval prompts."""
@@ -223,13 +245,20 @@ def stage_policy(
 
 
 def train_policies(
-    cfg: ReproduceConfig, run: Path, data: Path, encoder: Path, store: Path, demo: str, progress: bool
+    cfg: ReproduceConfig,
+    run: Path,
+    data: Path,
+    encoders: dict[str, Path],
+    store: Path,
+    demo: str,
+    progress: bool,
 ) -> dict[tuple[str, int], Path]:
-    """``{(mode, seed): run}``: every mode's policies for one demonstrator, ``policy_jobs`` at a
-    time in worker processes. Seed-major, so a run stopped early has whole rows of seed 0."""
-    common = dict(cfg=cfg, run=run, data=data, encoder=encoder, store=store, demo=demo)
+    """``{(mode, seed): run}``: every mode's policies for one demonstrator (each on its
+    ``encoders[mode]``), ``policy_jobs`` at a time in worker processes. Seed-major, so a run
+    stopped early has whole rows of seed 0."""
+    common = dict(cfg=cfg, run=run, data=data, store=store, demo=demo)
     jobs = {
-        (mode, seed): {**common, "mode": mode, "seed": seed}
+        (mode, seed): {**common, "encoder": encoders[mode], "mode": mode, "seed": seed}
         for seed in range(cfg.policy_seeds)
         for mode in cfg.modes
     }
@@ -289,7 +318,7 @@ def collect_evaluations(run: Path) -> tuple[dict, dict]:
     """``(results, robot_results)``: every evaluation in ``RUN/eval/``, this invocation's and
     earlier ones' (over other demonstrators, modes or seeds), one cell per demonstrator and
     mode pooling its seeds (``pool_seeds``), in the canonical orders."""
-    from training.evaluation.metrics import pool_seeds
+    from training.evaluation.summary import pool_seeds
 
     found: dict[tuple[str, str, str], dict[int, dict]] = {}
     for path in sorted((run / "eval").glob("*/*.json")):
@@ -313,12 +342,18 @@ def _mode_rank(mode: str) -> int:
 
 
 def reproduce(
-    cfg: ReproduceConfig, out: str | Path, data: str | Path | None = None, progress: bool = True
+    cfg: ReproduceConfig,
+    out: str | Path,
+    data: str | Path | None = None,
+    progress: bool = True,
+    command: str | None = None,
 ) -> dict:
-    """Run (or resume) the whole experiment in ``out``; returns the results document."""
+    """Run (or resume) the whole experiment in ``out``; returns the results document.
+    ``command`` (the CLI's command line) is recorded in ``RUN/commands.txt``."""
     run = Path(out)
     run.mkdir(parents=True, exist_ok=True)
     cfg.save(run / "reproduce.json")
+    record_command(run, command)
     clock = StageTimes(run / "timings.json")
     with clock.stage("data"):
         data_dir = stage_data(cfg, run, Path(data) if data else None, progress)
@@ -328,19 +363,32 @@ def reproduce(
     for demo in cfg.demonstrators:
         with clock.stage(f"encoder/{demo}"):
             encoder = stage_encoder(cfg, run, data_dir, demo, progress)
+            encoders = {mode: mode_encoder(encoder, data_dir, demo, mode, progress) for mode in cfg.modes}
         with clock.stage(f"store/{demo}"):
             store = stage_store(run, data_dir, encoder, demo)
         manifest.encoders[demo] = str(encoder)
         manifest.stores[demo] = str(store)
         with clock.stage(f"policies/{demo}"):
-            policies = train_policies(cfg, run, data_dir, encoder, store, demo, progress)
+            policies = train_policies(cfg, run, data_dir, encoders, store, demo, progress)
         manifest.policies[demo] = {mode: str(policies[mode, 0]) for mode in cfg.modes}
+        views = {mode: str(enc) for mode, enc in encoders.items() if enc != encoder}
+        if views:
+            manifest.policy_encoders[demo] = views
         manifest.save(run / "manifest.json")
         with clock.stage(f"eval/{demo}"):
             for (mode, seed), policy in policies.items():
                 for prompts_of in (demo, "robot") if mode in cfg.robot_eval_modes else (demo,):
                     stage_eval(
-                        cfg, run, data_dir, encoder, policy, demo, mode, prompts_of, progress, seed=seed
+                        cfg,
+                        run,
+                        data_dir,
+                        encoders[mode],
+                        policy,
+                        demo,
+                        mode,
+                        prompts_of,
+                        progress,
+                        seed=seed,
                     )
     timing = {
         "wall_time_s": clock.wall_time_s,  # the whole run, summed over resumed invocations
@@ -350,12 +398,13 @@ def reproduce(
     return write_results(run, cfg, timing)
 
 
-def report_from_disk(out: str | Path) -> dict:
+def report_from_disk(out: str | Path, command: str | None = None) -> dict:
     """Rewrite a run's results.json, REPORT.md and results.png from the evaluations it holds,
     training and evaluating nothing (e.g. to see a multi-seed run that is not finished)."""
     run = Path(out)
     if not any((run / "eval").glob("*/*.json")):
         raise FileNotFoundError(f"{run} holds no evaluations (RUN/eval/<demo>/<mode>.json)")
+    record_command(run, command)
     cfg = ReproduceConfig.load(run / "reproduce.json")
     stages, invocations = recorded_times(run / "timings.json")
     timing = {
@@ -366,12 +415,54 @@ def report_from_disk(out: str | Path) -> dict:
     return write_results(run, cfg, timing)
 
 
+COMMANDS = "commands.txt"
+
+
+def record_command(run: Path, command: str | None) -> None:
+    """Append an invocation's command line to ``RUN/commands.txt`` (once per distinct line)."""
+    if not command:
+        return
+    path = run / COMMANDS
+    known = path.read_text().splitlines() if path.is_file() else []
+    if command not in known:
+        with path.open("a") as fh:
+            fh.write(command + "\n")
+
+
+def run_command(run: Path) -> str | None:
+    """The commands that wrote a run, in order, joined by " && " (results.json's ``command``)."""
+    path = run / COMMANDS
+    lines = [line for line in path.read_text().splitlines() if line.strip()] if path.is_file() else []
+    return " && ".join(lines) or None
+
+
+def prompt_design(results: dict) -> dict:
+    """``holdout`` (the compositions in prompt order), ``prompts_per_composition`` and the
+    prompt set's ``blind_ceiling``, from the first cell's per-trial records (every
+    demonstrator's prompts show the same compositions in the same order)."""
+    from training.evaluation.prompting import blind_ceiling, prompt_set, prompts_per_composition
+
+    cells = [c for per_mode in results.values() for c in per_mode.values() if c.get("per_trial")]
+    if not cells:
+        return {}
+    prompts = prompt_set(cells[0]["per_trial"])
+    holdout = list(dict.fromkeys(tuple(p) for p in prompts))
+    return {
+        "holdout": [list(c) for c in holdout],
+        "prompts_per_composition": prompts_per_composition(prompts),
+        "blind_ceiling": blind_ceiling(prompts),
+    }
+
+
 def write_results(run: Path, cfg: ReproduceConfig, timing: dict) -> dict:
-    from training.report import check_targets, write_report
+    from training.claims import check_targets
+    from training.report import write_report
 
     results, robot_results = collect_evaluations(run)
     document = {
+        "command": run_command(run),
         "preset": cfg.preset,
+        **prompt_design(results),
         "results": results,
         "robot_prompts": robot_results,
         "targets": check_targets(results, robot_results),

@@ -22,7 +22,7 @@ import json
 from pathlib import Path
 
 from training.encoder.q5 import SHARES, paired_share_curve, share_run
-from training.evaluation.metrics import pool_seeds
+from training.evaluation.summary import pool_seeds
 from training.reproduce import (
     ReproduceConfig,
     embed_for_policies,

@@ -222,15 +222,14 @@ PRESETS: dict[str, EncoderConfig] = {
     # negatives lie far apart in time, where only the object state, not the arm's pose,
     # tells frames apart; with a cosine-decayed rate, which keeps the last checkpoints together,
     # OT top-1 on sphere-easy went 0.26 -> 0.71 (docs/BENCHMARKS.md, "Encoder").
-    # Per-embodiment whitening of z then took sphere-easy / medium OT top-1 from 0.71 / 0.51 to
-    # 0.78 / 0.73 (same encoders).
-    # ``align`` (rotating each demonstrator's whitened cloud onto the robot's) stays off: it took
-    # one sphere-easy encoder from 0.75 to 0.93-0.95, but lowered a retrained sphere-easy seed 0
-    # (0.84 -> 0.78) and sphere-medium (0.74 -> 0.51) (docs/BENCHMARKS.md, "Rotating the
-    # demonstrator onto the robot"); ``--set align=true`` switches it on.
-    "small": EncoderConfig(
-        preset="small", sampling="spread", augment_per="window", lr_schedule="cosine", whiten=True
-    ),
+    # Its embeddings are the reference's, raw: per-embodiment whitening (sphere-easy / medium OT
+    # top-1 0.71 / 0.51 -> 0.78 / 0.73 on the same encoders) is an addition of ours, so it lives
+    # in views of the encoder for the rows that name it (``xskill+whiten``; views.py), and
+    # ``--set whiten=true`` trains a whitening encoder. ``align`` (rotating each demonstrator's
+    # whitened cloud onto the robot's) stays off: it took one sphere-easy encoder from 0.75 to
+    # 0.93-0.95, but lowered a retrained sphere-easy seed 0 (0.84 -> 0.78) and sphere-medium
+    # (0.74 -> 0.51) (docs/BENCHMARKS.md, "Rotating the demonstrator onto the robot").
+    "small": EncoderConfig(preset="small", sampling="spread", augment_per="window", lr_schedule="cosine"),
     # The reference sizes (GPU welcome).
     "paper": EncoderConfig(
         preset="paper",

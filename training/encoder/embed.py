@@ -50,8 +50,10 @@ ROBOT = "robot"
 
 
 @torch.no_grad()
-def embed_video(model: Encoder, frames: np.ndarray, batch: int = 512) -> np.ndarray:
-    """phi of every frame of a uint8 video ``[T, H, W, 3]`` -> float32 ``[T, D]`` (unit rows)."""
+def embed_video(model: Encoder, frames: np.ndarray, batch: int = 512, unit: bool = True) -> np.ndarray:
+    """phi of every frame of a uint8 video ``[T, H, W, 3]`` -> float32 ``[T, D]`` (unit rows;
+    ``unit=False``: the representation before its L2 normalisation, as the reference's
+    policies read it)."""
     model.eval()
     cfg = model.cfg
     n = len(frames)
@@ -62,9 +64,8 @@ def embed_video(model: Encoder, frames: np.ndarray, batch: int = 512) -> np.ndar
         ]
     )
     last = torch.clamp(torch.arange(n) + cfg.slide, max=n - 1)
-    out = torch.cat(
-        [model.from_features(feats[i : i + batch], feats[last[i : i + batch]]) for i in range(0, n, batch)]
-    )
+    head = model.from_features if unit else model.trajectory_representation
+    out = torch.cat([head(feats[i : i + batch], feats[last[i : i + batch]]) for i in range(0, n, batch)])
     return out.numpy().astype(np.float32)
 
 

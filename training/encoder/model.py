@@ -90,11 +90,15 @@ class Encoder(nn.Module):
         """``[N, 3, crop, crop]`` -> ``[N, width]``."""
         return self.cnn(images)
 
+    def trajectory_representation(self, first: torch.Tensor, last: torch.Tensor) -> torch.Tensor:
+        """The window's representation before L2 normalisation ``[N, dim]`` (what the reference's
+        policies read as the skill; its losses, like ours, see only the normalised ``z``)."""
+        tokens = torch.stack([self.cls.expand(first.shape[0], -1, -1)[:, 0], first, last], dim=1) + self.pos
+        return self.head(self.norm(self.transformer(tokens)[:, 0]))
+
     def from_features(self, first: torch.Tensor, last: torch.Tensor) -> torch.Tensor:
         """Window embeddings from the first and last frames' features ``[N, width]`` -> ``[N, dim]``."""
-        tokens = torch.stack([self.cls.expand(first.shape[0], -1, -1)[:, 0], first, last], dim=1) + self.pos
-        h = self.norm(self.transformer(tokens)[:, 0])
-        return F.normalize(self.head(h), dim=-1)
+        return F.normalize(self.trajectory_representation(first, last), dim=-1)
 
     def forward(self, first: torch.Tensor, last: torch.Tensor) -> torch.Tensor:
         """Window embeddings from images of the first and last frames ``[N, 3, crop, crop]``."""

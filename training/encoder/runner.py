@@ -4,7 +4,8 @@ The encoder's side of the inference boundary, beside ``training.policy.runner.Po
 the service, the SDK's examples and the tests load phi through this, never through the
 trainer. ``embed`` may be called from several threads (eval mode, no state).
 
-A run that whitens (``EncoderConfig.whiten``) needs to know who recorded a video:
+A run that whitens (``whiten`` in its ``config.json``, which a view of the run may set
+otherwise than its checkpoints: ``views.py``) needs to know who recorded a video:
 ``embodiment`` is "robot" or a demonstrator's name, the run's own demonstrator by default.
 Its statistics come from ``RUN/whitening/`` (written at the end of training), or are fitted
 from the run's dataset when that file is missing and the dataset is at hand.
@@ -19,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from training.encoder.config import EncoderConfig
-from training.encoder.embed import embed_video, run_whitening, whitening_path
+from training.encoder.embed import embed_video, run_whitening, run_whitens, whitening_path
 from training.encoder.model import Encoder
 from training.encoder.trainer import load_encoder
 from training.encoder.whitening import EmbodimentWhitening
@@ -69,7 +70,7 @@ class EncoderRunner:
             meta = {}
         meta = meta if isinstance(meta, dict) else {}
         whitening = None
-        if cfg.whiten:
+        if run_whitens(run):
             demo = meta.get("demonstrator")
             data = meta.get("data")
             data = data if data and (Path(data) / "card.json").is_file() else None

@@ -332,6 +332,8 @@ def train(
         saved = EncoderConfig.from_dict(state["config"])
         cfg = saved.replace(steps=cfg.steps, max_minutes=cfg.max_minutes)
     meta = json.loads((run / CONFIG).read_text()) if (run / CONFIG).is_file() else {}
+    if meta.get("view_of"):  # its checkpoints are the base run's (training.encoder.views)
+        raise ValueError(f"{run} is a view of the encoder run {meta['view_of']}: train that run instead")
     if meta and meta.get("demonstrator") not in (None, demonstrator):
         raise ValueError(f"{run} was trained for demonstrator {meta['demonstrator']!r}, not {demonstrator!r}")
     start = None

@@ -42,7 +42,8 @@ from sim.dataset import KitchenDataset
 from sim.tasks import TASK_NAMES
 from training.encoder.embed import load_embeddings
 from training.evaluation.evaluate import BASE_SEED, evaluate_policy
-from training.evaluation.metrics import diagnostics, summarise, task_imprecision, task_recall
+from training.evaluation.metrics import task_imprecision, task_recall
+from training.evaluation.summary import diagnostics, summarise
 from training.policy.data import episode_skill_targets, skill_rule, snapshot_indices
 from training.policy.runner import DEFAULT_MAX_STEPS, Execution, PolicyRunner, rollout
 

@@ -21,7 +21,8 @@ import numpy as np
 
 from sim.atomic import atomic_path
 from sim.dataset import KitchenDataset
-from training.encoder.embed import load_embeddings
+from training.encoder.embed import load_embeddings, run_whitens
+from training.modes import base_mode, encoder_whitening
 
 PROMPTS = "prompts"
 
@@ -165,6 +166,7 @@ def mode_prompts(
     progress: bool = True,
 ) -> dict[str, dict[str, np.ndarray]]:
     """``{source: {robot episode: [T', D]}}`` for a mode; imagined demos cached under ``run``."""
+    given, mode = mode, base_mode(mode)
     sources: dict[str, dict[str, np.ndarray]] = {"robot": robot}
     if mode == "oracle":
         sources["paired"] = paired_prompts(encoder_run, data_dir, demonstrator)
@@ -187,8 +189,22 @@ def mode_prompts(
                 np.savez(tmp, **prompts)
             sources["imagined"] = prompts
     elif mode != "xskill":
-        raise ValueError(f"unknown mode {mode!r}")
+        raise ValueError(f"unknown mode {given!r}")
     missing = [k for k in robot if any(k not in s for s in sources.values())]
     if missing:
-        raise ValueError(f"{len(missing)} robot episodes have no {mode} prompt, e.g. {missing[0]}")
+        raise ValueError(f"{len(missing)} robot episodes have no {given} prompt, e.g. {missing[0]}")
     return sources
+
+
+def check_embeddings(mode: str, encoder_run: str | Path) -> None:
+    """Refuse an encoder run whose embeddings are not the ones ``mode`` is defined on (the
+    ``xskill`` row is the paper's, raw; ``xskill+whiten`` whitened per embodiment)."""
+    wanted = encoder_whitening(mode)
+    if wanted is None or run_whitens(encoder_run) == wanted:
+        return
+    flag = "--whiten" if wanted else "--no-whiten"
+    raise ValueError(
+        f"mode {mode} is defined on {'whitened' if wanted else 'raw'} embeddings, but the encoder run "
+        f"{encoder_run} {'does not whiten' if wanted else 'whitens'} them; make a view of it with "
+        f"`rhyme encoder view --encoder {encoder_run} {flag} --out VIEW` and pass --encoder VIEW"
+    )

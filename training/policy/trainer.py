@@ -39,7 +39,7 @@ from training.policy.data import (
     start_weights,
 )
 from training.policy.model import PromptPolicy
-from training.policy.prompts import PROMPTS, confident_episodes, mode_prompts
+from training.policy.prompts import PROMPTS, check_embeddings, confident_episodes, mode_prompts
 from training.runs import CONFIG, METRICS, latest_checkpoint, read_metrics, save_checkpoint, seed_everything
 
 LOSS_PLOT = "losses.png"
@@ -210,6 +210,7 @@ def train(
             raise ValueError(f"{run} holds a policy with a {saved.head} head, not {cfg.head}")
         cfg = saved.replace(steps=cfg.steps, max_minutes=cfg.max_minutes)
     _, enc_cfg, enc_step = load_encoder(encoder_run)
+    check_embeddings(cfg.mode, encoder_run)
     cfg = cfg.replace(emb_dim=enc_cfg.dim)
     if state is None:  # sizes come from the data: the kitchen's 30 / 9, or an imported robot's own
         obs_dim, action_dim = robot_dims(data_dir)

@@ -1,0 +1,78 @@
+"""Does L2 normalisation of z change what a policy sees? The norms of phi's representation
+before normalisation, per embodiment.
+
+Our embeddings are unit rows (the retrieval contract: cosine OT costs); the reference's
+policies read the trajectory representation before that normalisation. If its norm is about
+the same for every frame of every embodiment, normalising removes nothing a policy could
+use; if a demonstrator's norms differ from the robot's, an unnormalised XSkill sees its
+prompts further out of distribution than ours does. Per embodiment this reports the norm's
+mean, standard deviation and coefficient of variation over frames (robot: the robot
+episodes; a demonstrator: its play clips and eval prompts), and the ratio of each
+demonstrator's mean norm to the robot's::
+
+    python benchmarks/embedding_norms.py --encoder runs/reproduce-small/encoders/sphere-easy \\
+        --data data/small --out runs/embedding-norms-sphere-easy.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from sim.dataset import KitchenDataset
+from training.encoder.embed import embed_video
+from training.encoder.trainer import load_encoder
+
+
+def norm_summary(norms: np.ndarray) -> dict:
+    mean = float(norms.mean())
+    return {
+        "mean": mean,
+        "std": float(norms.std()),
+        "cv": float(norms.std() / mean),
+        "frames": int(norms.size),
+    }
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--encoder", type=Path, required=True)
+    p.add_argument("--data", type=Path, required=True)
+    p.add_argument("--max-videos", type=int, default=40, help="Videos per collection (evenly spaced).")
+    p.add_argument("--out", type=Path)
+    args = p.parse_args()
+    model, _, step = load_encoder(args.encoder)
+    ds = KitchenDataset(args.data)
+    demo = json.loads((args.encoder / "config.json").read_text()).get("demonstrator")
+    collections = {"robot": [("robot", None)], demo: [("play", demo), ("eval", demo)]}
+    report: dict = {
+        "command": " ".join(["python", "benchmarks/embedding_norms.py", *map(shlex.quote, sys.argv[1:])]),
+        "encoder": str(args.encoder),
+        "step": step,
+        "embodiments": {},
+    }
+    for who, splits in collections.items():
+        norms = []
+        for split, d in splits:
+            episodes = list(ds.episodes(split, d))
+            picks = np.linspace(0, len(episodes) - 1, min(args.max_videos, len(episodes))).round().astype(int)
+            for i in sorted(set(picks.tolist())):
+                r = embed_video(model, episodes[i].group["frames"][:], unit=False)
+                norms.append(np.linalg.norm(r, axis=1))
+        report["embodiments"][who] = norm_summary(np.concatenate(norms))
+    robot_mean = report["embodiments"]["robot"]["mean"]
+    report["mean_ratio_to_robot"] = {w: s["mean"] / robot_mean for w, s in report["embodiments"].items()}
+    text = json.dumps(report, indent=2)
+    print(text)
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(text + "\n")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,104 @@
+"""Is our XSkill robust to demonstrator prompts because of its policy's regularisers?
+
+The ``small`` policy preset trains the head on noisy skills (``skill_noise`` 0.3) and on a
+share of the skill transformer's own predictions (``predicted_skill_share`` 0.125): both make
+the head tolerate a skill that is off, which may be what keeps an unseen demonstrator's
+prompt from failing. The paper's XSkill has neither. This trains the ``xskill`` policy of a
+reproduction again with both off (same encoder view: the raw embeddings; same data, seed and
+steps), evaluates it like the run's cells (prompt-specific recall, exact match, the
+null-prompt control) and writes both side by side::
+
+    python benchmarks/xskill_robustness.py --run runs/reproduce-small --demonstrator sphere-easy \\
+        --demonstrator sphere-hard --out docs/results/xskill-robustness.json
+
+Policies and evaluations go under ``RUN/ablations/xskill-no-regularisers/<demo>/`` and are
+reused by a rerun. The run's own cell is read from ``RUN/eval/<demo>/xskill.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+from pathlib import Path
+
+from training.evaluation.summary import pool_seeds
+from training.manifest import Manifest
+
+ABLATION = "xskill-no-regularisers"
+OFF = {"skill_noise": 0.0, "predicted_skill_share": 0.0}
+FIGURES = ("prompt_specific_recall", "exact_match", "task_recall", "task_imprecision")
+
+
+def cell_summary(evaluation: dict) -> dict:
+    """A cell's figures with their standard errors over trials, and its null-prompt control."""
+    cell = pool_seeds({0: evaluation})
+    out = {k: cell[k] for k in FIGURES}
+    out |= {f"{k}_stderr": cell.get(f"{k}_stderr") for k in FIGURES if cell.get(f"{k}_stderr") is not None}
+    null = cell.get("null_prompt")
+    out["null_prompt"] = (
+        None if null is None else {k: null[k] for k in ("task_recall", "tasks_per_trial", "trials")}
+    )
+    out["trials"] = cell["trials"]
+    return out
+
+
+def train_and_evaluate(run: Path, demo: str, workers: int) -> tuple[Path, dict]:
+    """The ablated policy of ``demo`` (trained if missing) and its evaluation (cached)."""
+    from training.evaluation.evaluate import evaluate_policy, write_result
+    from training.policy.config import preset
+    from training.policy.trainer import train
+    from training.reproduce import ReproduceConfig, _finished
+
+    cfg = ReproduceConfig.load(run / "reproduce.json")
+    manifest = Manifest.load(run / "manifest.json")
+    encoder = manifest.encoder(demo, "xskill")
+    out = run / "ablations" / ABLATION / demo
+    pol_cfg = preset(cfg.policy_preset, mode="xskill", steps=cfg.policy_steps, seed=0, **OFF)
+    if not _finished(out / "policy", pol_cfg.steps, pol_cfg.max_minutes):
+        train(pol_cfg, manifest.data, encoder, demo, out / "policy")
+    path = out / "eval.json"
+    if not path.is_file():
+        result = evaluate_policy(
+            out / "policy",
+            encoder,
+            manifest.data,
+            demo,
+            checkpoints=cfg.eval_checkpoints,
+            max_steps=cfg.eval_max_steps,
+            max_prompts=cfg.eval_prompts,
+            workers=workers,
+        )
+        write_result(result, path)
+    return out, json.loads(path.read_text())
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--run", type=Path, required=True, help="A `rhyme reproduce` output folder.")
+    p.add_argument("--demonstrator", action="append", required=True)
+    p.add_argument("--workers", type=int, default=2, help="Rollout processes.")
+    p.add_argument("--out", type=Path, required=True)
+    args = p.parse_args()
+    report: dict = {
+        "command": " ".join(["python", "benchmarks/xskill_robustness.py", *map(shlex.quote, sys.argv[1:])]),
+        "run": str(args.run),
+        "ablation": OFF,
+        "demonstrators": {},
+    }
+    for demo in args.demonstrator:
+        baseline = json.loads((args.run / "eval" / demo / "xskill.json").read_text())
+        folder, ablated = train_and_evaluate(args.run, demo, args.workers)
+        report["demonstrators"][demo] = {
+            "xskill": cell_summary(baseline),
+            ABLATION: cell_summary(ablated),
+            "policy": str(folder / "policy"),
+        }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(report, indent=2) + "\n")
+    print(json.dumps(report, indent=2))
+
+
+if __name__ == "__main__":
+    main()

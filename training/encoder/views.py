@@ -1,0 +1,66 @@
+"""Another view of a trained encoder: the same weights, whitened per embodiment or not.
+
+Per-embodiment whitening (``whitening.py``) is applied after phi, so one trained encoder
+serves both the paper's raw embeddings and our whitened ones. A *view* is a run directory
+that shares the base run's checkpoints (a relative symlink) and carries its own
+``config.json`` (``whiten`` set as asked), embedding caches and whitening statistics::
+
+    VIEW/config.json      the base run's, with "whiten" and "view_of" set
+    VIEW/checkpoints  ->  BASE/checkpoints
+    VIEW/whitening/       fitted on the dataset's unlabelled robot and play videos (whiten on)
+    VIEW/embeddings/      its own caches
+
+Everything that loads an encoder (embedding, evaluation, the policy trainer, the service)
+reads a view as a run; whether it whitens comes from ``config.json``
+(``embed.run_whitens``). ``rhyme reproduce`` trains each demonstrator's encoder once and
+gives the ``xskill`` row (the paper's XSkill: raw embeddings) and the ``xskill+whiten`` row
+the views they need.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from sim.atomic import write_text_atomic
+from training.runs import CHECKPOINTS
+
+
+def encoder_view(base: str | Path, out: str | Path, whiten: bool) -> Path:
+    """Make (or check) the view of ``base`` at ``out``; returns ``out``.
+
+    ``out`` may already hold this view (a resumed run): kept as is. A folder there that is
+    another view, or not a view, raises ``ValueError``. Whitening statistics are fitted the
+    first time an embedding of the view needs them (``embed.run_whitening``).
+    """
+    base, out = Path(base), Path(out)
+    config_path = base / "config.json"
+    if not config_path.is_file() or not (base / CHECKPOINTS).is_dir():
+        raise FileNotFoundError(f"{base} is not a trained encoder run (no config.json or {CHECKPOINTS}/)")
+    config = json.loads(config_path.read_text())
+    if config.get("view_of"):  # a view of a view is a view of its base
+        base = Path(config["view_of"])
+    wanted = {
+        **config,
+        "whiten": bool(whiten),
+        "align": bool(config.get("align")) and whiten,
+        "view_of": str(base),
+    }
+    if out.exists():
+        existing = out / "config.json"
+        if not existing.is_file() or json.loads(existing.read_text()).get("view_of") != str(base):
+            raise ValueError(f"{out} exists and is not a view of {base}: give another path or delete it")
+        if json.loads(existing.read_text()).get("whiten") != wanted["whiten"]:
+            raise ValueError(f"{out} is a view of {base} with whiten={not whiten}: delete it to remake it")
+        return out
+    out.mkdir(parents=True)
+    os.symlink(os.path.relpath(base.resolve() / CHECKPOINTS, out.resolve()), out / CHECKPOINTS)
+    write_text_atomic(out / "config.json", json.dumps(wanted, indent=2) + "\n")
+    return out
+
+
+def view_path(base: str | Path, whiten: bool) -> Path:
+    """Where ``rhyme reproduce`` keeps a view of ``base``: beside it, ``<base>+whiten`` or ``<base>+raw``."""
+    base = Path(base)
+    return base.with_name(f"{base.name}{'+whiten' if whiten else '+raw'}")
