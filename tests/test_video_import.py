@@ -7,11 +7,12 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from rhyme_cli import app
 from sim.dataset import KitchenDataset
-from sim.labels import read_labels
+from sim.labels import LabelsError, read_labels
 from sim.tasks import TASK_NAMES
 from sim.video import write_video
 from sim.video_decode import decode_video
@@ -114,3 +115,46 @@ def test_labels_files_in_both_forms(tmp_path: Path) -> None:
         ],
     )
     assert result.exit_code == 2 and "needs a header with 'file' and 'tasks'" in result.output
+    assert "its header has ['name', 'what']" in result.output
+
+
+def test_import_videos_takes_a_file_task_header_and_json_task_rows(tmp_path: Path) -> None:
+    """``rhyme data import-videos`` with one task per video, as a ``file,task`` CSV and as JSON
+    rows with ``"task"``."""
+    folder = tmp_path / "videos"
+    names = _videos(folder, 4)
+    (tmp_path / "labels.csv").write_text(
+        "file,task\n" + "".join(f"{n},{TASK_NAMES[i]}\n" for i, n in enumerate(names))
+    )
+    rows = [{"file": n, "task": TASK_NAMES[i]} for i, n in enumerate(names)]
+    (tmp_path / "labels.json").write_text(json.dumps(rows))
+    for labels in ("labels.csv", "labels.json"):
+        out = tmp_path / f"ds-{labels}"
+        args = ["data", "import-videos", str(folder), "--labels", str(tmp_path / labels)]
+        result = CliRunner().invoke(
+            app, [*args, "--demonstrator", "human", "--out", str(out), "--image-size", "32"]
+        )
+        assert result.exit_code == 0 and '"imported": 4' in result.output, result.output
+        clips = list(KitchenDataset(out).episodes("play", "human"))
+        assert [c.tasks for c in clips] == [[t] for t in TASK_NAMES[:4]]
+
+
+def test_labels_take_one_task_per_video_under_task_or_tasks(tmp_path):
+    """The common case, one task per video: a ``file,task`` CSV header and JSON rows with
+    ``"task"`` read like their ``tasks`` forms; a JSON row with neither names its keys."""
+    (tmp_path / "one.csv").write_text("file, task\na.mp4,kettle\nb.mp4,microwave;kettle\n")
+    assert [(r.file, r.tasks) for r in read_labels(tmp_path / "one.csv")] == [
+        ("a.mp4", ["kettle"]),
+        ("b.mp4", ["microwave", "kettle"]),
+    ]
+    rows = [{"file": "a.mp4", "task": "kettle"}, {"file": "b.mp4", "task": ["light switch"], "split": "eval"}]
+    (tmp_path / "one.json").write_text(json.dumps(rows))
+    assert [(r.file, r.tasks, r.split) for r in read_labels(tmp_path / "one.json")] == [
+        ("a.mp4", ["kettle"], "play"),
+        ("b.mp4", ["light switch"], "eval"),
+    ]
+    (tmp_path / "bad.json").write_text(json.dumps([{"file": "a.mp4", "label": "kettle"}]))
+    with pytest.raises(
+        LabelsError, match=r"row 0 needs 'file' and 'tasks' \(or 'task'\); it has \['file', 'label'\]"
+    ):
+        read_labels(tmp_path / "bad.json")
