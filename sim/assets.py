@@ -170,8 +170,22 @@ def build_spec(decimate_robot: bool = True) -> mujoco.MjSpec:
 
 
 def build_model(decimate_robot: bool = True) -> mujoco.MjModel:
-    """A fresh compiled kitchen model (each env owns its own; compilation ~0.25 s)."""
+    """A fresh compiled kitchen model (compilation ~0.15-0.25 s; see ``shared_model``)."""
     return build_spec(decimate_robot).compile()
+
+
+@functools.lru_cache(maxsize=2)
+def shared_model(decimate_robot: bool = True) -> mujoco.MjModel:
+    """The kitchen compiled once per process, shared by every env of the process.
+
+    MuJoCo reads an ``mjModel`` and writes only the ``mjData`` it is given (``mj_step``,
+    ``mj_forward``; one model, many datas is its documented way to run in parallel), and no
+    code here writes to a model, so each env keeps its own ``MjData`` over this one model: a
+    rollout, a service session or an evaluation trial no longer pays the compilation (which
+    was most of a served ``/act``'s first chunk). Code that must change a model takes
+    ``build_model()``'s own copy instead.
+    """
+    return build_model(decimate_robot)
 
 
 def robot_geom_ids(model: mujoco.MjModel) -> np.ndarray:

@@ -18,7 +18,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from sim.assets import AGENT_NAMES, DEFAULT_CAMERA, HIDDEN_AGENT_POS, build_model
+from sim.assets import AGENT_NAMES, DEFAULT_CAMERA, HIDDEN_AGENT_POS, shared_model
 from sim.constants import CONTROL_HZ, FRAME_SKIP, N_QPOS, N_ROBOT_Q
 from sim.tasks import TASK_NAMES, completed_tasks, parse_tasks
 
@@ -53,7 +53,7 @@ class FrankaKitchenEnv(gym.Env):
         self.include_velocities = include_velocities
         self.init_noise = init_noise
 
-        self.model = build_model()
+        self.model = shared_model()  # read-only, one per process; the state lives in self.data
         self.data = mujoco.MjData(self.model)
         if camera not in [self.model.camera(i).name for i in range(self.model.ncam)]:
             raise ValueError(f"unknown camera {camera!r}")

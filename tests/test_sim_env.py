@@ -135,3 +135,21 @@ def test_the_domain_constants_are_the_model_and_the_env() -> None:
     assert obs.shape == (OBS_DIM,) and env.action_space.shape == (ACTION_DIM,)
     assert env.metadata["render_fps"] == CONTROL_HZ and FRAME_SKIP == 40
     env.close()
+
+
+def test_envs_of_one_process_share_one_compiled_kitchen_and_keep_their_own_state():
+    """The model is compiled once per process (a rollout or a service session pays no
+    compilation); stepping one env leaves another's state where it was."""
+    from sim.assets import shared_model
+
+    a, b = FrankaKitchenEnv(), FrankaKitchenEnv()
+    assert a.model is b.model is shared_model()
+    obs_a, _ = a.reset(seed=0)
+    obs_b, _ = b.reset(seed=0)
+    np.testing.assert_array_equal(obs_a, obs_b)
+    for _ in range(10):
+        a.step(obs_a[:9] + 0.2)
+    np.testing.assert_array_equal(b.observation(), obs_b)  # b did not move
+    assert not np.allclose(a.observation()[:9], obs_b[:9])
+    again, _ = FrankaKitchenEnv().reset(seed=0)
+    np.testing.assert_array_equal(again, obs_a)  # a fresh env on the shared model starts alike
