@@ -84,6 +84,12 @@ def generate_cmd(
     demonstrator: list[str] = typer.Option(
         None, "--demonstrator", help="Only these sphere demonstrators (repeatable; default: the preset's)."
     ),
+    image_size: int | None = typer.Option(
+        None,
+        "--image-size",
+        min=16,
+        help="Frame size in px (default: the preset's; the reference renders 128).",
+    ),
 ) -> None:
     """Generate robot episodes, play clips, paired videos and eval prompts."""
     from sim.generate import generate
@@ -98,6 +104,7 @@ def generate_cmd(
             noisy_share=noisy_share,
             noise_sigma=noise_sigma,
             demonstrators=tuple(demonstrator) if demonstrator else None,
+            image_size=image_size,
         )
     except ValueError as exc:
         fail(str(exc))

@@ -280,12 +280,14 @@ def generate(
     noisy_share: float | None = None,
     noise_sigma: float | None = None,
     demonstrators: tuple[str, ...] | None = None,
+    image_size: int | None = None,
 ) -> dict:
     """Generate (or finish generating) a dataset; returns its summary.
 
     ``noisy_share`` / ``noise_sigma`` override the preset's DART episodes (docs/DATASETS.md);
     ``demonstrators`` keeps only those sphere demonstrators (every episode that remains is the
-    one the full preset would hold, since each demonstrator draws from its own streams).
+    one the full preset would hold, since each demonstrator draws from its own streams);
+    ``image_size`` renders the same episodes at another size.
     """
     if workers < 1:
         raise ValueError(f"--workers must be at least 1, got {workers}")
@@ -294,6 +296,7 @@ def generate(
         noisy_share=noisy_share,
         noise_sigma=noise_sigma,
         demonstrators=tuple(demonstrators) if demonstrators else None,
+        image_size=image_size,
     )
     plan = make_plan(cfg, seed, parse_holdout(holdout))
     out = Path(out)
