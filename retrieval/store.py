@@ -25,6 +25,11 @@ Schema versions (``schema_version`` in ``store_meta``): 1 named the demonstrator
 ``embodiment``; 2 names it ``demonstrator``. Opening a version-1 store for writing renames
 the column in one transaction and records version 2; a read-only open reads it as it is.
 
+A full disk: a write that finds no room raises ``StoreFull`` (``retrieval.faults``) having
+written nothing (SQLite rolls the transaction back), the store stays open and readable, and
+the next write after space is freed succeeds; ``store.disk`` says whether the last write
+found the disk full.
+
 Concurrency: writes are serialised by a mutex; reads use one SQLite connection per
 thread (WAL readers never block the writer); the index has its own readers-writer
 lock. A delete takes the index write lock across its commit, so a query that holds
@@ -33,6 +38,7 @@ the read lock can still fetch the full embeddings of every clip it found.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import re
 import shutil
@@ -51,6 +57,7 @@ import numpy as np
 
 from retrieval.embeddings import as_embedding_sequence
 from retrieval.errors import DimensionMismatch, DuplicateClip, InvalidEmbeddings, ReadOnlyStore, UnknownClip
+from retrieval.faults import DiskState, is_disk_full
 from retrieval.index import STORAGES, ClipIndex, ClipInfo
 from retrieval.locks import DirectoryLock
 from retrieval.resample import resample_frames
@@ -199,6 +206,7 @@ class ClipStore:
 
     def _open(self, dim: int | None, frames_per_clip: int | None, progress: bool) -> None:
         read_only = self.read_only
+        self.disk = DiskState(self.directory)
         self._write_lock = threading.Lock()
         self._local = threading.local()
         self._read_conns: list[sqlite3.Connection] = []
@@ -326,7 +334,7 @@ class ClipStore:
             self._write_meta({"schema_version": SCHEMA_VERSION})
             conn.execute("COMMIT")
         except BaseException:
-            conn.execute("ROLLBACK")
+            _rollback(conn)
             raise
         meta["schema_version"] = str(SCHEMA_VERSION)
 
@@ -433,8 +441,21 @@ class ClipStore:
                 )
                 for k, p in zip(keys, prepared, strict=True)
             ]
-            self.index.add(resampled, infos)
+            try:
+                self.index.add(resampled, infos)
+            except OSError as exc:  # an on-disk index out of room: take the rows back out
+                if not is_disk_full(exc):
+                    raise
+                self._unwrite(keys)
+                raise self.disk.refuse(f"{len(prepared)} clip(s) (their index copies)") from exc
         return ids
+
+    def _unwrite(self, keys: list[int]) -> None:
+        """Delete rows just committed whose index copies could not be written (best effort:
+        rows a full disk keeps are indexed at the next open, which rebuilds the index)."""
+        marks = ",".join("?" * len(keys))
+        with contextlib.suppress(sqlite3.Error):
+            self._conn.execute(f"DELETE FROM clips WHERE key IN ({marks})", keys)
 
     def _prepare(self, i: int, clip: NewClip, total: int) -> tuple:
         label = _label(i, total)
@@ -486,12 +507,15 @@ class ClipStore:
                 keys.append(int(cur.lastrowid))
             conn.execute("COMMIT")
         except sqlite3.IntegrityError as exc:
-            conn.execute("ROLLBACK")
+            _rollback(conn)
             clashing = self._existing_ids([p[0] for p in prepared])
             raise DuplicateClip(f"clip id {clashing[0]!r} already exists" if clashing else str(exc)) from exc
-        except BaseException:
-            conn.execute("ROLLBACK")
+        except BaseException as exc:
+            _rollback(conn)
+            if is_disk_full(exc):
+                raise self.disk.refuse(f"{len(prepared)} clip(s)") from exc
             raise
+        self.disk.wrote()
         return keys
 
     def _existing_ids(self, ids: list[str]) -> list[str]:
@@ -515,9 +539,12 @@ class ClipStore:
                 try:
                     self._conn.execute("DELETE FROM clips WHERE key = ?", (row[0],))
                     self._conn.execute("COMMIT")
-                except BaseException:
-                    self._conn.execute("ROLLBACK")
+                except BaseException as exc:
+                    _rollback(self._conn)
+                    if is_disk_full(exc):
+                        raise self.disk.refuse(f"the deletion of {clip_id!r}") from exc
                     raise
+                self.disk.wrote()
                 self.index.remove_locked([row[0]])
 
     # -- reads ------------------------------------------------------------------------------
@@ -578,6 +605,13 @@ class _EmptyIndex(ClipIndex):
     def __init__(self, frames_per_clip: int) -> None:
         super().__init__(dim=1, frames_per_clip=frames_per_clip, capacity=1)
         self.dim = None  # type: ignore[assignment]
+
+
+def _rollback(conn: sqlite3.Connection) -> None:
+    """Roll back the open transaction, if SQLite has not already (it has after SQLITE_FULL:
+    a second ROLLBACK would fail with "no transaction is active")."""
+    if conn.in_transaction:
+        conn.execute("ROLLBACK")
 
 
 def _label(i: int, total: int) -> str:

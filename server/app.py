@@ -17,6 +17,7 @@ from fastapi import FastAPI
 from fastapi_offline import FastAPIOffline
 
 from retrieval.errors import DimensionMismatch
+from retrieval.faults import free_bytes
 from retrieval.imagine import RecallMonitor
 from retrieval.search import SearchConfig
 from retrieval.store import ClipStore
@@ -59,7 +60,16 @@ def create_app(settings: Settings | None = None, store: ClipStore | None = None)
         state = holder.get("state")
         return float(len(state.sessions)) if state is not None and state.sessions is not None else None
 
-    metrics = ServiceMetrics(clip_count, recall, act_inflight, sessions)
+    def store_writable() -> float | None:
+        return float(not holder["state"].store.disk.full) if "state" in holder else None
+
+    def store_free_bytes() -> float | None:
+        if "state" not in holder:
+            return None
+        free = free_bytes(holder["state"].store.directory)
+        return None if free is None else float(free)
+
+    metrics = ServiceMetrics(clip_count, recall, act_inflight, sessions, store_writable, store_free_bytes)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:

@@ -21,6 +21,7 @@ from retrieval.errors import (
     UnknownClip,
     WorkLimitExceeded,
 )
+from retrieval.faults import StoreFull
 from server.limits import ClientGone
 from server.state import get_state
 from sim.video_decode import VideoError
@@ -47,6 +48,7 @@ _STATUS: list[tuple[type[RetrievalError], int]] = [
     (InvalidEmbeddings, 422),
     (InvalidRequest, 422),
     (WorkLimitExceeded, 413),
+    (StoreFull, 507),  # RFC 4918: the server cannot store what the request needs
 ]
 MAX_LISTED_ERRORS = 20
 
@@ -60,7 +62,10 @@ def status_for(exc: RetrievalError) -> int:
 
 def install(app: FastAPI) -> None:
     @app.exception_handler(RetrievalError)
-    async def _retrieval_error(_: Request, exc: RetrievalError) -> JSONResponse:
+    async def _retrieval_error(request: Request, exc: RetrievalError) -> JSONResponse:
+        if isinstance(exc, StoreFull):
+            log.warning("write refused: %s", exc)
+            get_state(request).metrics.store_full.inc()
         return JSONResponse(status_code=status_for(exc), content={"detail": str(exc)})
 
     @app.exception_handler(StarletteHTTPException)

@@ -58,6 +58,8 @@ class ServiceMetrics:
         recall: Callable[[], float | None],
         act_inflight: Callable[[], float | None] = lambda: None,
         sessions: Callable[[], float | None] = lambda: None,
+        store_writable: Callable[[], float | None] = lambda: None,
+        store_free_bytes: Callable[[], float | None] = lambda: None,
     ) -> None:
         self.registry = r = CollectorRegistry()
         ProcessCollector(registry=r)
@@ -113,6 +115,12 @@ class ServiceMetrics:
             buckets=LATENCY_BUCKETS,
             registry=r,
         )
+        self.store_full = Counter(
+            "rhyme_store_full_refusals", "Writes refused (507) because the store's disk is full.", registry=r
+        )
+        self.videos_unsaved = Counter(
+            "rhyme_act_videos_unsaved", "Requested rollout videos not kept (their disk is full).", registry=r
+        )
         self.stopped = Counter(
             "rhyme_work_stopped",
             "Requests whose client left: queued work skipped or running work stopped, by route and when.",
@@ -126,6 +134,12 @@ class ServiceMetrics:
                     ("rhyme_approx_recall", "Audited top-1 recall of approximate mode.", recall),
                     ("rhyme_act_inflight", "/act requests admitted (running or queued).", act_inflight),
                     ("rhyme_act_sessions", "Open closed-loop sessions.", sessions),
+                    (
+                        "rhyme_store_writable",
+                        "1 while the store takes writes, 0 while its disk is full.",
+                        store_writable,
+                    ),
+                    ("rhyme_store_free_bytes", "Bytes free on the store's filesystem.", store_free_bytes),
                 ]
             )
         )

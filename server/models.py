@@ -187,12 +187,23 @@ class PolicyInfo(BaseModel):
     emb_dim: int
 
 
+class StoreHealth(BaseModel):
+    """Whether the store takes writes: ``writable`` false while its disk is full (since
+    ``full_since``, Unix time), until a write succeeds again."""
+
+    writable: bool
+    full_since: float | None = None
+    refused_writes: int = Field(description="Writes refused for lack of disk space since the start.")
+    free_bytes: int | None = Field(description="Bytes free on the store's filesystem (None: unknown).")
+
+
 class Health(BaseModel):
     status: str
     clips: int
     dim: int | None
     encoder: EncoderInfo | None = None
     policy: PolicyInfo | None = None
+    store: StoreHealth | None = None
 
 
 # -- /act ----------------------------------------------------------------------------------
@@ -219,6 +230,9 @@ class ActOut(BaseModel):
         description="decode, encode, first_chunk (request start to the first action chunk), rollout, total."
     )
     video_url: str | None = None
+    video_error: str | None = Field(
+        default=None, description="Why a requested rollout video was not kept (e.g. its disk is full)."
+    )
 
 
 class SessionCreated(BaseModel):
@@ -279,6 +293,8 @@ ERROR_MEANINGS: dict[int, str] = {
     422: "Well-formed but invalid: a field out of range, wrong embedding width, zero or non-finite rows",
     429: "Too many open sessions (in all, or for this client)",
     503: "Busy: the decoders, searches or rollouts are full; retry after Retry-After seconds",
+    507: "The store's disk is full: nothing of this write was stored (reads, /imagine and /act keep "
+    "working); retry once space is freed, no restart needed",
 }
 
 

@@ -21,6 +21,7 @@ from pydantic import BaseModel
 from starlette.concurrency import run_in_threadpool
 
 from retrieval.cancel import Cancelled
+from retrieval.faults import is_disk_full
 from server.auth import require_token
 from server.errors import InvalidInput
 from server.limits import ClientGone, stop_on_disconnect
@@ -121,13 +122,21 @@ async def act(request: Request) -> ActOut:
         raise ClientGone(request, "running") from None
     finally:
         state.act_inflight -= 1
-    url = None
+    url, video_error = None, None
     if result.frames is not None:
         t0 = time.perf_counter()
         fps = CONTROL_HZ / video_stride(max_steps, settings.max_act_video_frames)
-        vid = await run_in_threadpool(state.videos.add, result.frames, fps)
+        try:
+            vid = await run_in_threadpool(state.videos.add, result.frames, fps)
+            url = str(request.url_for("act_video", video_id=vid))
+        except OSError as exc:  # the rollout stands without its video; say why it has none
+            if not is_disk_full(exc):
+                raise
+            state.metrics.videos_unsaved.inc()
+            video_error = (
+                f"the rollout video was not kept: no space left in {state.videos.folder} ({exc.strerror})"
+            )
         timings["video"] = (time.perf_counter() - t0) * 1e3
-        url = str(request.url_for("act_video", video_id=vid))
     state.metrics.act_steps.inc(int(result.steps))
     actions = np.asarray(result.actions, dtype=np.float32).reshape(-1, policy.action_dim)
     return ActOut(
@@ -138,6 +147,7 @@ async def act(request: Request) -> ActOut:
         prompt_frames=int(timings.pop("prompt_frames")),
         timings_ms=timings,
         video_url=url,
+        video_error=video_error,
     )
 
 

@@ -48,7 +48,7 @@ def _new_clip(body: ClipIn) -> NewClip:
     status_code=201,
     response_model=ClipFromVideo | ClipCreated,
     dependencies=[Depends(require_token)],
-    responses=error_responses(*BODY_ERRORS, *GUARDED_ERRORS, 409, 503),
+    responses=error_responses(*BODY_ERRORS, *GUARDED_ERRORS, 409, 503, 507),
     openapi_extra=body_and_video_doc(ClipIn, ClipVideoFields),
 )
 async def add_clip(request: Request) -> ClipFromVideo | ClipCreated:
@@ -93,7 +93,7 @@ async def add_clip(request: Request) -> ClipFromVideo | ClipCreated:
     status_code=201,
     response_model=ClipBatchOut,
     dependencies=[Depends(require_token)],
-    responses=error_responses(*BODY_ERRORS, *GUARDED_ERRORS, 409),
+    responses=error_responses(*BODY_ERRORS, *GUARDED_ERRORS, 409, 507),
     openapi_extra=body_doc(ClipBatchIn),
 )
 async def add_clips(request: Request) -> ClipBatchOut:
@@ -131,7 +131,7 @@ def get_clip(
     "/clips/{clip_id}",
     response_model=ClipDeleted,
     dependencies=[Depends(require_token)],
-    responses=error_responses(*GUARDED_ERRORS, 403, 404, 422),
+    responses=error_responses(*GUARDED_ERRORS, 403, 404, 422, 507),
 )
 def delete_clip(clip_id: str, request: Request) -> ClipDeleted:
     state = get_state(request)

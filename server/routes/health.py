@@ -9,7 +9,7 @@ from fastapi.responses import PlainTextResponse
 
 from server.auth import is_authorized
 from server.metrics import CONTENT_TYPE
-from server.models import EncoderInfo, Health, PolicyInfo
+from server.models import EncoderInfo, Health, PolicyInfo, StoreHealth
 from server.state import get_state
 
 router = APIRouter(tags=["service"])
@@ -33,7 +33,16 @@ def healthz(request: Request) -> Health:
         info = state.policy.describe()
         info.update(path=shown(info["path"]), trained_with_encoder=shown(info.get("trained_with_encoder")))
         policy = PolicyInfo(**info, manifest=shown(None if manifest is None else str(manifest)))
-    return Health(status="ok", clips=len(state.store), dim=state.store.dim, encoder=encoder, policy=policy)
+    store = StoreHealth(**state.store.disk.report())
+    status = "ok" if store.writable else "read-only: the store's disk is full"
+    return Health(
+        status=status,
+        clips=len(state.store),
+        dim=state.store.dim,
+        encoder=encoder,
+        policy=policy,
+        store=store,
+    )
 
 
 def _full_path(path: str | None) -> str | None:

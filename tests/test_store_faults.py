@@ -1,0 +1,151 @@
+"""The faults a store meets in the field: a full disk.
+
+The store-level tests make SQLite run out of room with ``PRAGMA max_page_count`` (the same
+``SQLITE_FULL`` a full filesystem gives), so they run anywhere. The end-to-end test fills a
+real small filesystem (a tmpfs mounted for it, which needs root; skipped where mounting is
+not allowed) under a real ``rhyme serve``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import os
+import subprocess
+import uuid
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+from retrieval_fixtures import ServerProcess
+
+from retrieval.faults import StoreFull, is_disk_full
+from retrieval.store import ClipStore, NewClip
+
+DIM = 16
+
+
+def _clip(rng: np.random.Generator, frames: int = 30) -> np.ndarray:
+    z = rng.normal(size=(frames, DIM)).astype(np.float32)
+    return z / np.linalg.norm(z, axis=1, keepdims=True)
+
+
+def _cap_pages(store: ClipStore, extra_pages: int) -> None:
+    """Let the database grow by at most ``extra_pages`` pages from now on."""
+    pages = store._conn.execute("PRAGMA page_count").fetchone()[0]
+    store._conn.execute(f"PRAGMA max_page_count = {pages + extra_pages}")
+
+
+def test_a_full_database_refuses_the_whole_batch_and_takes_writes_again_once_there_is_room(tmp_path):
+    rng = np.random.default_rng(0)
+    with ClipStore(tmp_path / "store", dim=DIM) as store:
+        kept = store.add_many([NewClip(_clip(rng), f"c{i}") for i in range(20)])
+        _cap_pages(store, 4)
+        big = [NewClip(_clip(rng, 300), f"big{i}") for i in range(40)]  # far more than 4 pages
+        with pytest.raises(StoreFull, match=r"out of disk space .* bytes free .* nothing of it is stored"):
+            store.add_many(big)
+        # nothing partial: no clip of the refused batch, in the table or the index
+        assert len(store) == 20 and not any(c.startswith("big") for c in store.clip_ids())
+        assert store.disk.full and store.disk.refused == 1
+        # reads and searches keep working while the disk is full
+        assert store.get("c3").clip_id == "c3" and len(store.fetch_embeddings(kept[:2])) == 2
+        _cap_pages(store, 100_000)  # space freed
+        store.add_many(big[:5])
+        assert not store.disk.full and len(store) == 25
+    with ClipStore(tmp_path / "store") as reopened:  # every acknowledged clip survives a restart
+        assert set(reopened.clip_ids()) == set(kept) | {f"big{i}" for i in range(5)}
+
+
+def test_disk_full_is_recognised_from_sqlite_and_from_the_os():
+    import sqlite3
+
+    assert is_disk_full(OSError(errno.ENOSPC, "No space left on device"))
+    assert is_disk_full(sqlite3.OperationalError("database or disk is full"))
+    assert not is_disk_full(sqlite3.OperationalError("database is locked"))
+    assert not is_disk_full(OSError(errno.EACCES, "Permission denied"))
+
+
+@contextlib.contextmanager
+def small_filesystem(path: Path, megabytes: int):
+    """A tmpfs of ``megabytes`` at ``path`` (root only); skips the test where it cannot mount."""
+    path.mkdir(parents=True)
+    try:
+        subprocess.run(
+            ["mount", "-t", "tmpfs", "-o", f"size={megabytes}m", "tmpfs", str(path)],
+            check=True,
+            capture_output=True,
+            timeout=20,
+        )
+    except (OSError, subprocess.SubprocessError) as exc:
+        pytest.skip(f"cannot mount a small filesystem here ({exc})")
+    try:
+        yield path
+    finally:
+        subprocess.run(["umount", "-l", str(path)], capture_output=True, timeout=20)
+
+
+def _batch(rng: np.random.Generator, n: int, frames: int = 60) -> dict:
+    return {
+        "clips": [
+            {"id": uuid.uuid4().hex, "embeddings": _clip(rng, frames).tolist(), "task": "kettle"}
+            for _ in range(n)
+        ]
+    }
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_a_service_on_a_full_filesystem_answers_507_stays_healthy_and_recovers(tmp_path):
+    rng = np.random.default_rng(1)
+    with small_filesystem(tmp_path / "fs", 12) as fs:
+        ballast = fs / "ballast"  # what an operator frees: all but ~1.5 MB of the filesystem
+        free = os.statvfs(fs).f_bavail * os.statvfs(fs).f_frsize
+        ballast.write_bytes(b"\0" * (free - 1_500_000))
+        server = ServerProcess(fs / "store", ("--dim", str(DIM)))
+        acknowledged: list[str] = []
+        statuses: list[int] = []
+        try:
+            with httpx.Client(base_url=server.url, timeout=30) as http:
+                for _ in range(200):
+                    batch = _batch(rng, 8)
+                    r = http.post("/clips/batch", json=batch)
+                    statuses.append(r.status_code)
+                    if r.status_code == 201 or r.status_code == 200:
+                        acknowledged += r.json()["ids"]
+                    else:
+                        assert r.status_code == 507, r.text
+                        assert "out of disk space" in r.json()["detail"]
+                    health = http.get("/healthz")
+                    assert health.status_code == 200
+                    if r.status_code == 507:
+                        body = health.json()
+                        assert body["store"]["writable"] is False and body["store"]["refused_writes"] >= 1
+                        assert body["status"].startswith("read-only")
+                        break
+                assert 507 in statuses and 500 not in statuses and acknowledged
+                # reads and searches keep answering while full
+                assert http.get(f"/clips/{acknowledged[0]}").status_code == 200
+                query = {"embeddings": _clip(rng, 40).tolist(), "segments": 2, "frames_per_segment": 10}
+                assert http.post("/imagine", json=query).status_code == 200
+                metrics = http.get("/metrics").text
+                assert (
+                    "rhyme_store_full_refusals_total 1.0" in metrics and "rhyme_store_writable 0.0" in metrics
+                )
+                for _ in range(3):  # still full: refused again, never a 500
+                    assert http.post("/clips/batch", json=_batch(rng, 8)).status_code == 507
+                ballast.unlink()  # space freed, no restart
+                r = http.post("/clips/batch", json=_batch(rng, 8))
+                assert r.status_code in (200, 201), r.text
+                acknowledged += r.json()["ids"]
+                assert http.get("/healthz").json()["store"]["writable"] is True
+        finally:
+            server.stop()
+        server = ServerProcess(fs / "store", ("--dim", str(DIM)))  # a restart keeps every acknowledged clip
+        try:
+            with httpx.Client(base_url=server.url, timeout=30) as http:
+                assert http.get("/healthz").json()["clips"] == len(acknowledged)
+                missing = [c for c in acknowledged if http.get(f"/clips/{c}").status_code != 200]
+                assert not missing
+        finally:
+            server.stop()
