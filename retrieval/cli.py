@@ -1,4 +1,5 @@
-"""``rhyme imagine``: Imagine-Demo for every episode of a dataset, offline, for the trainer."""
+"""``rhyme imagine``: Imagine-Demo for every episode of a dataset, offline, for the trainer;
+``rhyme store check / recover / backup``: a damaged store named and salvaged, a live one copied."""
 
 from __future__ import annotations
 
@@ -7,6 +8,88 @@ from pathlib import Path
 import typer
 
 from sim.cli import fail  # the one usage-error exit of every rhyme command
+
+store_app = typer.Typer(
+    help="The play-clip store's files: check them, salvage a damaged store, back up a live one.",
+    no_args_is_help=True,
+)
+
+
+@store_app.command("check")
+def store_check(
+    directory: Path = typer.Argument(..., help="Clip store directory (read only)."),
+    as_json: bool = typer.Option(False, "--json", help="Print the whole report as JSON."),
+) -> None:
+    """Integrity of the SQLite file, every clip's embeddings against its row, the index's inputs.
+
+    Exit status 0: sound; 1: damaged (what and where in the report); 2: not a store.
+    """
+    import json
+
+    from retrieval.integrity import StoreDamaged, check_store
+
+    try:
+        report = check_store(directory)
+    except (StoreDamaged, FileNotFoundError) as exc:
+        fail(str(exc))
+    doc = report.to_dict()
+    if as_json:
+        typer.echo(json.dumps(doc, indent=2))
+    else:
+        typer.echo(
+            f"{directory}: {'sound' if report.ok else 'DAMAGED'}; {report.clips} clips, "
+            f"{report.readable_rows} readable, {len(report.bad_rows)} with bad contents, "
+            f"{len(report.unreadable_keys)} unreadable"
+        )
+        for line in report.file_errors[:20]:
+            typer.echo(f"  file: {line}")
+        for clip_id, why in list(report.bad_rows.items())[:20]:
+            typer.echo(f"  clip {clip_id}: {why}")
+        if report.stale_index_files:
+            typer.echo(f"  {INDEX_NOTE}")
+        if not report.ok:
+            typer.echo(f"salvage it: rhyme store recover {directory} --out NEW")
+    raise typer.Exit(0 if report.ok else 1)
+
+
+INDEX_NOTE = "the on-disk index under index/ is a cache: the next open rebuilds it from the table"
+
+
+@store_app.command("recover")
+def store_recover(
+    directory: Path = typer.Argument(..., help="The damaged store (read only; never changed)."),
+    out: Path = typer.Option(..., "--out", help="A new store directory for every clip that can be read."),
+) -> None:
+    """Copy every readable, sound clip into a new store; print how many were recovered and lost."""
+    import json
+
+    from retrieval.integrity import StoreDamaged, recover_store
+
+    try:
+        result = recover_store(directory, out)
+    except (StoreDamaged, FileNotFoundError, FileExistsError) as exc:
+        fail(str(exc))
+    typer.echo(json.dumps(result, indent=2))
+    typer.echo(
+        f"recovered {result['recovered']} clips, lost {result['lost']}; serve it: rhyme serve --store {out}"
+    )
+
+
+@store_app.command("backup")
+def store_backup(
+    directory: Path = typer.Argument(..., help="The store (may be served and written to meanwhile)."),
+    out: Path = typer.Option(..., "--out", help="A new directory for the copy."),
+) -> None:
+    """A consistent copy of a live store (SQLite's online backup), servable with rhyme serve --store OUT."""
+    import json
+
+    from retrieval.integrity import StoreDamaged, backup_store
+
+    try:
+        result = backup_store(directory, out)
+    except (StoreDamaged, FileNotFoundError, FileExistsError) as exc:
+        fail(str(exc))
+    typer.echo(json.dumps(result))
 
 
 def imagine_command(
@@ -109,3 +192,4 @@ def imagine_command(
 
 def register(app: typer.Typer) -> None:
     app.command("imagine")(imagine_command)
+    app.add_typer(store_app, name="store")

@@ -110,6 +110,14 @@ def serve_command(
         DirectoryLock(settings.store_dir).release()
     except StoreLocked as exc:
         fail(str(exc))
+    # A damaged store file: one line naming it and the way back, not a startup traceback.
+    from retrieval.integrity import damaged_store_message, quick_check
+    from retrieval.store import DB_NAME
+
+    if (settings.store_dir / DB_NAME).is_file():
+        problem = quick_check(settings.store_dir)
+        if problem is not None:
+            fail(damaged_store_message(settings.store_dir, problem))
     from server.protocol import with_header_timeout
 
     uvicorn.run(

@@ -10,8 +10,11 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import json
 import os
 import subprocess
+import threading
+import time
 import uuid
 from pathlib import Path
 
@@ -149,3 +152,141 @@ def test_a_service_on_a_full_filesystem_answers_507_stays_healthy_and_recovers(t
                 assert not missing
         finally:
             server.stop()
+
+
+# -- a damaged store ------------------------------------------------------------------------
+
+
+def _store_with_clips(directory: Path, n: int, seed: int = 2) -> list[str]:
+    rng = np.random.default_rng(seed)
+    with ClipStore(directory, dim=DIM) as store:
+        return store.add_many([NewClip(_clip(rng, 60), f"clip{i:04d}", task="kettle") for i in range(n)])
+
+
+def _overwrite_pages(path: Path, first_page: int, pages: int) -> None:
+    """Garbage over ``pages`` pages from ``first_page`` (the header page 0 left intact)."""
+    page = 4096
+    with open(path, "r+b") as fh:
+        fh.seek(first_page * page)
+        fh.write(np.random.default_rng(9).integers(0, 256, pages * page, dtype=np.uint8).tobytes())
+
+
+def _rhyme(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    import sys
+
+    from retrieval_fixtures import REPO
+
+    return subprocess.run(
+        [sys.executable, "-c", "from rhyme_cli import app; app()", *args],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+def test_a_sound_store_checks_clean_and_backs_up_to_a_store_that_opens(tmp_path):
+    from retrieval.integrity import backup_store, check_store
+
+    ids = _store_with_clips(tmp_path / "store", 50)
+    report = check_store(tmp_path / "store")
+    assert report.ok and report.clips == 50 and report.readable_rows == 50
+    result = backup_store(tmp_path / "store", tmp_path / "copy")
+    assert result["clips"] == 50 and not list((tmp_path / "copy").glob(".*partial"))
+    with ClipStore(tmp_path / "copy", read_only=True) as copy:
+        assert sorted(copy.clip_ids()) == sorted(ids)
+    with pytest.raises(FileExistsError):
+        backup_store(tmp_path / "store", tmp_path / "copy")  # never over another store
+
+
+def test_a_row_whose_contents_are_wrong_is_named(tmp_path):
+    import sqlite3
+
+    from retrieval.integrity import check_store, recover_store
+
+    _store_with_clips(tmp_path / "store", 10)
+    with sqlite3.connect(tmp_path / "store" / "clips.sqlite") as conn:
+        conn.execute("UPDATE clips SET embeddings = zeroblob(64) WHERE clip_id = 'clip0003'")
+        conn.execute("UPDATE clips SET meta = '{not json' WHERE clip_id = 'clip0007'")
+    report = check_store(tmp_path / "store")
+    assert not report.ok and set(report.bad_rows) == {"clip0003", "clip0007"}
+    assert "embeddings blob of 64 bytes" in report.bad_rows["clip0003"]
+    result = recover_store(tmp_path / "store", tmp_path / "new")
+    assert result["recovered"] == 8 and result["lost"] == 2
+    with ClipStore(tmp_path / "new", read_only=True) as new:
+        assert len(new) == 8 and "clip0003" not in new.clip_ids()
+
+
+@pytest.mark.slow
+def test_a_store_with_overwritten_pages_is_refused_in_one_line_checked_and_salvaged(tmp_path):
+    ids = _store_with_clips(tmp_path / "store", 400)
+    db = tmp_path / "store" / "clips.sqlite"
+    pages = db.stat().st_size // 4096
+    _overwrite_pages(db, pages // 2, 3)
+    served = _rhyme("serve", "--store", str(tmp_path / "store"), "--port", "0", timeout=120)
+    lines = [line for line in served.stderr.splitlines() if line.strip()]
+    assert served.returncode == 2 and len(lines) == 1, served.stderr
+    assert str(db) in lines[0] and f"rhyme store recover {tmp_path / 'store'} --out NEW" in lines[0]
+    assert "Traceback" not in served.stderr + served.stdout
+    check = _rhyme("store", "check", str(tmp_path / "store"), "--json")
+    assert check.returncode == 1, check.stdout + check.stderr
+    report = json.loads(check.stdout)
+    assert report["ok"] is False and (
+        report["file_errors"] or report["unreadable_keys"] or report["bad_rows"]
+    )
+    recover = _rhyme("store", "recover", str(tmp_path / "store"), "--out", str(tmp_path / "new"))
+    assert recover.returncode == 0, recover.stderr
+    result = json.loads(recover.stdout[: recover.stdout.rindex("}") + 1])
+    assert 0 < result["recovered"] < len(ids) and result["recovered"] + result["lost"] >= len(ids) - 3
+    assert _rhyme("store", "check", str(tmp_path / "new")).returncode == 0
+    server = ServerProcess(tmp_path / "new", ("--dim", str(DIM)))
+    try:
+        health = httpx.get(server.url + "/healthz", timeout=10).json()
+        assert health["clips"] == result["recovered"]
+    finally:
+        server.stop()
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_a_backup_taken_under_eight_writing_clients_holds_what_was_acknowledged_and_serves(tmp_path):
+    server = ServerProcess(tmp_path / "store", ("--dim", str(DIM)))
+    acknowledged: list[tuple[float, list[str]]] = []  # (when acknowledged, ids)
+    stop = threading.Event()
+    errors: list[str] = []
+
+    def writer(seed: int) -> None:
+        rng = np.random.default_rng(seed)
+        with httpx.Client(base_url=server.url, timeout=60) as http:
+            while not stop.is_set():
+                r = http.post("/clips/batch", json=_batch(rng, 4, frames=30))
+                if r.status_code in (200, 201):
+                    acknowledged.append((time.monotonic(), r.json()["ids"]))
+                else:
+                    errors.append(f"{r.status_code} {r.text[:200]}")
+
+    threads = [threading.Thread(target=writer, args=(s,)) for s in range(8)]
+    try:
+        for t in threads:
+            t.start()
+        time.sleep(3)
+        started = time.monotonic()
+        before = {i for when, ids in list(acknowledged) if when < started for i in ids}
+        backup = _rhyme("store", "backup", str(tmp_path / "store"), "--out", str(tmp_path / "backup"))
+        time.sleep(1)
+    finally:
+        stop.set()
+        for t in threads:
+            t.join(timeout=60)
+        server.stop()
+    assert backup.returncode == 0, backup.stderr
+    assert not errors and len(before) > 0
+    assert _rhyme("store", "check", str(tmp_path / "backup")).returncode == 0
+    copy = ServerProcess(tmp_path / "backup", ("--dim", str(DIM)))
+    try:
+        with httpx.Client(base_url=copy.url, timeout=30) as http:
+            assert http.get("/healthz").json()["clips"] >= len(before)
+            missing = [i for i in sorted(before) if http.get(f"/clips/{i}").status_code != 200]
+            assert not missing
+    finally:
+        copy.stop()
