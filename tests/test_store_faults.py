@@ -290,3 +290,27 @@ def test_a_backup_taken_under_eight_writing_clients_holds_what_was_acknowledged_
             assert not missing
     finally:
         copy.stop()
+
+
+def test_a_backup_killed_before_it_completes_leaves_no_store_behind(tmp_path, monkeypatch):
+    """The copy carries the store's name only once complete: a backup that dies before the
+    rename (here: the rename raises, as a kill -9 would stop it there) leaves a partial file
+    that no open mistakes for a store, the source untouched, and the next backup succeeds."""
+    import retrieval.integrity as integrity
+
+    ids = _store_with_clips(tmp_path / "store", 30)
+    before = (tmp_path / "store" / "clips.sqlite").read_bytes()
+
+    def killed(*_: object) -> None:
+        raise KeyboardInterrupt("killed")
+
+    monkeypatch.setattr(integrity.os, "replace", killed)
+    with pytest.raises(KeyboardInterrupt):
+        integrity.backup_store(tmp_path / "store", tmp_path / "copy")
+    assert not (tmp_path / "copy" / "clips.sqlite").exists()
+    with pytest.raises(FileNotFoundError):
+        ClipStore(tmp_path / "copy", read_only=True)
+    assert (tmp_path / "store" / "clips.sqlite").read_bytes() == before
+    monkeypatch.undo()
+    assert integrity.backup_store(tmp_path / "store", tmp_path / "copy")["clips"] == len(ids)
+    assert not list((tmp_path / "copy").glob(".*partial"))
