@@ -314,3 +314,33 @@ def test_a_backup_killed_before_it_completes_leaves_no_store_behind(tmp_path, mo
     monkeypatch.undo()
     assert integrity.backup_store(tmp_path / "store", tmp_path / "copy")["clips"] == len(ids)
     assert not list((tmp_path / "copy").glob(".*partial"))
+
+
+pytest_plugins = ["act_fixtures"]
+
+
+@pytest.mark.slow
+def test_a_rollout_whose_video_finds_no_room_answers_without_it_and_says_why(
+    tmp_path, monkeypatch, tiny_encoder_run, tiny_policy_run, prompt_video
+):
+    from fastapi.testclient import TestClient
+
+    from server.app import create_app
+    from server.rollout_videos import RolloutVideos
+    from server.settings import Settings
+
+    def no_room(self, frames, fps):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(RolloutVideos, "add", no_room)
+    settings = Settings(
+        store_dir=tmp_path / "store", encoder_run=tiny_encoder_run, policy_run=tiny_policy_run
+    )
+    with TestClient(create_app(settings)) as client:
+        files = {"video": ("p.mp4", prompt_video.mp4.read_bytes())}
+        r = client.post("/act", files=files, data={"max_steps": "16", "return_video": "true"})
+        assert r.status_code == 200, r.text
+        body = r.json()
+        assert body["video_url"] is None and "no space left" in body["video_error"]
+        assert len(body["actions"]) == 16
+        assert "rhyme_act_videos_unsaved_total 1.0" in client.get("/metrics").text
