@@ -418,7 +418,8 @@ def eval_command(
     ),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON only."),
 ) -> None:
-    """Task recall, prompt-specific recall, exact match and the null-prompt control over prompts x checkpoints."""
+    """Task Recall and Task Imprecision over prompts x checkpoints, with prompt-specific recall, exact match
+    and the null-prompt control."""
     from training.evaluation.evaluate import evaluate_policy, write_result
     from training.policy.runner import DEFAULT_MAX_STEPS, Execution
 
