@@ -10,8 +10,8 @@ mean, standard deviation and coefficient of variation over frames (robot: the ro
 episodes; a demonstrator: its play clips and eval prompts), and the ratio of each
 demonstrator's mean norm to the robot's::
 
-    python benchmarks/embedding_norms.py --encoder runs/reproduce-small/encoders/sphere-easy \\
-        --data data/small --out runs/embedding-norms-sphere-easy.json
+    python benchmarks/embedding_norms.py --data data/small --out docs/results/embedding-norms.json \\
+        --encoder runs/reproduce-small/encoders/sphere-easy --encoder runs/reproduce-small/encoders/sphere-hard
 """
 
 from __future__ import annotations
@@ -39,34 +39,39 @@ def norm_summary(norms: np.ndarray) -> dict:
     }
 
 
-def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--encoder", type=Path, required=True)
-    p.add_argument("--data", type=Path, required=True)
-    p.add_argument("--max-videos", type=int, default=40, help="Videos per collection (evenly spaced).")
-    p.add_argument("--out", type=Path)
-    args = p.parse_args()
-    model, _, step = load_encoder(args.encoder)
-    ds = KitchenDataset(args.data)
-    demo = json.loads((args.encoder / "config.json").read_text()).get("demonstrator")
+def encoder_norms(encoder: Path, ds: KitchenDataset, max_videos: int) -> dict:
+    """One encoder's norm summary per embodiment (its robot episodes; its demonstrator's play
+    clips and eval prompts) and each one's mean relative to the robot's."""
+    model, _, step = load_encoder(encoder)
+    demo = json.loads((encoder / "config.json").read_text()).get("demonstrator")
     collections = {"robot": [("robot", None)], demo: [("play", demo), ("eval", demo)]}
-    report: dict = {
-        "command": " ".join(["python", "benchmarks/embedding_norms.py", *map(shlex.quote, sys.argv[1:])]),
-        "encoder": str(args.encoder),
-        "step": step,
-        "embodiments": {},
-    }
+    out: dict = {"encoder": str(encoder), "step": step, "embodiments": {}}
     for who, splits in collections.items():
         norms = []
         for split, d in splits:
             episodes = list(ds.episodes(split, d))
-            picks = np.linspace(0, len(episodes) - 1, min(args.max_videos, len(episodes))).round().astype(int)
+            picks = np.linspace(0, len(episodes) - 1, min(max_videos, len(episodes))).round().astype(int)
             for i in sorted(set(picks.tolist())):
                 r = embed_video(model, episodes[i].group["frames"][:], unit=False)
                 norms.append(np.linalg.norm(r, axis=1))
-        report["embodiments"][who] = norm_summary(np.concatenate(norms))
-    robot_mean = report["embodiments"]["robot"]["mean"]
-    report["mean_ratio_to_robot"] = {w: s["mean"] / robot_mean for w, s in report["embodiments"].items()}
+        out["embodiments"][who] = norm_summary(np.concatenate(norms))
+    robot_mean = out["embodiments"]["robot"]["mean"]
+    out["mean_ratio_to_robot"] = {w: s["mean"] / robot_mean for w, s in out["embodiments"].items()}
+    return out
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--encoder", type=Path, action="append", required=True, help="Encoder run (repeatable).")
+    p.add_argument("--data", type=Path, required=True)
+    p.add_argument("--max-videos", type=int, default=40, help="Videos per collection (evenly spaced).")
+    p.add_argument("--out", type=Path)
+    args = p.parse_args()
+    ds = KitchenDataset(args.data)
+    report: dict = {
+        "command": " ".join(["python", "benchmarks/embedding_norms.py", *map(shlex.quote, sys.argv[1:])]),
+        "encoders": [encoder_norms(e, ds, args.max_videos) for e in args.encoder],
+    }
     text = json.dumps(report, indent=2)
     print(text)
     if args.out:

@@ -37,41 +37,40 @@ def figure_cell(entry: dict | None, figure: str) -> str:
     return f"{value:.1%}" + (f" ± {se:.1%}" if se is not None else "")
 
 
-def markdown_table(results: dict, figure: str = "prompt_specific_recall") -> str:
-    """One figure per cell (``FIGURES``; ± its SE), with trials and seeds in the recall table."""
+def _table(results: dict, cell_text) -> str:
+    """A markdown table of demonstrators x modes, each cell ``cell_text(entry or None)``."""
     modes = _modes(results)
     rows = [
         "| demonstrator | " + " | ".join(MODE_LABELS.get(m, m) for m in modes) + " |",
         "|---|" + "---|" * len(modes),
     ]
     for demo, per_mode in results.items():
-        cells = []
-        for m in modes:
-            r = per_mode.get(m)
-            cell = figure_cell(r, figure)
-            if r and figure == "task_recall":
-                n_seeds = len(r.get("seeds", ()))
-                count = f"{n_seeds} seeds, n={r['trials']}" if n_seeds > 1 else f"n={r['trials']}"
-                cell += f" / {r['task_imprecision']:.0%} ({count})"
-            cells.append(cell)
-        rows.append(f"| {demo} | " + " | ".join(cells) + " |")
+        rows.append(f"| {demo} | " + " | ".join(cell_text(per_mode.get(m)) for m in modes) + " |")
     return "\n".join(rows)
+
+
+def markdown_table(results: dict, figure: str = "prompt_specific_recall") -> str:
+    """One figure per cell (``FIGURES``; ± its SE), with trials and seeds in the recall table."""
+
+    def text(r: dict | None) -> str:
+        cell = figure_cell(r, figure)
+        if r and figure == "task_recall":
+            n_seeds = len(r.get("seeds", ()))
+            count = f"{n_seeds} seeds, n={r['trials']}" if n_seeds > 1 else f"n={r['trials']}"
+            cell += f" / {r['task_imprecision']:.0%} ({count})"
+        return cell
+
+    return _table(results, text)
 
 
 def null_prompt_table(results: dict) -> str:
     """Each cell's null-prompt control: task recall (vs the held-out compositions) / tasks per trial."""
-    modes = _modes(results)
-    rows = [
-        "| demonstrator | " + " | ".join(MODE_LABELS.get(m, m) for m in modes) + " |",
-        "|---|" + "---|" * len(modes),
-    ]
-    for demo, per_mode in results.items():
-        cells = []
-        for m in modes:
-            null = (per_mode.get(m) or {}).get("null_prompt")
-            cells.append("-" if not null else f"{null['task_recall']:.1%} / {null['tasks_per_trial']:.2f}")
-        rows.append(f"| {demo} | " + " | ".join(cells) + " |")
-    return "\n".join(rows)
+
+    def text(r: dict | None) -> str:
+        null = (r or {}).get("null_prompt")
+        return "-" if not null else f"{null['task_recall']:.1%} / {null['tasks_per_trial']:.2f}"
+
+    return _table(results, text)
 
 
 def plot_results(results: dict, path: str | Path, blind: dict | None = None) -> None:
