@@ -44,25 +44,37 @@ def cell_summary(evaluation: dict) -> dict:
     return out
 
 
-def train_and_evaluate(run: Path, demo: str, workers: int) -> tuple[Path, dict]:
-    """The ablated policy of ``demo`` (trained if missing) and its evaluation (cached)."""
-    from training.evaluation.evaluate import evaluate_policy, write_result
+def train_ablation(run: str, demo: str) -> str:
+    """Train ``demo``'s ablated policy (resumed or skipped when done); returns its run folder.
+    Runs in a worker process: the two demonstrators' policies train side by side, one torch
+    thread each, as ``rhyme reproduce`` trains its cells."""
     from training.policy.config import preset
     from training.policy.trainer import train
     from training.reproduce import ReproduceConfig, _finished
 
+    run_dir = Path(run)
+    cfg = ReproduceConfig.load(run_dir / "reproduce.json")
+    manifest = Manifest.load(run_dir / "manifest.json")
+    out = run_dir / "ablations" / ABLATION / demo / "policy"
+    pol_cfg = preset(cfg.policy_preset, mode="xskill", steps=cfg.policy_steps, seed=0, **OFF)
+    if not _finished(out, pol_cfg.steps, pol_cfg.max_minutes):
+        train(pol_cfg, manifest.data, manifest.encoder(demo, "xskill"), demo, out, progress=False)
+    return str(out)
+
+
+def evaluate_ablation(run: Path, demo: str, workers: int) -> dict:
+    """The ablated policy's evaluation, as the run evaluates its cells (cached)."""
+    from training.evaluation.evaluate import evaluate_policy, write_result
+    from training.reproduce import ReproduceConfig
+
     cfg = ReproduceConfig.load(run / "reproduce.json")
     manifest = Manifest.load(run / "manifest.json")
-    encoder = manifest.encoder(demo, "xskill")
-    out = run / "ablations" / ABLATION / demo
-    pol_cfg = preset(cfg.policy_preset, mode="xskill", steps=cfg.policy_steps, seed=0, **OFF)
-    if not _finished(out / "policy", pol_cfg.steps, pol_cfg.max_minutes):
-        train(pol_cfg, manifest.data, encoder, demo, out / "policy")
-    path = out / "eval.json"
+    folder = run / "ablations" / ABLATION / demo
+    path = folder / "eval.json"
     if not path.is_file():
         result = evaluate_policy(
-            out / "policy",
-            encoder,
+            folder / "policy",
+            manifest.encoder(demo, "xskill"),
             manifest.data,
             demo,
             checkpoints=cfg.eval_checkpoints,
@@ -71,7 +83,7 @@ def train_and_evaluate(run: Path, demo: str, workers: int) -> tuple[Path, dict]:
             workers=workers,
         )
         write_result(result, path)
-    return out, json.loads(path.read_text())
+    return json.loads(path.read_text())
 
 
 def main() -> None:
@@ -87,13 +99,23 @@ def main() -> None:
         "ablation": OFF,
         "demonstrators": {},
     }
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(len(args.demonstrator), mp.get_context("spawn")) as pool:
+        policies = dict(
+            zip(
+                args.demonstrator,
+                pool.map(train_ablation, [str(args.run)] * len(args.demonstrator), args.demonstrator),
+                strict=True,
+            )
+        )
     for demo in args.demonstrator:
         baseline = json.loads((args.run / "eval" / demo / "xskill.json").read_text())
-        folder, ablated = train_and_evaluate(args.run, demo, args.workers)
         report["demonstrators"][demo] = {
             "xskill": cell_summary(baseline),
-            ABLATION: cell_summary(ablated),
-            "policy": str(folder / "policy"),
+            ABLATION: cell_summary(evaluate_ablation(args.run, demo, args.workers)),
+            "policy": policies[demo],
         }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2) + "\n")

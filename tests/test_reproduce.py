@@ -306,7 +306,7 @@ def test_the_results_table_is_every_evaluation_on_disk(tiny_reproduction, tmp_pa
     RUN/eval, earlier invocations' included; a cell's seed files pool into it."""
     import shutil
 
-    from training.reproduce import collect_evaluations
+    from training.results import collect_evaluations
 
     shutil.copytree(tiny_reproduction / "eval", tmp_path / "eval")
     full = json.loads((tiny_reproduction / "results.json").read_text())
