@@ -26,7 +26,7 @@ import numpy as np
 
 from sim.dataset import KitchenDataset
 from training.encoder.embed import embed_video
-from training.encoder.trainer import load_encoder
+from training.encoder.model import load_encoder
 
 
 def norm_summary(norms: np.ndarray) -> dict:

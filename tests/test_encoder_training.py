@@ -11,7 +11,8 @@ import torch
 from training.encoder.config import preset
 from training.encoder.data import TrainingData, VideoSet
 from training.encoder.embed import embed_video
-from training.encoder.trainer import EncoderTrainer, load_encoder, train
+from training.encoder.model import load_encoder
+from training.encoder.trainer import EncoderTrainer, train
 from training.runs import checkpoint_paths
 
 

@@ -87,8 +87,10 @@ def test_a_tiny_run_whitens_what_it_embeds(tiny_dataset, tmp_path):
     """Training writes RUN/whitening/, the cache is whitened per embodiment, the runner refuses strangers."""
     from training.encoder.config import preset
     from training.encoder.embed import cache_dir, embed_video, load_embeddings, run_whitening
+    from training.encoder.model import load_encoder
     from training.encoder.runner import EncoderRunner
-    from training.encoder.trainer import latest_checkpoint, load_encoder, train
+    from training.encoder.trainer import train
+    from training.runs import latest_checkpoint
 
     run = tmp_path / "enc"
     train(preset("tiny", steps=2), tiny_dataset, "sphere-easy", run, progress=False)

@@ -147,7 +147,7 @@ def encoder_whiten(
     """Fit per-embodiment whitening for a new embodiment from its unlabelled videos (RUN/whitening/)."""
     from sim.video_decode import VideoError, VideoLimits, decode_video
     from training.encoder.embed import run_whitens, whiten_from_videos
-    from training.encoder.trainer import load_encoder
+    from training.encoder.model import load_encoder
 
     try:
         _, cfg, _ = load_encoder(encoder)

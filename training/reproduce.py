@@ -117,14 +117,12 @@ def log(message: str) -> None:
 
 def _finished(run: Path, steps: int, max_minutes: float = 0.0) -> bool:
     """Whether a trainer's run reached its step count or its time budget (so a rerun skips it)."""
-    import torch
-
-    from training.runs import latest_checkpoint
+    from training.runs import latest_checkpoint, read_checkpoint
 
     last = latest_checkpoint(run)
     if last is None:
         return False
-    state = torch.load(last, map_location="cpu", weights_only=False)
+    state = read_checkpoint(last)
     out_of_time = max_minutes > 0 and float(state.get("elapsed", 0.0)) >= 60 * max_minutes
     return int(state["step"]) >= steps or out_of_time
 

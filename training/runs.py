@@ -39,6 +39,15 @@ def latest_checkpoint(run: str | Path) -> Path | None:
     return paths[-1] if paths else None
 
 
+def read_checkpoint(path: str | Path) -> dict[str, Any]:
+    """A checkpoint's state dict, on the CPU: the one place a run's ``.pt`` file is read.
+
+    Checkpoints hold configs and numpy state beside the tensors, so they are unpickled in full
+    (``weights_only=False``): load only runs you trust, as with any pickle.
+    """
+    return torch.load(path, map_location="cpu", weights_only=False)
+
+
 def save_checkpoint(run: Path, state: dict[str, Any], keep: int) -> Path:
     """Write ``state`` (which holds ``step``) atomically; keep only the newest ``keep`` (0 = all)."""
     folder = Path(run) / CHECKPOINTS

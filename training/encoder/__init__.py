@@ -18,8 +18,8 @@ Modules import torch; import this package lazily from command-line code.
 from training.encoder.config import PRESETS, EncoderConfig, preset
 from training.encoder.embed import cache_dir, embed_dataset, embed_video, load_embeddings
 from training.encoder.evaluate import evaluate_run
-from training.encoder.model import Encoder
-from training.encoder.trainer import load_encoder, train
+from training.encoder.model import Encoder, load_encoder
+from training.encoder.trainer import train
 
 __all__ = [
     "PRESETS",

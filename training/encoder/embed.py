@@ -39,9 +39,9 @@ from sim.dataset import KitchenDataset
 from training.encoder.alignment import fit_alignment, window_descriptors
 from training.encoder.augment import preprocess_eval
 from training.encoder.config import EncoderConfig
-from training.encoder.model import Encoder
-from training.encoder.trainer import latest_checkpoint, load_encoder
+from training.encoder.model import Encoder, load_encoder
 from training.encoder.whitening import EmbodimentWhitening, fit_whitening
+from training.runs import latest_checkpoint
 
 EMBEDDINGS = "embeddings"
 MANIFEST = "manifest.json"

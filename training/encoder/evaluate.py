@@ -152,7 +152,7 @@ def alignment_of_run(
     """
     import math
 
-    from training.encoder.trainer import load_encoder
+    from training.encoder.model import load_encoder
     from training.runs import METRICS, read_metrics
 
     model, cfg, _ = load_encoder(run)

@@ -15,11 +15,14 @@ rows after every optimiser step (``normalise_prototypes``).
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from training.encoder.config import EncoderConfig
+from training.runs import CHECKPOINTS, latest_checkpoint, read_checkpoint
 
 # ImageNet-style channel statistics are meaningless here; frames are scaled to [-1, 1].
 REFERENCE_KERNELS = ((8, 4), (4, 2), (3, 1))  # (kernel, stride) per conv, for 112 px crops
@@ -119,3 +122,16 @@ class Encoder(nn.Module):
     @torch.no_grad()
     def normalise_prototypes(self) -> None:
         self.prototypes.copy_(F.normalize(self.prototypes, dim=1))
+
+
+def load_encoder(run: str | Path, checkpoint: str | Path | None = None) -> tuple[Encoder, EncoderConfig, int]:
+    """The encoder of a run (latest checkpoint unless one is named), in eval mode: ``(model, cfg, step)``."""
+    path = Path(checkpoint) if checkpoint else latest_checkpoint(run)
+    if path is None:
+        raise FileNotFoundError(f"{run}: no checkpoints under {Path(run) / CHECKPOINTS}")
+    state = read_checkpoint(path)
+    cfg = EncoderConfig.from_dict(state["config"])
+    model = Encoder(cfg)
+    model.load_state_dict(state["model"])
+    model.eval()
+    return model, cfg, int(state["step"])

@@ -20,8 +20,9 @@ from typing import Any
 
 from training.encoder.embed import cache_dir
 from training.encoder.evaluate import evaluate_run
+from training.encoder.model import load_encoder
 from training.encoder.plots import plot_paired_share
-from training.encoder.trainer import load_encoder, train
+from training.encoder.trainer import train
 from training.runs import latest_checkpoint
 
 SHARES = (0.0, 0.1, 0.25, 0.5, 1.0)

@@ -21,8 +21,7 @@ import numpy as np
 
 from training.encoder.config import EncoderConfig
 from training.encoder.embed import embed_video, run_whitening, run_whitens, whitening_path
-from training.encoder.model import Encoder
-from training.encoder.trainer import load_encoder
+from training.encoder.model import Encoder, load_encoder
 from training.encoder.whitening import EmbodimentWhitening
 
 

@@ -58,29 +58,16 @@ from training.encoder.model import Encoder
 from training.encoder.plots import plot_alignment
 from training.encoder.probe import ALIGNMENT, ALIGNMENT_PLOT, AlignmentProbe
 from training.runs import (
-    CHECKPOINTS,
     CONFIG,
     METRICS,
     latest_checkpoint,
+    read_checkpoint,
     read_metrics,
     save_checkpoint,
     seed_everything,
 )
 
 LOSS_PLOT = "losses.png"
-
-
-def load_encoder(run: str | Path, checkpoint: str | Path | None = None) -> tuple[Encoder, EncoderConfig, int]:
-    """The encoder of a run (latest checkpoint unless one is named), in eval mode: ``(model, cfg, step)``."""
-    path = Path(checkpoint) if checkpoint else latest_checkpoint(run)
-    if path is None:
-        raise FileNotFoundError(f"{run}: no checkpoints under {Path(run) / CHECKPOINTS}")
-    state = torch.load(path, map_location="cpu", weights_only=False)
-    cfg = EncoderConfig.from_dict(state["config"])
-    model = Encoder(cfg)
-    model.load_state_dict(state["model"])
-    model.eval()
-    return model, cfg, int(state["step"])
 
 
 class EmbeddingQueues:
@@ -328,7 +315,7 @@ def train(
     last = latest_checkpoint(run)
     state = None
     if last is not None:
-        state = torch.load(last, map_location="cpu", weights_only=False)
+        state = read_checkpoint(last)
         saved = EncoderConfig.from_dict(state["config"])
         cfg = saved.replace(steps=cfg.steps, max_minutes=cfg.max_minutes)
     meta = json.loads((run / CONFIG).read_text()) if (run / CONFIG).is_file() else {}
@@ -352,7 +339,7 @@ def train(
     if state is not None:
         trainer.load_state(state)
     elif start is not None:
-        weights = torch.load(start, map_location="cpu", weights_only=False)["model"]
+        weights = read_checkpoint(start)["model"]
         try:
             trainer.model.load_state_dict(weights)
         except RuntimeError as exc:

@@ -46,6 +46,7 @@ from training.evaluation.metrics import task_imprecision, task_recall
 from training.evaluation.summary import diagnostics, summarise
 from training.policy.data import episode_skill_targets, skill_rule, snapshot_indices
 from training.policy.runner import DEFAULT_MAX_STEPS, Execution, PolicyRunner, rollout
+from training.runs import read_checkpoint
 
 ARM = slice(0, 7)
 SINGLE_TASK_BUDGET = 2.0  # steps per single-task trial, in units of the expert's own from that start
@@ -312,7 +313,7 @@ def _measure_head(
     execution: Execution,
 ) -> dict:
     runner = PolicyRunner.load(run, paths[-1], execution=execution)
-    state = torch.load(paths[-1], map_location="cpu", weights_only=False)
+    state = read_checkpoint(paths[-1])
     out: dict = {"run": str(run), "head": runner.cfg.head, "mode": runner.cfg.mode, "step": runner.step}
     out["action_horizon"] = runner.cfg.action_horizon
     out.update(open_loop_errors(runner, data_dir, encoder_run))

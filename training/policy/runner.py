@@ -21,7 +21,7 @@ from sim.constants import EVAL_STEPS
 from training.policy.config import PolicyConfig
 from training.policy.data import snapshot_indices
 from training.policy.model import PromptPolicy
-from training.runs import checkpoint_paths, latest_checkpoint
+from training.runs import checkpoint_paths, latest_checkpoint, read_checkpoint
 
 # Evaluation horizon: the scripted expert needs 250-400 steps for 4 tasks (servos are
 # force-limited), so the paper's 280 would cut off demonstrations the data itself holds.
@@ -129,7 +129,7 @@ class PolicyRunner:
         path = Path(checkpoint) if checkpoint else latest_checkpoint(run)
         if path is None:
             raise FileNotFoundError(f"{run}: no policy checkpoints")
-        state = torch.load(path, map_location="cpu", weights_only=False)
+        state = read_checkpoint(path)
         cfg = PolicyConfig.from_checkpoint(state["config"], path)
         if execution is not None:
             cfg = execution.apply(cfg)

@@ -40,7 +40,15 @@ from training.policy.data import (
 )
 from training.policy.model import PromptPolicy
 from training.policy.prompts import PROMPTS, check_embeddings, confident_episodes, mode_prompts
-from training.runs import CONFIG, METRICS, latest_checkpoint, read_metrics, save_checkpoint, seed_everything
+from training.runs import (
+    CONFIG,
+    METRICS,
+    latest_checkpoint,
+    read_checkpoint,
+    read_metrics,
+    save_checkpoint,
+    seed_everything,
+)
 
 LOSS_PLOT = "losses.png"
 LOSS_KEYS = ("loss", "head", "skill")
@@ -196,12 +204,12 @@ def train(
     """Train (or resume) a policy run in ``out``; returns the last checkpoint's path."""
     from tqdm.auto import tqdm
 
-    from training.encoder.trainer import load_encoder
+    from training.encoder.model import load_encoder
 
     run = Path(out)
     run.mkdir(parents=True, exist_ok=True)
     last = latest_checkpoint(run)
-    state = torch.load(last, map_location="cpu", weights_only=False) if last else None
+    state = read_checkpoint(last) if last else None
     if state is not None:
         saved = PolicyConfig.from_checkpoint(state["config"], last)
         if saved.mode != cfg.mode:
