@@ -523,7 +523,9 @@ def training_record(run: Path) -> dict:
     sys.path.insert(0, str(HERE))
     from encoder_report import training_summary
 
-    cap = read_json(run / "config.json").get("max_minutes")
+    from training.runs import CONFIG
+
+    cap = read_json(run / CONFIG).get("max_minutes")
     out: dict = {}
     for key, value in training_summary(run).items():
         out[key] = value

@@ -22,10 +22,10 @@ TARGETS = {"sphere-easy": 0.90, "sphere-medium": 0.80, "sphere-hard": 0.70}  # O
 
 
 def training_summary(run: Path) -> dict:
-    from training.runs import METRICS, read_metrics
+    from training.runs import CONFIG, METRICS, read_metrics
 
     rows = read_metrics(run / METRICS)
-    config = json.loads((run / "config.json").read_text())
+    config = json.loads((run / CONFIG).read_text())
     if not rows:
         return {"preset": config.get("preset")}
     keys = ("loss", "swav", "tcn")

@@ -188,13 +188,14 @@ def encoder_eval(
     """Top-1 task accuracy of retrieving demonstrator clips for robot segments: OT, TCC, frame-level."""
     from sim.dataset import KitchenDataset
     from training.encoder.evaluate import evaluate_run
+    from training.runs import CONFIG
 
     try:
         demos = list(demonstrator or [])
         if demos == ["all"]:
             demos = KitchenDataset(data).demonstrators
         if not demos:
-            meta_path = encoder / "config.json"
+            meta_path = encoder / CONFIG
             if not meta_path.is_file():
                 raise FileNotFoundError(f"{encoder}: no config.json; pass --demonstrator")
             demos = [json.loads(meta_path.read_text())["demonstrator"]]

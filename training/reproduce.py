@@ -152,7 +152,9 @@ def encoder_config(cfg: ReproduceConfig) -> EncoderConfig:
 def check_encoder_set(cfg: ReproduceConfig, encoder: Path) -> None:
     """Refuse an encoder already in the run that was trained with other ``encoder_set`` values
     (resuming would silently keep its own)."""
-    saved_path = encoder / "config.json"
+    from training.runs import CONFIG
+
+    saved_path = encoder / CONFIG
     if not cfg.encoder_set or not saved_path.is_file():
         return
     saved = json.loads(saved_path.read_text())

@@ -41,7 +41,7 @@ from training.encoder.augment import preprocess_eval
 from training.encoder.config import EncoderConfig
 from training.encoder.model import Encoder, load_encoder
 from training.encoder.whitening import EmbodimentWhitening, fit_whitening
-from training.runs import latest_checkpoint
+from training.runs import CONFIG, latest_checkpoint
 
 EMBEDDINGS = "embeddings"
 MANIFEST = "manifest.json"
@@ -99,7 +99,7 @@ def checkpoint_step(run: str | Path, checkpoint: str | Path | None = None) -> in
 def run_whitens(run: str | Path) -> bool:
     """Whether the run's config (``RUN/config.json``) switches per-embodiment whitening on."""
     try:
-        return bool(json.loads((Path(run) / "config.json").read_text()).get("whiten", False))
+        return bool(json.loads((Path(run) / CONFIG).read_text()).get("whiten", False))
     except (OSError, ValueError):
         return False
 
@@ -167,7 +167,7 @@ def run_whitening(
 def run_config(run: str | Path) -> EncoderConfig:
     """The run's ``EncoderConfig`` (``RUN/config.json``, less the run's own keys such as its
     dataset) without loading its weights; the defaults for a run without one."""
-    path = Path(run) / "config.json"
+    path = Path(run) / CONFIG
     if not path.is_file():
         return EncoderConfig()
     saved = json.loads(path.read_text())

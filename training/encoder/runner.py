@@ -23,6 +23,7 @@ from training.encoder.config import EncoderConfig
 from training.encoder.embed import embed_video, run_whitening, run_whitens, whitening_path
 from training.encoder.model import Encoder, load_encoder
 from training.encoder.whitening import EmbodimentWhitening
+from training.runs import CONFIG
 
 
 class EncoderRunner:
@@ -64,7 +65,7 @@ class EncoderRunner:
         """The latest (or the named) checkpoint of an encoder run; FileNotFoundError without one."""
         model, cfg, step = load_encoder(run, checkpoint)
         try:
-            meta = json.loads((Path(run) / "config.json").read_text())
+            meta = json.loads((Path(run) / CONFIG).read_text())
         except (OSError, ValueError):
             meta = {}
         meta = meta if isinstance(meta, dict) else {}

@@ -24,7 +24,7 @@ import os
 from pathlib import Path
 
 from sim.atomic import write_text_atomic
-from training.runs import CHECKPOINTS
+from training.runs import CHECKPOINTS, CONFIG
 
 
 def encoder_view(base: str | Path, out: str | Path, whiten: bool) -> Path:
@@ -35,7 +35,7 @@ def encoder_view(base: str | Path, out: str | Path, whiten: bool) -> Path:
     first time an embedding of the view needs them (``embed.run_whitening``).
     """
     base, out = Path(base), Path(out)
-    config_path = base / "config.json"
+    config_path = base / CONFIG
     if not config_path.is_file() or not (base / CHECKPOINTS).is_dir():
         raise FileNotFoundError(f"{base} is not a trained encoder run (no config.json or {CHECKPOINTS}/)")
     config = json.loads(config_path.read_text())
@@ -48,7 +48,7 @@ def encoder_view(base: str | Path, out: str | Path, whiten: bool) -> Path:
         "view_of": str(base),
     }
     if out.exists():
-        existing = out / "config.json"
+        existing = out / CONFIG
         if not existing.is_file() or json.loads(existing.read_text()).get("view_of") != str(base):
             raise ValueError(f"{out} exists and is not a view of {base}: give another path or delete it")
         if json.loads(existing.read_text()).get("whiten") != wanted["whiten"]:
@@ -56,7 +56,7 @@ def encoder_view(base: str | Path, out: str | Path, whiten: bool) -> Path:
         return out
     out.mkdir(parents=True)
     os.symlink(os.path.relpath(base.resolve() / CHECKPOINTS, out.resolve()), out / CHECKPOINTS)
-    write_text_atomic(out / "config.json", json.dumps(wanted, indent=2) + "\n")
+    write_text_atomic(out / CONFIG, json.dumps(wanted, indent=2) + "\n")
     return out
 
 
