@@ -54,6 +54,11 @@ def serve_command(
     log_level: str = typer.Option(
         "info", "--log-level", help="uvicorn log level: critical, error, warning, info, debug, trace."
     ),
+    print_openapi: bool = typer.Option(
+        False,
+        "--print-openapi",
+        help="Print the service's OpenAPI document (no store opened, no models loaded) and exit.",
+    ),
 ) -> None:
     """Serve /clips, /imagine, /act, /healthz, /metrics (one process: the index lives in memory).
 
@@ -63,6 +68,14 @@ def serve_command(
     from pydantic import ValidationError
 
     from server.app import create_app
+
+    if print_openapi:  # what clients are generated from: docs/openapi.json is this, committed
+        import json
+
+        from server.settings import Settings as _Settings
+
+        typer.echo(json.dumps(create_app(_Settings()).openapi(), indent=1, sort_keys=True))
+        return
     from server.loading import ModelConfigError, resolve_models
     from server.settings import MB, Settings
 
