@@ -2,13 +2,15 @@
 
 Gymnasium 1.0 dropped the entry-point plugins through which a package could register its
 environments without being imported, so ``gym.make("rhyme/FrankaKitchen-v0")`` would need
-an ``import sim`` first. The install writes ``rhyme_gym.pth`` (``setup.py``), whose one
+an import of ours first. The install writes ``rhyme_gym.pth`` (``setup.py``), whose one
 line calls ``install()`` at interpreter start-up: a one-shot import hook that registers the
 environment right after ``gymnasium`` itself has loaded. Nothing else is imported at
-start-up (not MuJoCo, not ``sim``, whose import sets ``MUJOCO_GL``); the entry point is a
-string, so the environment's code loads only when ``gym.make`` builds one.
+start-up (not MuJoCo, not ``sim``); the entry point is a string, so the environment's code
+(and MuJoCo, with ``MUJOCO_GL`` chosen first by ``sim/_gl.py``) loads only when ``gym.make``
+builds one.
 
-This module is the one home of the registration; ``sim`` registers through it too.
+This module is the one home of the registration; ``sim`` registers through it too, and only
+when Gymnasium is already loaded (``gym.make("sim:rhyme/FrankaKitchen-v0")`` imports ``sim``).
 """
 
 from __future__ import annotations

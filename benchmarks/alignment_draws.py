@@ -46,7 +46,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("runs/bench/alignment-draws.json"))
     args = parser.parse_args()
 
-    from sim.dataset import KitchenDataset
+    from rhyme_data.dataset import KitchenDataset
     from training.encoder.alignment import fit_alignment, window_descriptors
     from training.encoder.embed import load_embeddings, run_config
     from training.encoder.evaluate import evaluate_demonstrator, worst_row

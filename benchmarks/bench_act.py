@@ -33,8 +33,8 @@ PROMPT_FRAMES = 125  # 10 s at the 12.5 Hz control rate
 
 def make_prompt(data: Path, demonstrator: str, scale: int, out: Path) -> Path:
     """The first 125 frames of the demonstrator's first eval prompt (looped if shorter), as MP4."""
-    from sim.dataset import KitchenDataset
-    from sim.video import write_video
+    from rhyme_data.dataset import KitchenDataset
+    from rhyme_data.video import write_video
 
     frames = next(KitchenDataset(data).episodes("eval", demonstrator))["frames"]
     reps = -(-PROMPT_FRAMES // len(frames))

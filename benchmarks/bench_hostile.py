@@ -4,7 +4,7 @@ Two parts, both against the code the service runs:
 
 * HTTP: a real ``rhyme serve`` (no models, a 16-d store of 200 clips); for each request the
   server process's CPU time and peak RSS (polled every 10 ms) around it;
-* uploads: ``sim.video_decode.decode_video`` with the service's default ``VideoLimits`` in this
+* uploads: ``rhyme_data.video_decode.decode_video`` with the service's default ``VideoLimits`` in this
   process (a served upload is decoded by exactly this call), on files made here: a GIF
   bomb (a 4096 x 4096 canvas, 1,000 one-pixel frames), a 240 fps MP4, a 4096 x 4096 MP4.
 
@@ -128,8 +128,8 @@ def http_probes(port: int) -> dict[str, dict]:
 def upload_probes() -> dict[str, dict]:
     from test_video_decode import _gif_bomb
 
-    from sim.video import write_video
-    from sim.video_decode import VideoError, decode_video
+    from rhyme_data.video import write_video
+    from rhyme_data.video_decode import VideoError, decode_video
 
     tmp = Path(tempfile.mkdtemp(prefix="rhyme-hostile-"))
     frames = np.zeros((2400, 64, 64, 3), dtype=np.uint8)
@@ -189,7 +189,7 @@ def search_probes(clips: int = 20_000, dim: int = 16) -> dict[str, dict]:
 def act_probes(port: int, encoder: Path, policy: Path) -> dict[str, dict]:
     import httpx
 
-    from sim.video import write_video
+    from rhyme_data.video import write_video
 
     tmp = Path(tempfile.mkdtemp(prefix="rhyme-hostile-"))
     rng = np.random.default_rng(0)

@@ -29,8 +29,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-import sim  # noqa: E402, F401
-from sim.dataset import KitchenDataset  # noqa: E402
+from rhyme_data.dataset import KitchenDataset  # noqa: E402
 from training.encoder.embed import load_embeddings  # noqa: E402
 from training.evaluation.metrics import task_recall  # noqa: E402
 from training.policy.data import snapshot_indices  # noqa: E402

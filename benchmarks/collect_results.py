@@ -314,7 +314,7 @@ ABLATION_INPUTS = [
 def dataset_labels(data: str | Path, demonstrator: str) -> tuple[dict, dict[str, set[str]]]:
     """The labels imagined pairs are scored against: ``({robot episode: its segments},
     {clip id: its tasks})``, as ``benchmarks/imagined_pairs.py`` reads them."""
-    from sim.dataset import KitchenDataset
+    from rhyme_data.dataset import KitchenDataset
 
     ds = KitchenDataset(data)
     robot = {ep.path: ep.segments for ep in ds.episodes("robot")}
@@ -504,7 +504,7 @@ ENCODER_SMALL_DATA = "rhyme data generate --preset small --out data/small --work
 
 def clip_label_names(data: str | Path, demonstrator: str) -> list[str]:
     """Each play clip's task set, named as ``rhyme encoder eval``'s OT confusion names them."""
-    from sim.dataset import KitchenDataset
+    from rhyme_data.dataset import KitchenDataset
     from training.encoder.evaluate import label_name
 
     return [label_name(frozenset(ep.tasks)) for ep in KitchenDataset(data).episodes("play", demonstrator)]

@@ -35,8 +35,8 @@ from retrieval.imagine import imagine_demo  # noqa: E402
 from retrieval.index import ClipIndex  # noqa: E402
 from retrieval.resample import resample_frames  # noqa: E402
 from retrieval.store import ClipStore  # noqa: E402
-from sim.atomic import atomic_path  # noqa: E402
-from sim.dataset import KitchenDataset  # noqa: E402
+from rhyme_common.atomic import atomic_path  # noqa: E402
+from rhyme_data.dataset import KitchenDataset  # noqa: E402
 from training.encoder.embed import load_embeddings  # noqa: E402
 from training.policy.prompts import PROMPTS  # noqa: E402
 

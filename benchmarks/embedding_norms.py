@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.dataset import KitchenDataset
+from rhyme_data.dataset import KitchenDataset
 from training.encoder.embed import embed_video
 from training.encoder.model import load_encoder
 from training.runs import CONFIG

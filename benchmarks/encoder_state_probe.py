@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.dataset import KitchenDataset
+from rhyme_data.dataset import KitchenDataset
 from sim.tasks import TASKS
 from training.encoder.diagnostics import linear_probe_r2
 from training.encoder.embed import load_embeddings

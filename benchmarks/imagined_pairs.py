@@ -28,7 +28,7 @@ import sys
 from collections import Counter
 from pathlib import Path
 
-from sim.dataset import KitchenDataset
+from rhyme_data.dataset import KitchenDataset
 from training.policy.prompts import confident_episodes
 
 

@@ -31,7 +31,7 @@ from pathlib import Path
 import httpx
 from _serve import wait_for_health
 
-from sim.dataset import KitchenDataset
+from rhyme_data.dataset import KitchenDataset
 
 
 def write_strip(prompt: bytes, rollout: bytes, path: Path, title: str, frames: int = 8) -> None:
@@ -42,7 +42,7 @@ def write_strip(prompt: bytes, rollout: bytes, path: Path, title: str, frames: i
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from sim.video_decode import decode_video
+    from rhyme_data.video_decode import decode_video
 
     rows = [
         ("prompt (sphere-easy)", decode_video(prompt, 128)),

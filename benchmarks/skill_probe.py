@@ -20,8 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-import sim  # noqa: F401
-from sim.dataset import KitchenDataset
+from rhyme_data.dataset import KitchenDataset
 from training.encoder.embed import load_embeddings
 from training.policy.data import snapshot_indices
 from training.policy.runner import PolicyRunner

@@ -28,7 +28,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("runs/bench/whitening-sweep.json"))
     args = parser.parse_args()
 
-    from sim.dataset import KitchenDataset
+    from rhyme_data.dataset import KitchenDataset
     from training.encoder.embed import load_embeddings
     from training.encoder.evaluate import evaluate_demonstrator, worst_row
     from training.encoder.whitening import fit_whitening

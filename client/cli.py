@@ -116,8 +116,8 @@ def _add_videos(folder: Path, labels: Path, demonstrator: str | None) -> None:
 
     from tqdm.auto import tqdm
 
-    from sim.labels import LabelsError, read_labels
-    from sim.video_import import VIDEO_SUFFIXES
+    from rhyme_data.labels import LabelsError, read_labels
+    from rhyme_data.video_import import VIDEO_SUFFIXES
 
     try:
         rows = {row.file: row for row in read_labels(labels)}

@@ -21,6 +21,8 @@ WORKDIR /app
 COPY pyproject.toml setup.py README.md rhyme_cli.py rhyme_gym.py ./
 COPY scripts/ scripts/
 COPY sim/ sim/
+COPY rhyme_data/ rhyme_data/
+COPY rhyme_common/ rhyme_common/
 COPY training/ training/
 COPY retrieval/ retrieval/
 COPY server/ server/

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from sim.cli import fail  # the one usage-error exit of every rhyme command
+from rhyme_common.cli import fail  # the one usage-error exit of every rhyme command
 
 store_app = typer.Typer(
     help="The play-clip store's files: check them, salvage a damaged store, back up a live one.",

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from sim.cli import fail
+from rhyme_common.cli import fail
 
 
 def serve_command(

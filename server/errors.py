@@ -22,9 +22,9 @@ from retrieval.errors import (
     WorkLimitExceeded,
 )
 from retrieval.faults import StoreFull
+from rhyme_data.video_decode import VideoError
 from server.limits import ClientGone
 from server.state import get_state
-from sim.video_decode import VideoError
 
 log = logging.getLogger("rhyme.server")
 

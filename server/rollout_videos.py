@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 from fastapi import HTTPException
 
-from sim.atomic import atomic_path
+from rhyme_common.atomic import atomic_path
 from sim.constants import CONTROL_HZ
 
 ID_PATTERN = re.compile(r"^[0-9a-f]{32}$")
@@ -48,7 +48,7 @@ class RolloutVideos:
                 (self.folder / f"{vid}.mp4").unlink(missing_ok=True)
 
     def add(self, frames: np.ndarray, fps: float = CONTROL_HZ) -> str:
-        from sim.video import write_video
+        from rhyme_data.video import write_video
 
         vid = secrets.token_hex(16)
         # ".mp4" ends the temporary name too: the writer picks the container by it

@@ -13,11 +13,11 @@ from fastapi import HTTPException, Request
 from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import UploadFile
 
+from rhyme_data.video_decode import VideoLimits, decode_video
 from server.limits import raise_if_disconnected
 from server.loading import LoadedEncoder, LoadedPolicy
 from server.settings import Settings
 from server.state import ServiceState
-from sim.video_decode import VideoLimits, decode_video
 
 VIDEO_FIELD = "video"
 MAX_FORM_FIELDS = 32

@@ -20,6 +20,9 @@ import functools
 import importlib.util
 from pathlib import Path
 
+import sim._gl  # noqa: F401  (MUJOCO_GL before the first import of mujoco)
+
+# isort: split
 import mujoco
 import numpy as np
 

@@ -14,6 +14,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
+import sim._gl  # noqa: F401  (MUJOCO_GL before the first import of mujoco)
+
+# isort: split
 import gymnasium as gym
 import mujoco
 import numpy as np

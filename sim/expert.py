@@ -21,6 +21,9 @@ from __future__ import annotations
 from collections.abc import Generator, Sequence
 from dataclasses import dataclass, field
 
+import sim._gl  # noqa: F401  (MUJOCO_GL before the first import of mujoco)
+
+# isort: split
 import mujoco
 import numpy as np
 

@@ -20,6 +20,15 @@ import numpy as np
 import zarr
 from tqdm import tqdm
 
+from rhyme_data.dataset import (
+    CARD,
+    GENERATOR_VERSION,
+    STORE,
+    KitchenDataset,
+    group_path,
+    is_complete,
+    write_episode,
+)
 from sim.compositions import (
     CANONICAL_ORDER,
     Composition,
@@ -28,7 +37,6 @@ from sim.compositions import (
     training_compositions,
 )
 from sim.constants import CONTROL_HZ, DEMONSTRATORS
-from sim.dataset import CARD, GENERATOR_VERSION, STORE, KitchenDataset, group_path, is_complete, write_episode
 from sim.demonstrators import SPHERE_DEMONSTRATORS, pair_steps, single_steps
 from sim.presets import DART_CHUNK, DatasetPreset, get_preset
 from sim.tasks import TASKS

@@ -9,6 +9,9 @@ previous solution converges to the pose; joint limits clip each step.
 
 from __future__ import annotations
 
+import sim._gl  # noqa: F401  (MUJOCO_GL before the first import of mujoco)
+
+# isort: split
 import mujoco
 import numpy as np
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar
 
-from sim.configs import Config, preset
+from rhyme_common.configs import Config, preset
 from sim.constants import SPHERE_DEMONSTRATORS
 
 # DART noise (sim.expert.ChunkNoise) on a share of the robot episodes. Measured with a chunk

@@ -1,12 +1,15 @@
 """Offscreen rendering of the kitchen: RGB or segmentation, robot shown or hidden.
 
-Uses ``MUJOCO_GL=egl`` (set in ``sim/__init__`` before mujoco is imported) and turns off
+Uses ``MUJOCO_GL=egl`` (set by ``sim/_gl.py`` before mujoco is imported) and turns off
 shadows, reflections and the skybox: with the model's shadow map and MSAA also off
 (see ``sim.assets``) this renders tens of frames/s on 2 CPU cores.
 """
 
 from __future__ import annotations
 
+import sim._gl  # noqa: F401  (MUJOCO_GL before the first import of mujoco)
+
+# isort: split
 import mujoco
 import numpy as np
 

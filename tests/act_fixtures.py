@@ -67,8 +67,8 @@ class PromptVideo:
 
 @pytest.fixture(scope="session")
 def prompt_video(tiny_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> PromptVideo:
-    from sim.dataset import KitchenDataset
-    from sim.video import write_video
+    from rhyme_data.dataset import KitchenDataset
+    from rhyme_data.video import write_video
 
     episode = next(KitchenDataset(tiny_dataset).episodes("eval", DEMONSTRATOR))
     frames = episode["frames"]

@@ -23,8 +23,8 @@ from typer.testing import CliRunner
 
 from client import AsyncRhymeClient, Retry, RhymeAPIError, RhymeClient
 from client.cli import app as client_app
+from rhyme_data.video_decode import decode_video
 from sim.tasks import TASK_NAMES
-from sim.video_decode import decode_video
 
 pytestmark = pytest.mark.slow  # a real server process or the whole pipeline (fast lane: -m 'not slow')
 

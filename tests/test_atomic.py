@@ -1,4 +1,4 @@
-"""sim.atomic: the write that every cache and checkpoint goes through."""
+"""rhyme_common.atomic: the write that every cache and checkpoint goes through."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim.atomic import atomic_path, write_text_atomic
+from rhyme_common.atomic import atomic_path, write_text_atomic
 
 
 def test_concurrent_writers_of_one_cache_each_get_their_own_temporary_file(tmp_path: Path) -> None:

@@ -263,7 +263,7 @@ def test_a_folder_of_videos_goes_into_the_store_once(
     "human" is a new embodiment for the (whitening) encoder: `rhyme encoder whiten` fits it from
     the same folder first, and the running server picks the statistics up without a restart.
     """
-    from sim.video import write_video
+    from rhyme_data.video import write_video
 
     folder = tmp_path / "videos"
     folder.mkdir()

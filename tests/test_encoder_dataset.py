@@ -9,7 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 from rhyme_cli import app
-from sim.dataset import KitchenDataset
+from rhyme_data.dataset import KitchenDataset
 from training.encoder.embed import cache_dir, load_embeddings
 
 runner = CliRunner()

@@ -106,7 +106,7 @@ def test_a_tiny_run_whitens_what_it_embeds(tiny_dataset, tmp_path):
 
     runner = EncoderRunner.load(run)
     assert runner.embodiments == ["robot", "sphere-easy"]
-    from sim.dataset import KitchenDataset
+    from rhyme_data.dataset import KitchenDataset
 
     frames = next(iter(KitchenDataset(tiny_dataset).episodes("play", "sphere-easy"))).group["frames"][:]
     model, _, _ = load_encoder(run)

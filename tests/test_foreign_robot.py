@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from rhyme_data.hdf5_format import import_hdf5
+from rhyme_data.video import write_video
+from rhyme_data.video_import import import_videos
 from server.app import create_app
 from server.settings import Settings
-from sim.hdf5_format import import_hdf5
-from sim.video import write_video
-from sim.video_import import import_videos
 from training.encoder.config import preset as encoder_preset
 from training.encoder.trainer import train as train_encoder
 from training.policy.config import preset as policy_preset

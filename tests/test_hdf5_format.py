@@ -13,8 +13,8 @@ import pytest
 from typer.testing import CliRunner
 
 from rhyme_cli import app
-from sim.dataset import FormatError, KitchenDataset, all_episodes
-from sim.hdf5_format import import_hdf5
+from rhyme_data.dataset import FormatError, KitchenDataset, all_episodes
+from rhyme_data.hdf5_format import import_hdf5
 
 
 def _snapshot(path: Path) -> dict:

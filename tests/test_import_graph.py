@@ -12,7 +12,7 @@ import ast
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-PACKAGES = ("sim", "training", "retrieval", "server", "client")
+PACKAGES = ("sim", "rhyme_data", "rhyme_common", "training", "retrieval", "server", "client")
 
 
 def module_files(root: Path, packages: tuple[str, ...]) -> dict[str, Path]:

@@ -14,9 +14,9 @@ import pytest
 from typer.testing import CliRunner
 
 from rhyme_cli import app
-from sim.dataset import FormatError, KitchenDataset, all_episodes
-from sim.lerobot_format import import_lerobot
-from sim.video import write_video
+from rhyme_data.dataset import FormatError, KitchenDataset, all_episodes
+from rhyme_data.lerobot_format import import_lerobot
+from rhyme_data.video import write_video
 
 
 def test_ours_to_lerobot_and_back(tiny_dataset: Path, tmp_path: Path) -> None:
@@ -151,9 +151,9 @@ def test_models_trained_on_a_lerobot_import_serve_act(tiny_dataset: Path, tmp_pa
 
     from fastapi.testclient import TestClient
 
+    from rhyme_data.lerobot_format import export_lerobot
     from server.app import create_app
     from server.settings import Settings
-    from sim.lerobot_format import export_lerobot
     from training.encoder.config import preset as encoder_preset
     from training.encoder.trainer import train as train_encoder
     from training.policy.config import preset as policy_preset

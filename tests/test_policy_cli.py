@@ -103,7 +103,7 @@ def test_bad_policy_options(extra, message, tiny_dataset, tiny_encoder, tmp_path
 def test_a_dataset_without_actions_is_refused_by_name(tmp_path):
     import zarr
 
-    from sim.dataset import CARD, STORE, write_episode
+    from rhyme_data.dataset import CARD, STORE, write_episode
     from training.policy.data import load_robot_episodes
 
     (tmp_path / CARD).write_text(json.dumps({"image_size": 8, "demonstrators": []}))

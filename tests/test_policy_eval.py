@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import sim  # noqa: F401  (MUJOCO_GL before mujoco)
 from sim.expert import run_expert
 from training.evaluation.metrics import task_imprecision, task_recall
 from training.evaluation.summary import diagnostics, pool_seeds, summarise

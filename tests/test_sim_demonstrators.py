@@ -4,7 +4,6 @@ import mujoco
 import numpy as np
 import pytest
 
-import sim  # noqa: F401
 from sim.assets import AGENT_NAMES, robot_geom_ids
 from sim.demonstrators import CONTACTS, SphereScripter, pair_steps, single_steps
 from sim.env import FrankaKitchenEnv

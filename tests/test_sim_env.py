@@ -2,7 +2,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import sim  # noqa: F401  (registers the env)
+import sim  # ENV_ID, MAX_EPISODE_STEPS (registration: rhyme_gym.pth, or sim with gymnasium loaded)
 from sim.env import FRAME_SKIP, FrankaKitchenEnv
 
 

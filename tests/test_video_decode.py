@@ -1,4 +1,4 @@
-"""sim.video_decode: real PyAV/imageio files in, uint8 frames at the encoder's size out; bad uploads named."""
+"""rhyme_data.video_decode: real PyAV/imageio files in, uint8 frames at the encoder's size out; bad uploads named."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ import imageio.v3 as iio
 import numpy as np
 import pytest
 
-from sim.video import write_video
-from sim.video_decode import VideoError, VideoLimits, decode_video, fit_frame, sniff
+from rhyme_data.video import write_video
+from rhyme_data.video_decode import VideoError, VideoLimits, decode_video, fit_frame, sniff
 
 
 def _frames(t: int = 40, h: int = 64, w: int = 64, seed: int = 0) -> np.ndarray:

@@ -11,11 +11,11 @@ import pytest
 from typer.testing import CliRunner
 
 from rhyme_cli import app
-from sim.dataset import KitchenDataset
-from sim.labels import LabelsError, read_labels
+from rhyme_data.dataset import KitchenDataset
+from rhyme_data.labels import LabelsError, read_labels
+from rhyme_data.video import write_video
+from rhyme_data.video_decode import decode_video
 from sim.tasks import TASK_NAMES
-from sim.video import write_video
-from sim.video_decode import decode_video
 
 
 def _videos(folder: Path, n: int) -> list[str]:

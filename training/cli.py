@@ -13,7 +13,7 @@ from pathlib import Path
 
 import typer
 
-from sim.cli import fail
+from rhyme_common.cli import fail
 
 encoder_app = typer.Typer(
     help="The vision encoder phi: train, embed, evaluate retrieval.", no_args_is_help=True
@@ -102,7 +102,7 @@ def encoder_embed(
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
 ) -> None:
     """Write [T, D] embeddings of every video in the dataset (cached under RUN/embeddings/)."""
-    from sim.dataset import KitchenDataset
+    from rhyme_data.dataset import KitchenDataset
     from training.encoder.embed import embed_dataset, split_files
 
     try:
@@ -145,7 +145,7 @@ def encoder_whiten(
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
 ) -> None:
     """Fit per-embodiment whitening for a new embodiment from its unlabelled videos (RUN/whitening/)."""
-    from sim.video_decode import VideoError, VideoLimits, decode_video
+    from rhyme_data.video_decode import VideoError, VideoLimits, decode_video
     from training.encoder.embed import run_whitens, whiten_from_videos
     from training.encoder.model import load_encoder
 
@@ -186,7 +186,7 @@ def encoder_eval(
     ),
 ) -> None:
     """Top-1 task accuracy of retrieving demonstrator clips for robot segments: OT, TCC, frame-level."""
-    from sim.dataset import KitchenDataset
+    from rhyme_data.dataset import KitchenDataset
     from training.encoder.evaluate import evaluate_run
     from training.runs import CONFIG
 
@@ -531,7 +531,7 @@ def reproduce_command(
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
 ) -> None:
     """Data -> encoders -> stores -> imagined pairs -> 4 modes x 3 demonstrators -> evaluation -> report."""
-    from sim.configs import preset
+    from rhyme_common.configs import preset
     from training.report import markdown_table
     from training.reproduce import PRESETS, encoder_config, report_from_disk, reproduce
 
@@ -585,7 +585,7 @@ def reproduce_q5_command(
     quiet: bool = typer.Option(False, "--quiet", help="No progress bars."),
 ) -> None:
     """The paper's Q5 end to end: RHyME-OT task recall against the share of paired clips."""
-    from sim.configs import preset
+    from rhyme_common.configs import preset
     from training.reproduce import PRESETS
     from training.reproduce_q5 import reproduce_q5
 

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
-from sim.configs import Config
+from rhyme_common.configs import Config
 from sim.constants import EVAL_STEPS
 from training.manifest import Manifest
 from training.modes import MODES, encoder_whitening
@@ -128,7 +128,7 @@ def _finished(run: Path, steps: int, max_minutes: float = 0.0) -> bool:
 
 
 def stage_data(cfg: ReproduceConfig, run: Path, data: Path | None, progress: bool) -> Path:
-    from sim.dataset import CARD
+    from rhyme_data.dataset import CARD
     from sim.generate import generate
 
     if data is not None:

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from sim.atomic import atomic_path
+from rhyme_common.atomic import atomic_path
 
 CONFIG = "config.json"
 METRICS = "metrics.jsonl"

@@ -20,7 +20,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from sim.atomic import write_text_atomic
+from rhyme_common.atomic import write_text_atomic
 
 
 def recorded_times(path: str | Path) -> tuple[dict[str, float], list[float]]:

@@ -10,8 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
-from sim.configs import Config
-from sim.configs import preset as lookup_preset
+from rhyme_common.configs import Config
+from rhyme_common.configs import preset as lookup_preset
 
 SWAV_BALANCE = ("embodiment", "batch")
 TCN_SPACES = ("scores", "embedding")

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from sim.dataset import KitchenDataset
+from rhyme_data.dataset import KitchenDataset
 
 
 @dataclass

@@ -34,8 +34,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from sim.atomic import atomic_path, write_text_atomic
-from sim.dataset import KitchenDataset
+from rhyme_common.atomic import atomic_path, write_text_atomic
+from rhyme_data.dataset import KitchenDataset
 from training.encoder.alignment import fit_alignment, window_descriptors
 from training.encoder.augment import preprocess_eval
 from training.encoder.config import EncoderConfig

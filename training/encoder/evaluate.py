@@ -31,7 +31,7 @@ import numpy as np
 from retrieval.distances.ot import sinkhorn_distances
 from retrieval.distances.tcc import tcc_distances
 from retrieval.resample import resample_frames
-from sim.dataset import KitchenDataset
+from rhyme_data.dataset import KitchenDataset
 from training.encoder.diagnostics import embodiment_figures, paired_match
 
 METHODS = ("ot", "tcc", "frame_centroid", "frame_best")

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.dataset import KitchenDataset
+from rhyme_data.dataset import KitchenDataset
 from training.encoder.diagnostics import embodiment_figures, paired_match
 
 ALIGNMENT = "alignment.jsonl"

@@ -23,7 +23,7 @@ import json
 import os
 from pathlib import Path
 
-from sim.atomic import write_text_atomic
+from rhyme_common.atomic import write_text_atomic
 from training.runs import CHECKPOINTS, CONFIG
 
 

@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.atomic import atomic_path
+from rhyme_common.atomic import atomic_path
 
 DEFAULT_SHRINKAGE = 0.03  # EncoderConfig.whiten_shrinkage (measured: docs/BENCHMARKS.md)
 # Fewer frames than this per embodiment leave a 256 x 256 covariance too poorly estimated.

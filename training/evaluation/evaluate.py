@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.dataset import Episode, KitchenDataset
+from rhyme_data.dataset import Episode, KitchenDataset
 from training.encoder.embed import embodiment_of, load_embeddings
 from training.evaluation.metrics import exact_match, task_imprecision, task_recall
 from training.evaluation.summary import diagnostics, evaluation_figures, summarise
@@ -187,7 +187,7 @@ def _init_worker() -> None:
 
 def run_trial(job: TrialJob) -> dict:
     """One rollout of one checkpoint with one prompt (runs in the caller or a worker process)."""
-    from sim.video import write_video
+    from rhyme_data.video import write_video
 
     runner = _RUNNERS.get(job.checkpoint)
     if runner is None:

@@ -37,8 +37,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from sim.atomic import write_text_atomic
-from sim.dataset import KitchenDataset
+from rhyme_common.atomic import write_text_atomic
+from rhyme_data.dataset import KitchenDataset
 from sim.tasks import TASK_NAMES
 from training.encoder.embed import load_embeddings
 from training.evaluation.evaluate import BASE_SEED, evaluate_policy

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
 
-from sim.configs import Config
-from sim.configs import preset as lookup_preset
+from rhyme_common.configs import Config
+from rhyme_common.configs import preset as lookup_preset
 from training.modes import MODES, metric_of
 from training.policy.diffusion import SAMPLERS
 

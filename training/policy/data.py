@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from sim.dataset import KitchenDataset
+from rhyme_data.dataset import KitchenDataset
 
 
 @dataclass

@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.atomic import atomic_path
-from sim.dataset import KitchenDataset
+from rhyme_common.atomic import atomic_path
+from rhyme_data.dataset import KitchenDataset
 from training.encoder.embed import load_embeddings, run_whitens
 from training.modes import base_mode, encoder_whitening
 

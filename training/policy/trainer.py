@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from sim.dataset import KitchenDataset
+from rhyme_data.dataset import KitchenDataset
 from training.encoder.embed import load_embeddings
 from training.encoder.plots import plot_losses
 from training.modes import metric_of

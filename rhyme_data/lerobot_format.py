@@ -36,8 +36,7 @@ from typing import Any
 import numpy as np
 import zarr
 
-from sim.constants import CONTROL_HZ
-from sim.dataset import (
+from rhyme_data.dataset import (
     CARD,
     STORE,
     FormatError,
@@ -47,6 +46,7 @@ from sim.dataset import (
     labelled_attrs,
     write_episode,
 )
+from sim.constants import CONTROL_HZ
 from sim.tasks import TASK_NAMES
 
 CODEBASE_VERSION = "v2.1"
@@ -110,7 +110,7 @@ def _frame_tasks(segments: list, n: int, task_index: dict[str, int]) -> np.ndarr
 
 def _write_dataset(folder: Path, episodes: list, fps: float, progress: Callable[[int], None] | None) -> None:
     pa, pq = _pa()
-    from sim.video import write_video
+    from rhyme_data.video import write_video
 
     task_index = {t: i for i, t in enumerate(TASK_NAMES)}
     (folder / "meta").mkdir(parents=True, exist_ok=True)
@@ -257,7 +257,7 @@ def _camera_size(spec: dict) -> int:
 
 
 def _decode_all(path: Path, size: int) -> np.ndarray:
-    from sim.video_decode import VideoError, VideoLimits, decode_video
+    from rhyme_data.video_decode import VideoError, VideoLimits, decode_video
 
     if not path.is_file():
         raise FormatError(f"{path}: the episode's video is missing")

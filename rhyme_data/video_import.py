@@ -2,10 +2,10 @@
 
 ``rhyme data import-videos DIR --labels FILE --demonstrator NAME --out DATASET``
 
-Labels, one row per video (``sim.labels``: CSV ``file,tasks[,split]`` or JSON rows).
+Labels, one row per video (``rhyme_data.labels``: CSV ``file,tasks[,split]`` or JSON rows).
 ``split`` is ``play`` (default: unlabelled play for the encoder and the clip store; the task
 labels serve evaluation only) or ``eval`` (a prompt). Each video is decoded by the service's
-decoder (``sim.video_decode``: resampled to 12.5 Hz, centre-cropped and resized to the
+decoder (``rhyme_data.video_decode``: resampled to 12.5 Hz, centre-cropped and resized to the
 dataset's image size) into ``play/NAME/clip_NNNNNN`` or ``eval/NAME/prompt_NNNNNN`` with the
 attributes ``tasks``, ``segments`` (a play clip's tasks all span it, as the sphere-hard
 clips' simultaneous tasks do; a prompt's tasks split it evenly unless ``segments`` are
@@ -29,11 +29,11 @@ from pathlib import Path
 
 import zarr
 
-from sim.atomic import write_text_atomic
-from sim.dataset import CARD, STORE, even_segments, import_card, write_episode
-from sim.labels import LabelRow, read_labels
+from rhyme_common.atomic import write_text_atomic
+from rhyme_data.dataset import CARD, STORE, even_segments, import_card, write_episode
+from rhyme_data.labels import LabelRow, read_labels
+from rhyme_data.video_decode import VideoError, VideoLimits, decode_video
 from sim.tasks import TASK_NAMES
-from sim.video_decode import VideoError, VideoLimits, decode_video
 
 VIDEO_SUFFIXES = (".mp4", ".webm", ".mkv", ".mov", ".avi", ".gif")
 SPLITS = {"play": "clip", "eval": "prompt"}

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+from rhyme_data.dataset import KitchenDataset
 from sim.compositions import CANONICAL_ORDER
-from sim.dataset import KitchenDataset
 
 
 def _task_frames(

@@ -3,8 +3,8 @@
 ``DatasetPreset`` (sim), ``EncoderConfig``, ``PolicyConfig`` and ``ReproduceConfig``
 (training) all derive from ``Config``: JSON round trips (lists come back as tuples),
 ``replace`` that refuses unknown keys, and ``preset(PRESETS, name, **overrides)`` where an
-override of None means "the preset's value". It lives in ``sim`` because that is the
-lowest package every config's owner imports; it needs neither MuJoCo nor torch.
+override of None means "the preset's value". It lives in ``rhyme_common``, below every
+config's owner; it needs neither MuJoCo nor torch.
 """
 
 from __future__ import annotations

@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 import zarr
 
-from sim.dataset import (
+from rhyme_data.dataset import (
     CARD,
     STORE,
     FormatError,
