@@ -29,7 +29,7 @@ COPY server/ server/
 COPY client/ client/
 COPY docker/bootstrap.sh docker/bootstrap.sh
 # setup.sh installs the Mesa EGL packages itself when they are missing (it runs as root here).
-RUN bash scripts/setup.sh && rm -rf /var/lib/apt/lists/*
+RUN RHYME_SKIP_BROWSER=1 bash scripts/setup.sh && rm -rf /var/lib/apt/lists/*  # no browser: the image serves, it runs no page test
 
 # Non-root: the volumes' mount points belong to the service user (named volumes copy this).
 RUN useradd --create-home --uid 10001 rhyme && mkdir -p /models /store && chown rhyme:rhyme /models /store

@@ -588,6 +588,17 @@ class ClipStore:
             found[clip_id] = np.frombuffer(row[1], dtype=np.float32).reshape(row[0], int(self.dim or 0))
         return [found[c] for c in clip_ids]
 
+    def counts(self) -> dict[str, dict[str, int]]:
+        """``{demonstrator: {task: clips}}`` over the stored rows (None read as "")."""
+        rows = self._reader().execute(
+            f"SELECT COALESCE({self._demonstrator_column}, ''), COALESCE(task, ''), COUNT(*) FROM clips "
+            f"GROUP BY 1, 2 ORDER BY 1, 2"
+        )
+        out: dict[str, dict[str, int]] = {}
+        for demo, task, n in rows:
+            out.setdefault(demo, {})[task] = int(n)
+        return out
+
     def clip_ids(self) -> list[str]:
         return [r[0] for r in self._reader().execute("SELECT clip_id FROM clips ORDER BY key")]
 

@@ -8,7 +8,7 @@
 #   STORE         clip store (default: the manifest's play store of the demonstrator)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/setup.sh
+RHYME_SKIP_BROWSER=1 bash scripts/setup.sh  # serving needs no browser (the tests install one)
 export MUJOCO_GL=egl
 HOST=${HOST:-127.0.0.1}
 PORT=${PORT:-8000}

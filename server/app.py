@@ -27,10 +27,11 @@ from server.loading import load_models, resolve_models
 from server.metrics import ServiceMetrics
 from server.middleware import MetricsMiddleware
 from server.rollout_videos import ACT_VIDEOS, RolloutVideos
-from server.routes import act, clips, health, imagine
+from server.routes import act, clips, health, imagine, page
 from server.sessions import SessionManager
 from server.settings import Settings
 from server.state import ServiceState
+from server.thumbnails import THUMBNAILS, Thumbnails
 
 
 def warm_up_kernels() -> None:
@@ -118,6 +119,7 @@ def create_app(settings: Settings | None = None, store: ClipStore | None = None)
             rollouts=threading.Semaphore(max(1, settings.max_rollouts)),
             decodes=Admission("video uploads", settings.max_decodes, settings.max_queued_decodes),
             searches=Admission("searches", settings.max_searches, settings.max_queued_searches),
+            thumbnails=Thumbnails(opened.directory / THUMBNAILS),
         )
         holder["state"] = state
         app.state.rhyme = state
@@ -146,6 +148,7 @@ def create_app(settings: Settings | None = None, store: ClipStore | None = None)
     app.include_router(imagine.router)
     app.include_router(act.router)
     app.include_router(health.router)
+    app.include_router(page.router)
     app.add_middleware(
         BodyLimitMiddleware, max_body_bytes=settings.max_body_bytes, body_timeout_s=settings.body_timeout_s
     )

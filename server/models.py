@@ -197,6 +197,26 @@ class StoreHealth(BaseModel):
     free_bytes: int | None = Field(description="Bytes free on the store's filesystem (None: unknown).")
 
 
+class StoreSummary(BaseModel):
+    clips: int
+    dim: int | None
+    demonstrators: dict[str, dict[str, int]] = Field(
+        description='Clips per demonstrator and task (a clip without a demonstrator or task under "").'
+    )
+
+
+class PromptInfo(BaseModel):
+    demonstrator: str = Field(description='Who recorded it: a demonstrator, or "robot".')
+    index: int
+    tasks: list[str] = Field(description="The held-out composition it shows, in order.")
+    frames: int
+    video_url: str
+
+
+class PromptList(BaseModel):
+    prompts: list[PromptInfo]
+
+
 class Health(BaseModel):
     status: str
     clips: int

@@ -19,6 +19,7 @@ if TYPE_CHECKING:
     from server.loading import LoadedEncoder, LoadedPolicy, ModelPaths
     from server.rollout_videos import RolloutVideos
     from server.sessions import SessionManager
+    from server.thumbnails import Thumbnails
 
 
 @dataclass
@@ -36,6 +37,7 @@ class ServiceState:
     rollouts: threading.Semaphore  # rollouts are CPU-bound: more at once than cores only slows each
     decodes: Admission
     searches: Admission
+    thumbnails: Thumbnails  # frames of clips that arrived as videos (for the page)
     encoder: LoadedEncoder | None = None  # phi: enables video uploads
     policy: LoadedPolicy | None = None  # pi: enables /act
     act_inflight: int = 0  # /act requests admitted (running or waiting); only touched on the event loop

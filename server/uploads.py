@@ -38,6 +38,7 @@ class EncodedVideo:
     decode_ms: float
     encode_ms: float
     received_at: float = 0.0  # perf_counter() when the upload had been read
+    thumbnail: np.ndarray | None = None  # a few frames side by side (server/thumbnails.py)
 
 
 def is_multipart(request: Request) -> bool:
@@ -128,7 +129,9 @@ def encode_upload(state: ServiceState, upload: VideoUpload, embodiment: str | No
     embeddings = encoder.embed(frames, embodiment)
     t2 = time.perf_counter()
     state.metrics.videos_decoded.inc()
-    return EncodedVideo(embeddings, len(frames), (t1 - t0) * 1e3, (t2 - t1) * 1e3)
+    from server.thumbnails import strip
+
+    return EncodedVideo(embeddings, len(frames), (t1 - t0) * 1e3, (t2 - t1) * 1e3, thumbnail=strip(frames))
 
 
 def check_embodiment(encoder: LoadedEncoder, embodiment: str | None) -> None:

@@ -18,7 +18,6 @@ import av
 import httpx
 import numpy as np
 import pytest
-from act_fixtures import MODE
 from typer.testing import CliRunner
 
 from client import AsyncRhymeClient, Retry, RhymeAPIError, RhymeClient
@@ -39,7 +38,9 @@ STEPS = 24  # three action chunks of the tiny policy
 @pytest.fixture(scope="module")
 def server(serve, tiny_manifest: Path) -> ActServer:
     """Models from the manifest, the way `rhyme reproduce` output is served (its store included)."""
-    return serve(["--manifest", str(tiny_manifest), "--demonstrator", "sphere-easy", "--mode", MODE])
+    return serve(
+        ["--manifest", str(tiny_manifest), "--demonstrator", "sphere-easy", "--mode", "xskill+whiten"]
+    )
 
 
 @pytest.fixture(scope="module")
@@ -65,7 +66,7 @@ def test_health_says_what_is_loaded(server: ActServer, tiny_manifest: Path, tiny
         h = c.health()
     assert h.encoder is not None and h.policy is not None
     assert Path(h.encoder["path"]) == tiny_encoder_run and h.encoder["demonstrator"] == "sphere-easy"
-    assert h.policy["mode"] == MODE and h.policy["demonstrator"] == "sphere-easy"
+    assert h.policy["mode"] == "xskill+whiten" and h.policy["demonstrator"] == "sphere-easy"
     assert Path(h.policy["manifest"]) == tiny_manifest and h.policy["step"] == 4
     assert h.policy["action_dim"] == 9 and h.policy["obs_dim"] == 30 and h.dim == 256
     # No --store: the service opened the manifest's play store (relative to the manifest).
@@ -195,7 +196,9 @@ def test_limits_expiry_and_busy_retries(strict_server: ActServer, prompt_video: 
     with RhymeClient(strict_server.url) as c:
         policy = c.health().policy
     # Loaded by path: the run itself says what it is.
-    assert policy is not None and policy["mode"] == MODE and policy["demonstrator"] == "sphere-easy"
+    assert (
+        policy is not None and policy["mode"] == "xskill+whiten" and policy["demonstrator"] == "sphere-easy"
+    )
     assert policy["manifest"] is None and policy["trained_with_encoder_step"] == 3
     big = np.random.default_rng(0).integers(0, 255, size=(60, 64, 64, 3), dtype=np.uint8)  # ~740 kB
     with RhymeClient(strict_server.url, retry=Retry(attempts=1)) as c:

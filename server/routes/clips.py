@@ -76,6 +76,8 @@ async def add_clip(request: Request) -> ClipFromVideo | ClipCreated:
     t0 = time.perf_counter()
     clip_id = (await run_in_threadpool(state.store.add_many, [clip]))[0]
     state.metrics.clips_written.inc()
+    if encoded.thumbnail is not None:  # after the row is durable: a strip that fails costs only itself
+        await run_in_threadpool(state.thumbnails.save_strip, clip_id, encoded.thumbnail)
     return ClipFromVideo(
         id=clip_id,
         n_frames=encoded.frames,
@@ -136,5 +138,6 @@ def get_clip(
 def delete_clip(clip_id: str, request: Request) -> ClipDeleted:
     state = get_state(request)
     state.store.delete(clip_id)
+    state.thumbnails.remove(clip_id)
     state.metrics.clips_deleted.inc()
     return ClipDeleted(id=clip_id)
