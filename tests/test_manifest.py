@@ -16,7 +16,13 @@ def test_a_manifest_round_trips_and_resolves_paths_against_its_folder(tmp_path, 
     written = Manifest(data="data", encoders={"sphere-easy": "enc"}, stores={"sphere-easy": "store"})
     written.policies["sphere-easy"] = {"rhyme-ot": str(run / "pol")}  # absolute paths stay as they are
     written.save(run / "manifest.json")
-    assert set(json.loads((run / "manifest.json").read_text())) == {"data", "encoders", "stores", "policies"}
+    assert set(json.loads((run / "manifest.json").read_text())) == {
+        "data",
+        "encoders",
+        "stores",
+        "policies",
+        "policy_encoders",  # modes served by a view of the encoder (none here)
+    }
     monkeypatch.chdir(tmp_path)  # relative entries resolve against the manifest's folder, not the cwd
     read = Manifest.load(run / "manifest.json")
     assert read == written

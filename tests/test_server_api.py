@@ -42,13 +42,11 @@ def _episode(world) -> list[list[float]]:
 
 
 def test_health_insert_get_delete_roundtrip(client):
-    assert client.get("/healthz").json() == {
-        "status": "ok",
-        "clips": 0,
-        "dim": None,
-        "encoder": None,
-        "policy": None,
-    }
+    health = client.get("/healthz").json()
+    store = health.pop("store")
+    assert health == {"status": "ok", "clips": 0, "dim": None, "encoder": None, "policy": None}
+    assert store["writable"] is True and store["refused_writes"] == 0 and store["full_since"] is None
+    assert store["free_bytes"] > 0
     emb = np.random.default_rng(0).standard_normal((7, DIM))
     r = client.post("/clips", json={"embeddings": emb.tolist(), "task": "kettle", "meta": {"k": [1, 2]}})
     assert r.status_code == 201
