@@ -14,8 +14,6 @@ import numpy as np
 
 from retrieval.errors import DimensionMismatch, InvalidEmbeddings
 
-# Rows shorter than this carry no usable direction (and would blow up on normalising).
-MIN_ROW_NORM = 1e-6
 
 
 def to_numpy(array: Any) -> np.ndarray:
@@ -61,15 +59,15 @@ def as_embedding_sequence(
         raise InvalidEmbeddings(
             f"{name} contain non-finite values (NaN or Inf), first at frame {int(frame)}, dim {int(col)}"
         )
-    norms = np.linalg.norm(array, axis=1)
-    if (norms < MIN_ROW_NORM).any():
-        frame = int(np.argmax(norms < MIN_ROW_NORM))
+    # Only a row of zeros has no direction (the OpenAPI schema says so: no row of all 0). Every
+    # other finite row normalises, however small or large its values: scaled by its largest
+    # |value| first, its norm neither underflows (1e-320) nor overflows (1e308).
+    peak = np.abs(array).max(axis=1)
+    if (peak == 0).any():
+        frame = int(np.argmax(peak == 0))
         raise InvalidEmbeddings(f"{name} frame {frame} is a zero vector; every frame needs a direction")
-    if not np.isfinite(norms).all():  # finite values whose norm overflows (|x| ~ 1e308)
-        peak = np.abs(array).max(axis=1, keepdims=True)
-        array = array / peak
-        norms = np.linalg.norm(array, axis=1)
-    return (array / norms[:, None]).astype(np.float32)
+    array = array / peak[:, None]
+    return (array / np.linalg.norm(array, axis=1)[:, None]).astype(np.float32)
 
 
 def normalise_batch(clips: np.ndarray) -> np.ndarray:

@@ -4,14 +4,38 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, Json, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, Json, model_validator
 
 from retrieval.distances.ot import MIN_REG
-from retrieval.imagine import MAX_FRAMES_PER_SEGMENT, MAX_SEGMENTS
+from retrieval.store import CLIP_ID_PATTERN
+
+# Over HTTP a query's segments and frames per segment are bounded so that every request the
+# schema admits stays within the default cost limits (segments x frames_per_segment <=
+# RHYME_MAX_QUERY_POINTS, 8192; TCC's work with them); the library takes up to
+# retrieval.imagine.MAX_SEGMENTS x MAX_FRAMES_PER_SEGMENT.
+HTTP_MAX_SEGMENTS = 32
+HTTP_MAX_FRAMES_PER_SEGMENT = 64
+MAX_QUERY_FRAMES = 10_000  # RHYME_MAX_QUERY_FRAMES' default
+MAX_BATCH_CLIPS = 10_000  # RHYME_MAX_BATCH_CLIPS' default
 
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+
+
+def _integral(value: Any) -> Any:
+    """10.0 -> 10: JSON Schema's "integer" admits a number with no fractional part, and so
+    does the service (bodies are parsed strictly: ``true`` and ``"10"`` stay refused)."""
+    return int(value) if isinstance(value, float) and value.is_integer() else value
+
+
+def json_int(**constraints: int) -> Any:
+    """``int`` that also takes an integral float (``_integral``), with its bounds where JSON
+    Schema sees them (bounds given beside a before-validator would be emitted as raw keys)."""
+    return Annotated[int, Field(**constraints), BeforeValidator(_integral)]
+
+
 # NaN/Inf are accepted by the parser here and rejected with a message naming the frame.
-EmbeddingRow = Annotated[list[float], Field(min_length=1)]
+# A row of zeros has no direction and is refused; the schema says so ("not every value 0").
+EmbeddingRow = Annotated[list[float], Field(min_length=1, json_schema_extra={"not": {"items": {"const": 0}}})]
 Embeddings = Annotated[
     list[EmbeddingRow],
     Field(
@@ -33,16 +57,21 @@ EMBODIMENT_OUT_DOC = "Deprecated: the same value as demonstrator, kept for older
 
 
 class _DemonstratorIn(_Strict):
-    """Takes ``demonstrator``, or ``embodiment`` (its deprecated name); 422 when both differ."""
+    """Takes ``demonstrator``, or ``embodiment`` (its deprecated name), not both (422; the
+    schema says so: ``not: {required: [demonstrator, embodiment]}``)."""
+
+    model_config = ConfigDict(
+        extra="forbid", json_schema_extra={"not": {"required": ["demonstrator", "embodiment"]}}
+    )
 
     @model_validator(mode="after")
     def _merge_embodiment(self) -> Any:
         old = self.__dict__.get("embodiment")  # not the attribute: reading it warns (deprecated)
         if old is not None:
-            if self.demonstrator is not None and self.demonstrator != old:
+            if self.demonstrator is not None:
                 raise ValueError(
                     f"demonstrator {self.demonstrator!r} and embodiment {old!r} (its deprecated "
-                    "name) differ: give demonstrator only"
+                    "name) both given: give demonstrator only"
                 )
             self.demonstrator = old
         return self
@@ -60,7 +89,9 @@ class _DemonstratorOut(BaseModel):
 class ClipIn(_DemonstratorIn):
     embeddings: Embeddings
     id: str | None = Field(
-        None, description="Clip id (1-128 of letters, digits, ._:@-); generated when absent."
+        None,
+        pattern=CLIP_ID_PATTERN.pattern,
+        description="Clip id (1-128 of letters, digits, ._:@-, not starting with a symbol); generated when absent.",
     )
     task: str | None = Field(None, max_length=256)
     demonstrator: str | None = Field(None, max_length=256, description=DEMONSTRATOR_DOC)
@@ -73,7 +104,7 @@ class ClipCreated(BaseModel):
 
 
 class ClipBatchIn(_Strict):
-    clips: list[ClipIn] = Field(min_length=1)
+    clips: list[ClipIn] = Field(min_length=1, max_length=MAX_BATCH_CLIPS)
 
 
 class ClipBatchOut(BaseModel):
@@ -100,11 +131,15 @@ class ClipDeleted(BaseModel):
 class ImagineOptions(_Strict):
     """Everything of an /imagine request but the query (the form fields of a video upload)."""
 
-    segments: int = Field(
-        4, ge=1, le=MAX_SEGMENTS, description="Contiguous chunks; the remainder goes to the last."
+    segments: json_int() = Field(
+        4,
+        ge=1,
+        le=HTTP_MAX_SEGMENTS,
+        description="Contiguous chunks; the remainder goes to the last. A query of fewer frames is cut "
+        "into one chunk per frame.",
     )
-    frames_per_segment: int = Field(
-        30, ge=1, le=MAX_FRAMES_PER_SEGMENT, description="Evenly spaced frames per chunk."
+    frames_per_segment: json_int() = Field(
+        30, ge=1, le=HTTP_MAX_FRAMES_PER_SEGMENT, description="Evenly spaced frames per chunk."
     )
     metric: Literal["ot", "tcc"] = "ot"
     exact: bool = Field(True, description="OT: certified equal to the exhaustive top-1. TCC: full scan.")
@@ -112,13 +147,13 @@ class ImagineOptions(_Strict):
     reg: FiniteFloat | None = Field(
         None, ge=MIN_REG, le=10.0, description="Sinkhorn regularisation override."
     )
-    candidates: int | None = Field(
-        None, ge=1, le=1_000_000, description="Candidates per segment when exact=false."
+    candidates: json_int(ge=1, le=1_000_000) | None = Field(
+        None, description="Candidates per segment when exact=false."
     )
 
 
 class ImagineIn(ImagineOptions):
-    embeddings: Embeddings
+    embeddings: Annotated[Embeddings, Field(max_length=MAX_QUERY_FRAMES)]
 
 
 class ClipVideoFields(_DemonstratorIn):
@@ -232,12 +267,12 @@ class Health(BaseModel):
 class ActOptions(_Strict):
     """Form fields of ``POST /act`` beside the ``video`` file."""
 
-    seed: int = Field(0, ge=0, le=2**31 - 1, description="Seed of the sim's start state.")
-    max_steps: int | None = Field(
-        None, ge=1, description="Control steps (12.5 Hz) before the rollout stops; default 400."
+    seed: json_int() = Field(0, ge=0, le=2**31 - 1, description="Seed of the sim's start state.")
+    max_steps: json_int(ge=1) | None = Field(
+        None, description="Control steps (12.5 Hz) before the rollout stops; default 400."
     )
     return_video: bool = Field(False, description="Render the rollout and return an MP4 URL.")
-    video_size: int | None = Field(None, ge=32, le=512, description="Rollout video size in pixels.")
+    video_size: json_int(ge=32, le=512) | None = Field(None, description="Rollout video size in pixels.")
 
 
 class ActOut(BaseModel):

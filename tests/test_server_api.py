@@ -106,7 +106,6 @@ def test_demonstrator_takes_embodiment_as_its_deprecated_name(client):
         [
             {"demonstrator": "sphere-easy"},
             {"embodiment": "sphere-easy"},
-            {"demonstrator": "sphere-easy", "embodiment": "sphere-easy"},
         ]
     ):
         r = client.post("/clips", json={"embeddings": emb, "id": f"d{i}", **extra})
@@ -115,6 +114,8 @@ def test_demonstrator_takes_embodiment_as_its_deprecated_name(client):
         assert got["demonstrator"] == got["embodiment"] == "sphere-easy"  # embodiment: for older clients
     r = client.post("/clips", json={"embeddings": emb, "demonstrator": "sphere-easy", "embodiment": "human"})
     assert r.status_code == 422 and "demonstrator 'sphere-easy' and embodiment 'human'" in r.text
+    r = client.post("/clips", json={"embeddings": emb, "demonstrator": "a", "embodiment": "a"})
+    assert r.status_code == 422 and "both given" in r.text  # one of the two, as the schema says
     r = client.post("/clips/batch", json={"clips": [{"embeddings": emb, "id": "d3", "embodiment": "human"}]})
     assert r.status_code == 201 and client.get("/clips/d3").json()["demonstrator"] == "human"
     answer = client.post("/imagine", json={"embeddings": emb, "segments": 1, "frames_per_segment": 6}).json()
@@ -140,6 +141,24 @@ NAN_BODY = b'{"embeddings": [[NaN' + b", 0.5" * (DIM - 1) + b"]]}"
 INF_BODY = b'{"embeddings": [[1.0' + b", Infinity" * (DIM - 1) + b"]]}"
 
 
+def test_a_query_shorter_than_its_segments_gets_one_segment_per_frame(filled):
+    client, _, _ = filled
+    rng = np.random.default_rng(3)
+    r = client.post("/imagine", json={"embeddings": rng.standard_normal((3, DIM)).tolist(), "segments": 4})
+    assert r.status_code == 200, r.text
+    assert [(s["start"], s["end"]) for s in r.json()["segments"]] == [(0, 1), (1, 2), (2, 3)]
+
+
+def test_integral_numbers_are_integers_as_json_schema_has_it(filled):
+    client, _, _ = filled
+    rng = np.random.default_rng(4)
+    body = {"embeddings": rng.standard_normal((8, DIM)).tolist(), "segments": 2.0, "frames_per_segment": 4.0}
+    r = client.post("/imagine", json=body)
+    assert r.status_code == 200 and len(r.json()["segments"]) == 2, r.text
+    r = client.post("/imagine", json={**body, "segments": 2.5})
+    assert r.status_code == 422 and "valid integer" in r.text
+
+
 @pytest.mark.parametrize(
     ("path", "body", "status", "needle"),
     [
@@ -149,7 +168,6 @@ INF_BODY = b'{"embeddings": [[1.0' + b", Infinity" * (DIM - 1) + b"]]}"
         ("/clips", {"embeddings": [["1.0"] * DIM]}, 422, "valid number"),
         ("/imagine", {"embeddings": [[1.0] * DIM] * 8, "segments": True}, 422, "valid integer"),
         ("/imagine", {"embeddings": [[1.0] * 8] * 10}, 422, "dimension 8 but this store holds 16"),
-        ("/imagine", {"embeddings": [[1.0] * DIM] * 3}, 422, "fewer than the 4 segments"),
         ("/imagine", {"embeddings": [[1.0] * DIM, [1.0]]}, 422, "rectangular"),
         ("/imagine", {"embeddings": [[0.0] * DIM] * 4}, 422, "zero vector"),
         ("/imagine", {"embeddings": [[1.0] * DIM] * 8, "metric": "l2"}, 422, "metric"),
@@ -158,7 +176,7 @@ INF_BODY = b'{"embeddings": [[1.0' + b", Infinity" * (DIM - 1) + b"]]}"
         ("/imagine", {"embeddings": [[1.0] * DIM] * 8, "segmets": 3}, 422, "segmets"),
         ("/imagine", {"embeddings": [["a"] * DIM] * 8}, 422, "valid number"),
         ("/clips", {"embeddings": [[1.0] * 8] * 10}, 422, "dimension 8 but this store holds 16"),
-        ("/clips", {"embeddings": [[1.0] * DIM], "id": "has space"}, 422, "clip id"),
+        ("/clips", {"embeddings": [[1.0] * DIM], "id": "has space"}, 422, "should match pattern"),
         ("/clips", {"embeddings": [[1.0] * DIM], "id": "c1"}, 409, "already exists"),
         ("/clips/batch", {"clips": []}, 422, "at least 1"),
         ("/clips/batch", {"clips": [{"embeddings": [[1.0] * DIM]}] * 51}, 422, "at most 50 clips"),
@@ -307,15 +325,15 @@ def test_healthz_hides_paths_from_callers_without_the_token(tmp_path, monkeypatc
 
 
 def test_a_tcc_query_whose_work_is_quadratic_is_bounded(tmp_path):
-    app = create_app(Settings.from_env(store_dir=tmp_path / "s", max_tcc_work=50_000))
+    app = create_app(Settings.from_env(store_dir=tmp_path / "s", max_tcc_work=20_000))
     with TestClient(app) as c:
         for _ in range(3):
             c.post("/clips", json={"embeddings": [[1.0] * DIM] * 8})
         q = {"embeddings": [[1.0] * DIM] * 8, "metric": "tcc", "segments": 2}
-        r = c.post("/imagine", json={**q, "frames_per_segment": 100})  # 200 x 100 x 3 clips
-        assert r.status_code == 413 and "(60000 units" in r.json()["detail"]
+        r = c.post("/imagine", json={**q, "frames_per_segment": 60})  # 120 x 60 x 3 clips
+        assert r.status_code == 413 and "(21600 units" in r.json()["detail"]
         assert c.post("/imagine", json={**q, "frames_per_segment": 30}).status_code == 200  # 60 x 30 x 3
-        assert c.post("/imagine", json={**q, "frames_per_segment": 100, "metric": "ot"}).status_code == 200
+        assert c.post("/imagine", json={**q, "frames_per_segment": 60, "metric": "ot"}).status_code == 200
 
 
 def test_an_ot_search_that_the_bounds_cannot_prune_stops_at_its_budget(tmp_path):

@@ -99,11 +99,12 @@ def _answer(
     state: ServiceState, embeddings: Any, body: ImagineOptions, stop: Callable[[], bool]
 ) -> ImagineOut:
     overrides = {"reg": body.reg, "approx_candidates": body.candidates}
+    frames = len(embeddings)  # a short query: one chunk per frame, not a refusal
     with guarded(SearchGuard(stop=stop, max_ot_work=state.settings.max_ot_work)):
         result = imagine_demo(
             state.store,
             embeddings,
-            segments=body.segments,
+            segments=min(body.segments, frames) if frames else body.segments,
             frames_per_segment=body.frames_per_segment,
             metric=body.metric,
             exact=body.exact,
