@@ -126,11 +126,16 @@ def _mp4(frames) -> bytes:
 @router.get(
     "/clips/{clip_id}/thumbnail.png",
     response_class=Response,
-    responses={200: {"content": {"image/png": {}}}, **error_responses(404, 422)},
+    responses={
+        200: {"content": {"image/png": {}}},
+        204: {"description": "The clip exists but this server has no frames of it (stored as embeddings)"},
+        **error_responses(404, 422),
+    },
 )
 async def clip_thumbnail(clip_id: str, request: Request) -> Response:
     """A strip of the clip's frames: kept from its upload, or made from the served dataset's
-    episode its ``meta.path`` names; 404 for a clip stored as bare embeddings."""
+    episode its ``meta.path`` names; 204 (no content) for a clip stored as bare embeddings,
+    404 for an unknown clip."""
     state = get_state(request)
     record = state.store.get(clip_id, with_embeddings=False)  # 404 for an unknown id
     kept = state.thumbnails.get(clip_id)
@@ -138,13 +143,9 @@ async def clip_thumbnail(clip_id: str, request: Request) -> Response:
         return Response(kept, media_type="image/png")
     path = record.meta.get("path") if isinstance(record.meta, dict) else None
     data = served_dataset(state) if isinstance(path, str) else None
-    if data is None:
-        raise HTTPException(status_code=404, detail=f"clip {clip_id!r} has no frames on this server")
-    image = await run_in_threadpool(_dataset_strip, data, path)
-    if image is None:
-        raise HTTPException(
-            status_code=404, detail=f"clip {clip_id!r}: {path!r} is not in the served dataset"
-        )
+    image = None if data is None else await run_in_threadpool(_dataset_strip, data, path)
+    if image is None:  # the clip is there, its frames are not: nothing to show
+        return Response(status_code=204)
     state.thumbnails.save_png(clip_id, image)  # the next request reads it back
     return Response(image, media_type="image/png")
 
