@@ -15,7 +15,6 @@ import numpy as np
 from retrieval.errors import DimensionMismatch, InvalidEmbeddings
 
 
-
 def to_numpy(array: Any) -> np.ndarray:
     """A numpy view of a numpy array, torch tensor (any device) or nested list."""
     if hasattr(array, "detach") and hasattr(array, "cpu"):  # torch.Tensor, without importing torch

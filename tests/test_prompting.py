@@ -10,6 +10,7 @@ from training.evaluation.metrics import exact_match, task_imprecision, task_reca
 from training.evaluation.prompting import (
     blind_ceiling,
     null_prompt_summary,
+    perfect_following,
     prompt_following,
     prompt_set,
     prompts_per_composition,
@@ -138,3 +139,10 @@ def test_prompt_set_and_counts_come_from_the_records():
     prompts = prompt_set(trials)
     assert prompts == [list(A), list(B), list(A), list(B)]
     assert prompts_per_composition(prompts) == {", ".join(A): 2, ", ".join(B): 2}
+
+
+def test_perfect_following_is_the_scale_of_prompt_specific_recall():
+    # A and B share only the kettle: doing exactly each scores 1 against itself, 1/4 against the other
+    assert perfect_following([A, B])["prompt_specific_recall"] == pytest.approx(0.75)
+    held = [tuple(c) for c in DEFAULT_HOLDOUT]
+    assert 0.4 < perfect_following(held)["prompt_specific_recall"] < 0.6

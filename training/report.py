@@ -165,6 +165,14 @@ def write_report(document: dict, markdown_path: str | Path, chart_path: str | Pa
             f" ({', '.join(blind['task_recall_by'])}), exact match {blind['exact_match']:.1%}.",
             "",
         ]
+    perfect = document.get("perfect_following")
+    if perfect and perfect.get("prompt_specific_recall") is not None:
+        lines += [
+            "A policy doing exactly each prompt would score prompt-specific recall"
+            f" {perfect['prompt_specific_recall']:.1%} (task recall and exact match 100%): the scale"
+            " of the first table below.",
+            "",
+        ]
     lines += [
         "Prompt-specific recall: task recall minus the recall the same rollouts score against the"
         " other held-out compositions (what reading the prompt bought; 0: the prompt was ignored)."

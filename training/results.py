@@ -86,10 +86,16 @@ def run_command(run: Path) -> str | None:
 
 
 def prompt_design(results: dict) -> dict:
-    """``holdout`` (the compositions in prompt order), ``prompts_per_composition`` and the
-    prompt set's ``blind_ceiling``, from the first cell's per-trial records (every
+    """``holdout`` (the compositions in prompt order), ``prompts_per_composition``, the prompt
+    set's ``blind_ceiling`` and ``perfect_following`` (the figures of a policy doing exactly
+    each prompt: the scale of prompt-specific recall), from the first cell's records (every
     demonstrator's prompts show the same compositions in the same order)."""
-    from training.evaluation.prompting import blind_ceiling, prompt_set, prompts_per_composition
+    from training.evaluation.prompting import (
+        blind_ceiling,
+        perfect_following,
+        prompt_set,
+        prompts_per_composition,
+    )
 
     cells = [c for per_mode in results.values() for c in per_mode.values() if c.get("per_trial")]
     if not cells:
@@ -100,6 +106,7 @@ def prompt_design(results: dict) -> dict:
         "holdout": [list(c) for c in holdout],
         "prompts_per_composition": prompts_per_composition(prompts),
         "blind_ceiling": blind_ceiling(prompts),
+        "perfect_following": perfect_following(prompts),
     }
 
 

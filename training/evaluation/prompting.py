@@ -125,6 +125,19 @@ def blind_ceiling(
     }
 
 
+def perfect_following(prompts: Sequence[Sequence[str]]) -> dict[str, float | None]:
+    """The figures of a policy that does exactly what each prompt shows: task recall 1, exact
+    match 1, and the largest prompt-specific recall these prompts allow (1 minus the mean
+    overlap of a composition with the other held-out ones): the scale the other figures sit on."""
+    trials = [{"prompt_tasks": list(p), "completed_tasks": list(p)} for p in prompts]
+    follow = prompt_following(trials)
+    return {
+        "task_recall": 1.0,
+        "exact_match": 1.0,
+        "prompt_specific_recall": follow["prompt_specific_recall"],
+    }
+
+
 def prompt_set(trials: Iterable[Mapping]) -> list[list[str]]:
     """Each distinct prompt of an evaluation once (by ``prompt_index``), in index order: the
     prompt set a blind ceiling is computed over (checkpoints repeat it)."""
