@@ -1,7 +1,7 @@
 """The `rhyme` command: one entry point that gathers the sub-commands.
 
 Each package keeps its commands next to the code they drive (``sim/cli.py``,
-``rhyme_data/cli.py``, ``retrieval/cli.py``, ``server/cli.py``, ``training/cli.py``) as
+``rhyme_data/cli.py``, ``retrieval/cli.py``, ``server/cli.py``, ``training/cli/``) as
 module-level functions and Typer sub-apps, and a ``register(app)`` that adds them here
 (``sim/cli.py`` adds ``generate`` to the ``data`` group of ``rhyme_data/cli.py``). Heavy
 imports (mujoco, torch, faiss) happen inside the commands, so ``rhyme --help`` stays fast.

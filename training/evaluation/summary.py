@@ -169,3 +169,48 @@ def _trials(result: dict) -> list[dict]:
 def _null_trials(result: dict) -> list[dict]:
     null = result.get("null_prompt") or {}
     return list(null.get("per_trial") or ())
+
+
+def headline(result: dict) -> dict:
+    """An evaluation's headline figures without its per-trial records (``rhyme policy eval --json``)."""
+    keys = (
+        "task_recall",
+        "task_recall_stderr",
+        "task_imprecision",
+        "prompt_specific_recall",
+        "prompt_specific_recall_stderr",
+        "exact_match",
+        "exact_match_stderr",
+        "trials",
+        "blind_ceiling",
+    )
+    summary = {k: result.get(k) for k in keys}
+    null = result.get("null_prompt")
+    summary["null_prompt"] = None if null is None else {k: v for k, v in null.items() if k != "per_trial"}
+    return summary
+
+
+def headline_text(demonstrator: str, s: dict) -> str:
+    """``headline``'s figures in three lines (percentages ± standard errors over trials)."""
+
+    def pct(key: str) -> str:
+        value, se = s.get(key), s.get(f"{key}_stderr")
+        return "-" if value is None else f"{value:.1%}" + (f" ± {se:.1%}" if se is not None else "")
+
+    lines = [
+        f"{demonstrator} ({s['trials']} trials): prompt-specific recall {pct('prompt_specific_recall')}, "
+        f"exact match {pct('exact_match')}, task recall {pct('task_recall')}, "
+        f"task imprecision {s['task_imprecision']:.1%}"
+    ]
+    if s.get("null_prompt"):
+        n = s["null_prompt"]
+        lines.append(
+            f"  null prompt ({n['trials']} trials): task recall {n['task_recall']:.1%}, "
+            f"{n['tasks_per_trial']:.2f} tasks per trial"
+        )
+    if s.get("blind_ceiling"):
+        b = s["blind_ceiling"]
+        lines.append(
+            f"  blind ceiling of these prompts: task recall {b['task_recall']:.1%}, exact match {b['exact_match']:.1%}"
+        )
+    return "\n".join(lines)
