@@ -189,7 +189,7 @@ def mode_encoder(encoder: Path, data: Path, demo: str, mode: str, progress: bool
     wanted = encoder_whitening(mode)
     if wanted is None or wanted == run_whitens(encoder):
         return encoder
-    view = encoder_view(encoder, view_path(encoder, wanted), wanted)
+    view = encoder_view(encoder, view_path(encoder, wanted), wanted, data)
     embed_for_policies(view, data, demo, progress)
     return view
 

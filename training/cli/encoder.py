@@ -84,12 +84,15 @@ def encoder_view_cmd(
     whiten: bool = typer.Option(
         ..., "--whiten/--no-whiten", help="Whiten per embodiment (ours) or not (the paper's raw embeddings)."
     ),
+    data: Path | None = typer.Option(
+        None, "--data", help="With --whiten: fit the statistics now, on this dataset's unlabelled videos."
+    ),
 ) -> None:
     """Make a view of an encoder run: its checkpoints, with whitening switched on or off."""
     from training.encoder.views import encoder_view
 
     try:
-        view = encoder_view(encoder, out, whiten)
+        view = encoder_view(encoder, out, whiten, data)
     except (ValueError, FileNotFoundError) as exc:
         fail(str(exc))
     typer.echo(str(view))

@@ -7,8 +7,8 @@ trainer. ``embed`` may be called from several threads (eval mode, no state).
 A run that whitens (``whiten`` in its ``config.json``, which a view of the run may set
 otherwise than its checkpoints: ``views.py``) needs to know who recorded a video:
 ``embodiment`` is "robot" or a demonstrator's name, the run's own demonstrator by default.
-Its statistics come from ``RUN/whitening/`` (written at the end of training), or are fitted
-from the run's dataset when that file is missing and the dataset is at hand.
+Its statistics come from ``RUN/whitening/``, written at the end of training (or, for a view
+of a run, by ``rhyme encoder view --whiten --data``); loading never fits them.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from training.encoder.config import EncoderConfig
-from training.encoder.embed import embed_video, run_whitening, run_whitens, whitening_path
+from training.encoder.embed import embed_video, run_whitens, whitening_path
 from training.encoder.model import Encoder, load_encoder
 from training.encoder.whitening import EmbodimentWhitening
 from training.runs import CONFIG
@@ -70,11 +70,14 @@ class EncoderRunner:
             meta = {}
         meta = meta if isinstance(meta, dict) else {}
         whitening = None
-        if run_whitens(run):
-            demo = meta.get("demonstrator")
-            data = meta.get("data")
-            data = data if data and (Path(data) / "card.json").is_file() else None
-            whitening = run_whitening(run, data, ["robot", *([demo] if demo else [])], checkpoint)
+        if run_whitens(run):  # loading reads the statistics, never fits them (training or a CLI step does)
+            path = whitening_path(run, step)
+            if not path.is_file():
+                raise FileNotFoundError(
+                    f"{run} whitens per embodiment but has no statistics at {path}: fit them from its "
+                    f"dataset with `rhyme encoder embed --encoder {run} --data DATA`"
+                )
+            whitening = EmbodimentWhitening.load(path)
         return cls(model, step, Path(run), meta, whitening)
 
     @property

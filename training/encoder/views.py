@@ -27,12 +27,14 @@ from rhyme_common.atomic import write_text_atomic
 from training.runs import CHECKPOINTS, CONFIG
 
 
-def encoder_view(base: str | Path, out: str | Path, whiten: bool) -> Path:
+def encoder_view(base: str | Path, out: str | Path, whiten: bool, data: str | Path | None = None) -> Path:
     """Make (or check) the view of ``base`` at ``out``; returns ``out``.
 
     ``out`` may already hold this view (a resumed run): kept as is. A folder there that is
-    another view, or not a view, raises ``ValueError``. Whitening statistics are fitted the
-    first time an embedding of the view needs them (``embed.run_whitening``).
+    another view, or not a view, raises ``ValueError``. With ``whiten`` and ``data`` (the
+    dataset of the base run's training videos) the whitening statistics of the robot and the
+    base run's demonstrator are fitted here, on their unlabelled videos; without ``data``,
+    by the first embedding of a dataset (``embed.run_whitening``).
     """
     base, out = Path(base), Path(out)
     config_path = base / CONFIG
@@ -57,6 +59,11 @@ def encoder_view(base: str | Path, out: str | Path, whiten: bool) -> Path:
     out.mkdir(parents=True)
     os.symlink(os.path.relpath(base.resolve() / CHECKPOINTS, out.resolve()), out / CHECKPOINTS)
     write_text_atomic(out / CONFIG, json.dumps(wanted, indent=2) + "\n")
+    if whiten and data is not None:
+        from training.encoder.embed import run_whitening
+
+        demo = config.get("demonstrator")
+        run_whitening(out, data, ["robot", *([demo] if demo else [])])
     return out
 
 
