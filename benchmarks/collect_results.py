@@ -523,9 +523,9 @@ def training_record(run: Path) -> dict:
     sys.path.insert(0, str(HERE))
     from encoder_report import training_summary
 
-    from training.runs import CONFIG
+    from training.runs import RunDir
 
-    cap = read_json(run / CONFIG).get("max_minutes")
+    cap = RunDir(run).config_dict().get("max_minutes")
     out: dict = {}
     for key, value in training_summary(run).items():
         out[key] = value

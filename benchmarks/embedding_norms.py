@@ -27,7 +27,7 @@ import numpy as np
 from rhyme_data.dataset import KitchenDataset
 from training.encoder.embed import embed_video
 from training.encoder.model import load_encoder
-from training.runs import CONFIG
+from training.runs import RunDir
 
 
 def norm_summary(norms: np.ndarray) -> dict:
@@ -44,7 +44,7 @@ def encoder_norms(encoder: Path, ds: KitchenDataset, max_videos: int) -> dict:
     """One encoder's norm summary per embodiment (its robot episodes; its demonstrator's play
     clips and eval prompts) and each one's mean relative to the robot's."""
     model, _, step = load_encoder(encoder)
-    demo = json.loads((encoder / CONFIG).read_text()).get("demonstrator")
+    demo = RunDir(encoder).meta().get("demonstrator")
     collections = {"robot": [("robot", None)], demo: [("play", demo), ("eval", demo)]}
     out: dict = {"encoder": str(encoder), "step": step, "embodiments": {}}
     for who, splits in collections.items():

@@ -22,10 +22,10 @@ TARGETS = {"sphere-easy": 0.90, "sphere-medium": 0.80, "sphere-hard": 0.70}  # O
 
 
 def training_summary(run: Path) -> dict:
-    from training.runs import CONFIG, METRICS, read_metrics
+    from training.runs import RunDir
 
-    rows = read_metrics(run / METRICS)
-    config = json.loads((run / CONFIG).read_text())
+    rows = RunDir(run).metrics()
+    config = RunDir(run).config_dict()
     if not rows:
         return {"preset": config.get("preset")}
     keys = ("loss", "swav", "tcn")

@@ -136,7 +136,7 @@ def test_q5_fine_tunes_one_run_per_share_from_the_same_weights(run, tiny_dataset
     for name, weight, paired in (("share-000", 0.0, 0), ("share-050", 1.0, 0.5), ("share-100", 1.0, 1.0)):
         cfg = json.loads((out / name / "config.json").read_text())
         assert (cfg["task_weight"], cfg["paired_share"]) == (weight, paired)
-        assert cfg["init"].endswith("step_000003.pt")
+        assert json.loads((out / name / "run.json").read_text())["init"].endswith("step_000003.pt")
         tuned = torch.load(out / name / "checkpoints" / "step_000002.pt", weights_only=False)
         assert tuned["step"] == 2
         rows = [json.loads(line) for line in (out / name / "metrics.jsonl").read_text().splitlines()]

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from training.encoder.config import preset
+from training.encoder.config import EncoderConfig, preset
 from training.encoder.data import TrainingData, VideoSet
 from training.encoder.embed import embed_video
 from training.encoder.model import load_encoder
@@ -61,7 +61,8 @@ def test_checkpoint_round_trip_and_resume(tmp_path, data):
     ckpt = train(cfg, "unused", "synthetic", straight, progress=False, data=data)
     assert ckpt.name == "step_000004.pt"
     assert (straight / "losses.png").stat().st_size > 0
-    assert json.loads((straight / "config.json").read_text())["demonstrator"] == "synthetic"
+    assert json.loads((straight / "run.json").read_text())["demonstrator"] == "synthetic"
+    assert EncoderConfig.load(straight / "config.json") == cfg  # the config file holds the config alone
     rows = [json.loads(line) for line in (straight / "metrics.jsonl").read_text().splitlines()]
     assert [r["step"] for r in rows] == [1, 2, 3, 4]
 

@@ -38,7 +38,11 @@ def test_a_view_shares_the_checkpoints_and_switches_whitening(tmp_path):
     assert view.name == "sphere-easy+raw" and (view / "checkpoints").is_symlink()
     assert (view / "checkpoints" / "step_000010.pt").read_bytes() == b"weights"
     config = json.loads((view / "config.json").read_text())
-    assert config["whiten"] is False and config["align"] is False and config["view_of"] == str(base)
+    assert config["whiten"] is False and config["align"] is False and "view_of" not in config
+    assert json.loads((view / "run.json").read_text()) == {
+        "demonstrator": "sphere-easy",
+        "view_of": str(base),
+    }
     assert run_whitens(base) and not run_whitens(view)
     assert encoder_view(base, view, whiten=False) == view  # a resumed run keeps it
     with pytest.raises(ValueError, match="whiten=False"):

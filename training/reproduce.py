@@ -152,12 +152,11 @@ def encoder_config(cfg: ReproduceConfig) -> EncoderConfig:
 def check_encoder_set(cfg: ReproduceConfig, encoder: Path) -> None:
     """Refuse an encoder already in the run that was trained with other ``encoder_set`` values
     (resuming would silently keep its own)."""
-    from training.runs import CONFIG
+    from training.runs import RunDir
 
-    saved_path = encoder / CONFIG
-    if not cfg.encoder_set or not saved_path.is_file():
+    if not cfg.encoder_set or not RunDir(encoder).has_config():
         return
-    saved = json.loads(saved_path.read_text())
+    saved = RunDir(encoder).config_dict()
     wanted = json.loads(json.dumps(encoder_config(cfg).to_dict()))  # tuples as the saved lists
     for key, _ in cfg.encoder_set:
         if key in saved and saved[key] != wanted[key]:

@@ -153,17 +153,17 @@ def encoder_eval(
     """Top-1 task accuracy of retrieving demonstrator clips for robot segments: OT, TCC, frame-level."""
     from rhyme_data.dataset import KitchenDataset
     from training.encoder.evaluate import evaluate_run
-    from training.runs import CONFIG
+    from training.runs import RunDir
 
     try:
         demos = list(demonstrator or [])
         if demos == ["all"]:
             demos = KitchenDataset(data).demonstrators
         if not demos:
-            meta_path = encoder / CONFIG
-            if not meta_path.is_file():
-                raise FileNotFoundError(f"{encoder}: no config.json; pass --demonstrator")
-            demos = [json.loads(meta_path.read_text())["demonstrator"]]
+            saved = RunDir(encoder).meta().get("demonstrator")
+            if not saved:
+                raise FileNotFoundError(f"{encoder}: the run names no demonstrator; pass --demonstrator")
+            demos = [saved]
         prefix = figures if figures is not None else str(encoder / "eval-")
         result = evaluate_run(
             encoder, data, demos, prefix, frames, max_queries, progress=not as_json, whiten=whiten

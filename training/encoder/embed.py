@@ -25,7 +25,6 @@ file lacks is fitted and added the first time it is asked for.
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 from collections.abc import Iterable
@@ -36,12 +35,12 @@ import torch
 
 from rhyme_common.atomic import atomic_path, write_text_atomic
 from rhyme_data.dataset import KitchenDataset
-from training.encoder.alignment import fit_alignment, window_descriptors
 from training.encoder.augment import preprocess_eval
 from training.encoder.config import EncoderConfig
 from training.encoder.model import Encoder, load_encoder
+from training.encoder.procrustes import fit_rotation, window_descriptors
 from training.encoder.whitening import EmbodimentWhitening, fit_whitening
-from training.runs import CONFIG, latest_checkpoint
+from training.runs import RunDir, latest_checkpoint
 
 EMBEDDINGS = "embeddings"
 MANIFEST = "manifest.json"
@@ -99,7 +98,7 @@ def checkpoint_step(run: str | Path, checkpoint: str | Path | None = None) -> in
 def run_whitens(run: str | Path) -> bool:
     """Whether the run's config (``RUN/config.json``) switches per-embodiment whitening on."""
     try:
-        return bool(json.loads((Path(run) / CONFIG).read_text()).get("whiten", False))
+        return bool(RunDir(run).config_dict().get("whiten", False))
     except (OSError, ValueError):
         return False
 
@@ -165,14 +164,9 @@ def run_whitening(
 
 
 def run_config(run: str | Path) -> EncoderConfig:
-    """The run's ``EncoderConfig`` (``RUN/config.json``, less the run's own keys such as its
-    dataset) without loading its weights; the defaults for a run without one."""
-    path = Path(run) / CONFIG
-    if not path.is_file():
-        return EncoderConfig()
-    saved = json.loads(path.read_text())
-    names = {f.name for f in dataclasses.fields(EncoderConfig)}
-    return EncoderConfig.from_dict({k: v for k, v in saved.items() if k in names})
+    """The run's ``EncoderConfig`` (``RUN/config.json``) without loading its weights; the
+    defaults for a run without one."""
+    return RunDir(run).config(EncoderConfig, default=EncoderConfig())
 
 
 def align_to_robot(
@@ -200,7 +194,7 @@ def align_to_robot(
         raise ValueError("no robot videos and no saved robot descriptors to align a demonstrator to")
     rotations = {}
     for name in embodiments:
-        fit = fit_alignment(anchor, descriptors(name), cfg.align_restarts, seed=cfg.seed, progress=progress)
+        fit = fit_rotation(anchor, descriptors(name), cfg.align_restarts, seed=cfg.seed, progress=progress)
         rotations[name] = fit.rotation
     return whitening.with_rotations(rotations, anchor)
 

@@ -13,7 +13,6 @@ of a run, by ``rhyme encoder view --whiten --data``); loading never fits them.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +22,7 @@ from training.encoder.config import EncoderConfig
 from training.encoder.embed import embed_video, run_whitens, whitening_path
 from training.encoder.model import Encoder, load_encoder
 from training.encoder.whitening import EmbodimentWhitening
-from training.runs import CONFIG
+from training.runs import RunDir
 
 
 class EncoderRunner:
@@ -65,10 +64,9 @@ class EncoderRunner:
         """The latest (or the named) checkpoint of an encoder run; FileNotFoundError without one."""
         model, cfg, step = load_encoder(run, checkpoint)
         try:
-            meta = json.loads((Path(run) / CONFIG).read_text())
-        except (OSError, ValueError):
+            meta = RunDir(run).meta()
+        except ValueError:
             meta = {}
-        meta = meta if isinstance(meta, dict) else {}
         whitening = None
         if run_whitens(run):  # loading reads the statistics, never fits them (training or a CLI step does)
             path = whitening_path(run, step)

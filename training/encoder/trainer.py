@@ -2,7 +2,8 @@
 
 Run directory layout::
 
-    RUN/config.json                 the EncoderConfig (plus the data dir and demonstrator)
+    RUN/config.json                 the EncoderConfig (``EncoderConfig.load`` reads it)
+    RUN/run.json                    the data dir, demonstrator and starting weights (training.runs)
     RUN/checkpoints/step_000250.pt  model, optimiser, RNG states, step, elapsed seconds
     RUN/whitening/step_003000.npz   per-embodiment whitening of the last checkpoint (``whiten``)
     RUN/metrics.jsonl               one JSON line per logged step
@@ -24,6 +25,7 @@ reference implementation does both.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import time
@@ -57,15 +59,8 @@ from training.encoder.losses import (
 from training.encoder.model import Encoder
 from training.encoder.plots import plot_alignment
 from training.encoder.probe import ALIGNMENT, ALIGNMENT_PLOT, AlignmentProbe
-from training.runs import (
-    CONFIG,
-    METRICS,
-    latest_checkpoint,
-    read_checkpoint,
-    read_metrics,
-    save_checkpoint,
-    seed_everything,
-)
+from training.runs import METRICS, RunDir, latest_checkpoint, read_checkpoint, read_metrics, seed_everything
+from training.train_loop import Schedule, run_steps
 
 LOSS_PLOT = "losses.png"
 
@@ -306,23 +301,20 @@ def train(
     A run directory that already holds checkpoints is resumed from its latest one with its
     saved config; only ``steps`` and ``max_minutes`` are taken from ``cfg`` (to extend a run).
     """
-    from tqdm.auto import tqdm
-
     from training.encoder.plots import plot_losses
 
-    run = Path(out)
-    run.mkdir(parents=True, exist_ok=True)
-    last = latest_checkpoint(run)
-    state = None
-    if last is not None:
-        state = read_checkpoint(last)
+    run = RunDir(out)
+    state = run.resume_state()
+    if state is not None:
         saved = EncoderConfig.from_dict(state["config"])
         cfg = saved.replace(steps=cfg.steps, max_minutes=cfg.max_minutes)
-    meta = json.loads((run / CONFIG).read_text()) if (run / CONFIG).is_file() else {}
+    meta = run.meta()
     if meta.get("view_of"):  # its checkpoints are the base run's (training.encoder.views)
-        raise ValueError(f"{run} is a view of the encoder run {meta['view_of']}: train that run instead")
-    if meta and meta.get("demonstrator") not in (None, demonstrator):
-        raise ValueError(f"{run} was trained for demonstrator {meta['demonstrator']!r}, not {demonstrator!r}")
+        raise ValueError(f"{run.path} is a view of the encoder run {meta['view_of']}: train that run instead")
+    if meta.get("demonstrator") not in (None, demonstrator):
+        raise ValueError(
+            f"{run.path} was trained for demonstrator {meta['demonstrator']!r}, not {demonstrator!r}"
+        )
     start = None
     if state is None and init is not None:
         start = Path(init) if Path(init).is_file() else latest_checkpoint(init)
@@ -330,8 +322,9 @@ def train(
             raise FileNotFoundError(f"{init}: no encoder checkpoint to start from")
     elif state is not None:
         start = meta.get("init")
-    run_meta = {"data": str(data_dir), "demonstrator": demonstrator, "init": str(start) if start else None}
-    (run / CONFIG).write_text(json.dumps({**cfg.to_dict(), **run_meta}, indent=2) + "\n")
+    run.write(
+        cfg, {"data": str(data_dir), "demonstrator": demonstrator, "init": str(start) if start else None}
+    )
     from_dataset = data is None
     if data is None:
         data = load_training_data(data_dir, demonstrator, cfg.task_weight > 0, cfg.paired_share)
@@ -344,10 +337,8 @@ def train(
             trainer.model.load_state_dict(weights)
         except RuntimeError as exc:
             raise ValueError(f"{start}: not an encoder of this run's architecture ({exc})") from exc
-    metrics_path, alignment_path = run / METRICS, run / ALIGNMENT
-    for path in (metrics_path, alignment_path):  # drop rows past the checkpoint we resume from
-        rows = read_metrics(path, upto=trainer.step)
-        path.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    run.truncate_logs(trainer.step, METRICS, ALIGNMENT)  # rows past the checkpoint we resume from
+    alignment_path = run.path / ALIGNMENT
     if probe is None and from_dataset and cfg.probe_every > 0:
         probe = AlignmentProbe.from_dataset(data_dir, demonstrator)
 
@@ -358,44 +349,33 @@ def train(
         with alignment_path.open("a") as f:
             f.write(json.dumps(row) + "\n")
         ln_k = math.log(cfg.prototypes)
-        plot_alignment(read_metrics(metrics_path), read_metrics(alignment_path), ln_k, run / ALIGNMENT_PLOT)
+        plot_alignment(run.metrics(), read_metrics(alignment_path), ln_k, run.path / ALIGNMENT_PLOT)
 
-    budget = cfg.max_minutes * 60.0 if cfg.max_minutes > 0 else float("inf")
-    bar = tqdm(total=cfg.steps, initial=trainer.step, disable=not progress, desc=f"encoder {demonstrator}")
-    saved_step = trainer.step if state is not None else -1
-    result: StepResult | None = None
-    logged = trainer.step
-    with metrics_path.open("a") as log:
-        while trainer.step < cfg.steps and trainer.elapsed < budget:
-            result = trainer.train_step()
-            bar.update(1)
-            if trainer.step % cfg.log_every == 0 or trainer.step == 1:
-                row = {"step": trainer.step, "elapsed_s": round(trainer.elapsed, 2), **result.__dict__}
-                log.write(json.dumps(row) + "\n")
-                log.flush()
-                logged = trainer.step
-                bar.set_postfix(loss=f"{result.loss:.3f}", swav=f"{result.swav:.3f}", tcn=f"{result.tcn:.3f}")
-            if trainer.step % cfg.checkpoint_every == 0:
-                save_checkpoint(run, trainer.state(), cfg.keep_checkpoints)
-                saved_step = trainer.step
-                plot_losses(read_metrics(metrics_path), run / LOSS_PLOT)
-            if probe is not None and trainer.step % cfg.probe_every == 0:
-                log_alignment()
-    bar.close()
-    if result is not None and logged != trainer.step:  # the last step is always logged
-        row = {"step": trainer.step, "elapsed_s": round(trainer.elapsed, 2), **result.__dict__}
-        with metrics_path.open("a") as log:
-            log.write(json.dumps(row) + "\n")
-    if saved_step != trainer.step:
-        save_checkpoint(run, trainer.state(), cfg.keep_checkpoints)
+    def probe_due(step: int) -> None:
+        if probe is not None and step % cfg.probe_every == 0:
+            log_alignment()
+
+    run_steps(
+        run,
+        trainer,
+        lambda: dataclasses.asdict(trainer.train_step()),
+        trainer.state,
+        Schedule.of(cfg),
+        resumed=state is not None,
+        desc=f"encoder {demonstrator}",
+        postfix=("loss", "swav", "tcn"),
+        progress=progress,
+        on_checkpoint=lambda: plot_losses(run.metrics(), run.path / LOSS_PLOT),
+        on_step=probe_due,
+    )
     if probe is not None and not any(r["step"] == trainer.step for r in read_metrics(alignment_path)):
         log_alignment()
-    plot_losses(read_metrics(metrics_path), run / LOSS_PLOT)
+    plot_losses(run.metrics(), run.path / LOSS_PLOT)
     if cfg.whiten and from_dataset:  # the served run must carry its statistics (RUN/whitening/)
         from training.encoder.embed import run_whitening
 
-        run_whitening(run, data_dir, ["robot", demonstrator], latest_checkpoint(run), progress)
-    return latest_checkpoint(run)
+        run_whitening(run.path, data_dir, ["robot", demonstrator], run.latest(), progress)
+    return run.latest()
 
 
 def _round(value: float | None) -> float | None:

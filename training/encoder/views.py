@@ -5,7 +5,8 @@ serves both the paper's raw embeddings and our whitened ones. A *view* is a run 
 that shares the base run's checkpoints (a relative symlink) and carries its own
 ``config.json`` (``whiten`` set as asked), embedding caches and whitening statistics::
 
-    VIEW/config.json      the base run's, with "whiten" and "view_of" set
+    VIEW/config.json      the base run's, with "whiten" set as asked
+    VIEW/run.json         the base run's, with "view_of" set
     VIEW/checkpoints  ->  BASE/checkpoints
     VIEW/whitening/       fitted on the dataset's unlabelled robot and play videos (whiten on)
     VIEW/embeddings/      its own caches
@@ -19,12 +20,10 @@ the views they need.
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
-from rhyme_common.atomic import write_text_atomic
-from training.runs import CHECKPOINTS, CONFIG
+from training.runs import CHECKPOINTS, RunDir
 
 
 def encoder_view(base: str | Path, out: str | Path, whiten: bool, data: str | Path | None = None) -> Path:
@@ -37,32 +36,27 @@ def encoder_view(base: str | Path, out: str | Path, whiten: bool, data: str | Pa
     by the first embedding of a dataset (``embed.run_whitening``).
     """
     base, out = Path(base), Path(out)
-    config_path = base / CONFIG
-    if not config_path.is_file() or not (base / CHECKPOINTS).is_dir():
+    source = RunDir(base)
+    if not source.has_config() or not source.checkpoints.is_dir():
         raise FileNotFoundError(f"{base} is not a trained encoder run (no config.json or {CHECKPOINTS}/)")
-    config = json.loads(config_path.read_text())
-    if config.get("view_of"):  # a view of a view is a view of its base
-        base = Path(config["view_of"])
-    wanted = {
-        **config,
-        "whiten": bool(whiten),
-        "align": bool(config.get("align")) and whiten,
-        "view_of": str(base),
-    }
+    config, meta = source.config_dict(), source.meta()
+    if meta.get("view_of"):  # a view of a view is a view of its base
+        base = Path(meta["view_of"])
+    wanted = {**config, "whiten": bool(whiten), "align": bool(config.get("align")) and whiten}
     if out.exists():
-        existing = out / CONFIG
-        if not existing.is_file() or json.loads(existing.read_text()).get("view_of") != str(base):
+        existing = RunDir(out)
+        if not existing.has_config() or existing.meta().get("view_of") != str(base):
             raise ValueError(f"{out} exists and is not a view of {base}: give another path or delete it")
-        if json.loads(existing.read_text()).get("whiten") != wanted["whiten"]:
+        if existing.config_dict().get("whiten") != wanted["whiten"]:
             raise ValueError(f"{out} is a view of {base} with whiten={not whiten}: delete it to remake it")
         return out
     out.mkdir(parents=True)
     os.symlink(os.path.relpath(base.resolve() / CHECKPOINTS, out.resolve()), out / CHECKPOINTS)
-    write_text_atomic(out / CONFIG, json.dumps(wanted, indent=2) + "\n")
+    RunDir(out).write(wanted, {**meta, "view_of": str(base)})
     if whiten and data is not None:
         from training.encoder.embed import run_whitening
 
-        demo = config.get("demonstrator")
+        demo = meta.get("demonstrator")
         run_whitening(out, data, ["robot", *([demo] if demo else [])])
     return out
 

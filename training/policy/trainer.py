@@ -2,7 +2,8 @@
 
 Run directory layout::
 
-    RUN/config.json                 PolicyConfig plus data, encoder, demonstrator, store
+    RUN/config.json                 the PolicyConfig (``PolicyConfig.load`` reads it)
+    RUN/run.json                    data, encoder, demonstrator, store (training.runs)
     RUN/prompts/imagined-<m>.npz    Imagine-Demo prompts (rhyme modes), with the answers in .json
     RUN/checkpoints/step_NNNNNN.pt  model, EMA model, optimiser, schedule, RNG, step, elapsed
     RUN/metrics.jsonl, RUN/losses.png
@@ -40,15 +41,8 @@ from training.policy.data import (
 )
 from training.policy.model import PromptPolicy
 from training.policy.prompts import PROMPTS, check_embeddings, confident_episodes, mode_prompts
-from training.runs import (
-    CONFIG,
-    METRICS,
-    latest_checkpoint,
-    read_checkpoint,
-    read_metrics,
-    save_checkpoint,
-    seed_everything,
-)
+from training.runs import RunDir, read_checkpoint, seed_everything
+from training.train_loop import Schedule, run_steps
 
 LOSS_PLOT = "losses.png"
 LOSS_KEYS = ("loss", "head", "skill")
@@ -202,20 +196,17 @@ def train(
     progress: bool = True,
 ) -> Path:
     """Train (or resume) a policy run in ``out``; returns the last checkpoint's path."""
-    from tqdm.auto import tqdm
-
     from training.encoder.model import load_encoder
 
-    run = Path(out)
-    run.mkdir(parents=True, exist_ok=True)
-    last = latest_checkpoint(run)
+    run = RunDir(out)
+    last = run.latest()
     state = read_checkpoint(last) if last else None
     if state is not None:
         saved = PolicyConfig.from_checkpoint(state["config"], last)
         if saved.mode != cfg.mode:
-            raise ValueError(f"{run} holds a {saved.mode} policy, not {cfg.mode}")
+            raise ValueError(f"{run.path} holds a {saved.mode} policy, not {cfg.mode}")
         if saved.head != cfg.head:
-            raise ValueError(f"{run} holds a policy with a {saved.head} head, not {cfg.head}")
+            raise ValueError(f"{run.path} holds a policy with a {saved.head} head, not {cfg.head}")
         cfg = saved.replace(steps=cfg.steps, max_minutes=cfg.max_minutes)
     _, enc_cfg, enc_step = load_encoder(encoder_run)
     check_embeddings(cfg.mode, encoder_run)
@@ -232,34 +223,25 @@ def train(
         "imagine_url": imagine_url,
     }
     if state is not None and state["meta"]["demonstrator"] != demonstrator:
-        raise ValueError(f"{run} was trained for {state['meta']['demonstrator']!r}, not {demonstrator!r}")
-    (run / CONFIG).write_text(json.dumps({**cfg.to_dict(), **meta}, indent=2) + "\n")
-    data = prepare_data(cfg, run, data_dir, encoder_run, demonstrator, store_dir, imagine_url, progress)
+        raise ValueError(
+            f"{run.path} was trained for {state['meta']['demonstrator']!r}, not {demonstrator!r}"
+        )
+    run.write(cfg, meta)
+    data = prepare_data(cfg, run.path, data_dir, encoder_run, demonstrator, store_dir, imagine_url, progress)
     trainer = PolicyTrainer(cfg, data)
     if state is not None:
         trainer.load_state(state)
-    metrics_path = run / METRICS
-    metrics_path.write_text(
-        "".join(json.dumps(r) + "\n" for r in read_metrics(metrics_path, upto=trainer.step))
+    run.truncate_logs(trainer.step)
+    run_steps(
+        run,
+        trainer,
+        trainer.train_step,
+        lambda: trainer.state(meta),
+        Schedule.of(cfg),
+        resumed=state is not None,
+        desc=f"policy {cfg.mode}",
+        postfix=("head", "skill"),
+        progress=progress,
     )
-    budget = cfg.max_minutes * 60 if cfg.max_minutes > 0 else float("inf")
-    saved_step = trainer.step if state is not None else -1
-    bar = tqdm(total=cfg.steps, initial=trainer.step, disable=not progress, desc=f"policy {cfg.mode}")
-    with metrics_path.open("a") as log:
-        while trainer.step < cfg.steps and trainer.elapsed < budget:
-            row = trainer.train_step()
-            bar.update(1)
-            if trainer.step % cfg.log_every == 0 or trainer.step in (1, cfg.steps):
-                log.write(
-                    json.dumps({"step": trainer.step, "elapsed_s": round(trainer.elapsed, 2), **row}) + "\n"
-                )
-                log.flush()
-                bar.set_postfix(head=f"{row['head']:.3f}", skill=f"{row['skill']:.3f}")
-            if trainer.step % cfg.checkpoint_every == 0:
-                save_checkpoint(run, trainer.state(meta), cfg.keep_checkpoints)
-                saved_step = trainer.step
-    bar.close()
-    if saved_step != trainer.step:
-        save_checkpoint(run, trainer.state(meta), cfg.keep_checkpoints)
-    plot_losses(read_metrics(metrics_path), run / LOSS_PLOT, LOSS_KEYS)
-    return latest_checkpoint(run)
+    plot_losses(run.metrics(), run.path / LOSS_PLOT, LOSS_KEYS)
+    return run.latest()
