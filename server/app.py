@@ -8,7 +8,6 @@ middleware, and includes one router per resource.
 
 from __future__ import annotations
 
-import threading
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
@@ -55,7 +54,7 @@ def create_app(settings: Settings | None = None, store: ClipStore | None = None)
         return holder["state"].recall.recall if "state" in holder else None
 
     def act_inflight() -> float | None:
-        return float(holder["state"].act_inflight) if "state" in holder else None
+        return float(holder["state"].acts.inflight) if "state" in holder else None
 
     def sessions() -> float | None:
         state = holder.get("state")
@@ -116,7 +115,7 @@ def create_app(settings: Settings | None = None, store: ClipStore | None = None)
             videos=RolloutVideos(
                 opened.directory / ACT_VIDEOS, settings.act_video_ttl_s, settings.max_act_videos
             ),
-            rollouts=threading.Semaphore(max(1, settings.max_rollouts)),
+            acts=Admission("rollouts", settings.max_rollouts, settings.max_queued_rollouts, retry_after_s=2),
             decodes=Admission("video uploads", settings.max_decodes, settings.max_queued_decodes),
             searches=Admission("searches", settings.max_searches, settings.max_queued_searches),
             thumbnails=Thumbnails(opened.directory / THUMBNAILS),
@@ -143,7 +142,14 @@ def create_app(settings: Settings | None = None, store: ClipStore | None = None)
         lifespan=lifespan,
     )
     errors.install(app)
-    openapi.install(app, lambda: holder["state"].store.dim if "state" in holder else None)
+
+    def obs_dim() -> int | None:
+        policy = holder["state"].policy if "state" in holder else None
+        return policy.obs_dim if policy is not None else None
+
+    openapi.install(
+        app, lambda: holder["state"].store.dim if "state" in holder else None, obs_dim, settings.max_act_steps
+    )
     app.include_router(clips.router)
     app.include_router(imagine.router)
     app.include_router(act.router)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import threading
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -34,13 +33,12 @@ class ServiceState:
     models: ModelPaths  # where the models came from (manifest, demonstrator, mode)
     sessions: SessionManager
     videos: RolloutVideos
-    rollouts: threading.Semaphore  # rollouts are CPU-bound: more at once than cores only slows each
+    acts: Admission  # /act rollouts are CPU-bound: more at once than cores only slows each
     decodes: Admission
     searches: Admission
     thumbnails: Thumbnails  # frames of clips that arrived as videos (for the page)
     encoder: LoadedEncoder | None = None  # phi: enables video uploads
     policy: LoadedPolicy | None = None  # pi: enables /act
-    act_inflight: int = 0  # /act requests admitted (running or waiting); only touched on the event loop
 
 
 def get_state(request: Request) -> ServiceState:

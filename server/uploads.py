@@ -116,13 +116,14 @@ def get_limit(request: Request) -> int:
     return int(request.app.state.rhyme.settings.max_video_bytes)
 
 
-def encode_upload(state: ServiceState, upload: VideoUpload, embodiment: str | None = None) -> EncodedVideo:
+def encode_upload(
+    state: ServiceState, encoder: LoadedEncoder, upload: VideoUpload, embodiment: str | None = None
+) -> EncodedVideo:
     """Decode and embed (CPU-bound: call it from a worker thread).
 
     ``embodiment`` is who recorded the video ("robot" or a demonstrator; default: the one the
     service serves), for an encoder that whitens per embodiment.
     """
-    encoder = require_encoder(state)
     t0 = time.perf_counter()
     frames = decode_video(upload.data, encoder.image_size, video_limits(state.settings), upload.filename)
     t1 = time.perf_counter()
@@ -151,15 +152,17 @@ async def receive_and_encode(
     route: str,
     parse_fields: Callable[[dict[str, str]], T],
     embodiment: Callable[[T], str | None] | str | None = None,
+    encoder: LoadedEncoder | None = None,
 ) -> tuple[T, EncodedVideo]:
     """A video route's whole intake: admission (503 when the decoders are busy) before the
     upload is read, the form, its text fields checked by ``parse_fields`` before any decoding,
     then decode + embed in a worker thread, unless the client has gone by then.
 
     ``embodiment``: who recorded the video, or how to read it from the parsed fields.
+    ``encoder``: the one the route resolved for this request (default: the loaded one).
     """
     state: ServiceState = request.app.state.rhyme
-    encoder = require_encoder(state)
+    encoder = encoder or require_encoder(state)
     async with state.decodes.slot():
         upload = await read_video_form(request, route)
         received = time.perf_counter()
@@ -168,6 +171,6 @@ async def receive_and_encode(
         check_embodiment(encoder, who)
         async with state.decodes.turn():
             await raise_if_disconnected(request)
-            encoded = await run_in_threadpool(encode_upload, state, upload, who)
+            encoded = await run_in_threadpool(encode_upload, state, encoder, upload, who)
     encoded.received_at = received
     return fields, encoded

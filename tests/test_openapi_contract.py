@@ -111,3 +111,22 @@ def test_a_removed_route_a_changed_parameter_and_a_new_required_field_are_caught
     assert "schema Health: property clips changed its type" in problems
     assert any("now requires brand_new_field" in p for p in problems)
     assert breaking_changes(live, live) == []
+
+
+def test_the_document_carries_the_configured_rollout_limit(tmp_path):
+    """A schema-valid max_steps is one the server runs: its configured maximum is the schema's."""
+    for limit in (600, 50):
+        live = create_app(Settings(store_dir=tmp_path / "store", max_act_steps=limit)).openapi()
+        form = live["paths"]["/act"]["post"]["requestBody"]["content"]["multipart/form-data"]["schema"]
+        integer = next(b for b in form["properties"]["max_steps"]["anyOf"] if b.get("type") == "integer")
+        assert (integer["minimum"], integer["maximum"]) == (1, limit)
+
+
+def test_a_session_step_observation_has_the_loaded_policy_width(tmp_path):
+    from server.openapi import STEP_PATH, with_observation_width
+
+    live = create_app(Settings(store_dir=tmp_path / "store")).openapi()
+    observation = with_observation_width(live, 30)["paths"][STEP_PATH]["post"]["requestBody"]["content"][
+        "application/json"
+    ]["schema"]["properties"]["observation"]
+    assert (observation["minItems"], observation["maxItems"]) == (30, 30)

@@ -8,7 +8,7 @@ import pytest
 from sim.expert import run_expert
 from training.evaluation.metrics import task_imprecision, task_recall
 from training.evaluation.summary import diagnostics, pool_seeds, summarise
-from training.policy.runner import rollout
+from training.policy.env_runner import rollout
 
 TASKS = ["microwave", "kettle", "light switch", "slide cabinet"]
 

@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 import torch
 
-from training.policy.alignment import SkillAlignmentTransformer
 from training.policy.config import PolicyConfig, preset
 from training.policy.data import (
     PolicyData,
@@ -22,6 +21,7 @@ from training.policy.features import ObservationFeatures
 from training.policy.model import PromptPolicy
 from training.policy.normalizer import StandardNormalizer
 from training.policy.runner import Execution, PolicyRunner, PromptSession
+from training.policy.skill_transformer import SkillAlignmentTransformer
 from training.policy.trainer import PolicyTrainer, warmup_cosine
 from training.policy.unet import ConditionalUnet1D
 

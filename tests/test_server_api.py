@@ -98,8 +98,8 @@ def test_demonstrator_takes_embodiment_as_its_deprecated_name(client):
 
     from fastapi.exceptions import RequestValidationError
 
-    from server.models import ClipVideoFields
     from server.routes._body import validate_fields
+    from server.schemas import ClipVideoFields
 
     emb = np.random.default_rng(5).standard_normal((6, DIM)).tolist()
     for i, extra in enumerate(

@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Any
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from fastapi import APIRouter, Depends, HTTPException, Request
@@ -25,7 +26,9 @@ from retrieval.faults import is_disk_full
 from server.auth import require_token
 from server.errors import InvalidInput
 from server.limits import ClientGone, stop_on_disconnect
-from server.models import (
+from server.loading import LoadedEncoder, LoadedPolicy
+from server.routes._body import body_doc, parse_body, validate_fields
+from server.schemas import (
     BODY_ERRORS,
     GUARDED_ERRORS,
     ActOptions,
@@ -36,11 +39,13 @@ from server.models import (
     StepOut,
     error_responses,
 )
-from server.routes._body import body_doc, parse_body, validate_fields
 from server.sessions import SessionManager
 from server.state import ServiceState, get_state
 from server.uploads import EncodedVideo, receive_and_encode, require_encoder, require_policy
 from sim.constants import CONTROL_HZ, N_QPOS, N_ROBOT_Q
+
+if TYPE_CHECKING:
+    from training.policy.env_runner import RolloutResult
 
 router = APIRouter(tags=["act"])
 GUARDED = [Depends(require_token)]  # when a token is set (server.auth)
@@ -71,6 +76,20 @@ def _sessions(state: ServiceState) -> SessionManager:
     return state.sessions
 
 
+@dataclass(frozen=True)
+class ActModels:
+    """The models one /act request runs with, resolved once (a 409 naming the flag when absent)."""
+
+    encoder: LoadedEncoder
+    policy: LoadedPolicy
+
+
+def act_models(request: Request) -> ActModels:
+    state = get_state(request)
+    policy = require_policy(state)  # first: without a policy, that is what /act is missing
+    return ActModels(require_encoder(state), policy)
+
+
 @router.post(
     "/act",
     response_model=ActOut,
@@ -78,15 +97,13 @@ def _sessions(state: ServiceState) -> SessionManager:
     responses=error_responses(*BODY_ERRORS, *GUARDED_ERRORS, 409, 503),
     openapi_extra=_video_form_doc(ActOptions),
 )
-async def act(request: Request) -> ActOut:
+async def act(request: Request, models: ActModels = Depends(act_models)) -> ActOut:
     """Encode the prompt video with phi and roll the policy out in the sim from the standard start.
 
     Form fields: ``video`` (file), ``seed``, ``max_steps``, ``return_video``, ``video_size``.
     ``timings_ms.first_chunk`` counts from the moment the upload was received.
     """
-    state = get_state(request)
-    policy = require_policy(state)
-    require_encoder(state)
+    state, policy = get_state(request), models.policy
     if (policy.obs_dim, policy.action_dim) != (N_QPOS, N_ROBOT_Q):
         raise HTTPException(
             status_code=409,
@@ -95,14 +112,6 @@ async def act(request: Request) -> ActOut:
             "drive your robot with /act/sessions instead",
         )
     settings = state.settings
-    # Admission before reading the upload: a full queue costs the caller one small request.
-    if state.act_inflight >= settings.max_rollouts + settings.max_queued_rollouts:
-        raise HTTPException(
-            status_code=503,
-            detail=f"busy: {state.act_inflight} rollouts running or queued; retry shortly",
-            headers={"Retry-After": "2"},
-        )
-    state.act_inflight += 1
 
     def options_of(fields: dict[str, str]) -> ActOptions:
         options = validate_fields(ActOptions, fields)
@@ -113,29 +122,25 @@ async def act(request: Request) -> ActOut:
             )
         return options
 
-    try:
-        options, encoded = await receive_and_encode(request, "POST /act", options_of)
+    # Admission before reading the upload: a full queue costs the caller one small request.
+    async with state.acts.slot():
+        options, encoded = await receive_and_encode(request, "POST /act", options_of, encoder=models.encoder)
         max_steps = options.max_steps or settings.default_act_steps
-        async with stop_on_disconnect(request) as gone:
-            result, timings = await run_in_threadpool(_rollout, state, encoded, options, max_steps, gone)
-    except Cancelled:  # the caller left mid-rollout: the rest of it was not run
-        raise ClientGone(request, "running") from None
-    finally:
-        state.act_inflight -= 1
+        async with state.acts.turn():
+            started = time.perf_counter()
+            try:
+                async with stop_on_disconnect(request) as gone:
+                    result = await run_in_threadpool(
+                        _rollout, state, policy, options, encoded, max_steps, gone
+                    )
+            except Cancelled:  # the caller left mid-rollout: the rest of it was not run
+                raise ClientGone(request, "running") from None
+    state.metrics.rollout_time.observe(result.timings_ms["total"] / 1e3)
+    timings = _act_timings(encoded, started, result.timings_ms)
     url, video_error = None, None
     if result.frames is not None:
         t0 = time.perf_counter()
-        fps = CONTROL_HZ / video_stride(max_steps, settings.max_act_video_frames)
-        try:
-            vid = await run_in_threadpool(state.videos.add, result.frames, fps)
-            url = str(request.url_for("act_video", video_id=vid))
-        except OSError as exc:  # the rollout stands without its video; say why it has none
-            if not is_disk_full(exc):
-                raise
-            state.metrics.videos_unsaved.inc()
-            video_error = (
-                f"the rollout video was not kept: no space left in {state.videos.folder} ({exc.strerror})"
-            )
+        url, video_error = await _keep_video(request, state, result.frames, max_steps)
         timings["video"] = (time.perf_counter() - t0) * 1e3
     state.metrics.act_steps.inc(int(result.steps))
     actions = np.asarray(result.actions, dtype=np.float32).reshape(-1, policy.action_dim)
@@ -144,7 +149,7 @@ async def act(request: Request) -> ActOut:
         completed_tasks=list(result.completed_tasks),
         steps=int(result.steps),
         seed=options.seed,
-        prompt_frames=int(timings.pop("prompt_frames")),
+        prompt_frames=int(encoded.frames),
         timings_ms=timings,
         video_url=url,
         video_error=video_error,
@@ -152,41 +157,63 @@ async def act(request: Request) -> ActOut:
 
 
 def _rollout(
-    state: ServiceState, encoded: EncodedVideo, options: ActOptions, max_steps: int, gone: threading.Event
-) -> tuple[Any, dict[str, float]]:
-    policy = require_policy(state)
-    started = encoded.received_at
-    first: list[float] = []
+    state: ServiceState,
+    policy: LoadedPolicy,
+    options: ActOptions,
+    encoded: EncodedVideo,
+    max_steps: int,
+    gone: threading.Event,
+) -> RolloutResult:
+    """The rollout, in a worker thread; stops at the next chunk once the caller has gone."""
 
     def on_chunk(index: int, actions: np.ndarray) -> None:
         if gone.is_set():
             raise Cancelled("stopped: the client of this rollout disconnected")
-        if not first:
-            first.append(time.perf_counter())
 
     render = (options.video_size or state.settings.act_render_size) if options.return_video else None
-    every = video_stride(max_steps, state.settings.max_act_video_frames)
-    with state.rollouts:
-        t0 = time.perf_counter()
-        result = policy.runner.rollout(
-            encoded.embeddings,
-            seed=options.seed,
-            max_steps=max_steps,
-            render_size=render,
-            on_chunk=on_chunk,
-            render_every=every,
-        )
-        t1 = time.perf_counter()
-    state.metrics.rollout_time.observe(t1 - t0)
-    timings = {
+    return policy.runner.rollout(
+        encoded.embeddings,
+        seed=options.seed,
+        max_steps=max_steps,
+        render_size=render,
+        on_chunk=on_chunk,
+        render_every=video_stride(max_steps, state.settings.max_act_video_frames),
+    )
+
+
+def _act_timings(encoded: EncodedVideo, started: float, rollout_ms: dict[str, float]) -> dict[str, float]:
+    """The request's timings from the rollout's own: ``wait`` is the time queued for a rollout
+    place; ``first_chunk`` and ``total`` count from the moment the upload was received."""
+    before = (started - encoded.received_at) * 1e3  # decode + encode + wait
+    return {
         "decode": encoded.decode_ms,
         "encode": encoded.encode_ms,
-        "first_chunk": ((first[0] if first else t1) - started) * 1e3,
-        "rollout": (t1 - t0) * 1e3,
-        "total": (t1 - started) * 1e3,
-        "prompt_frames": float(encoded.frames),
+        "wait": max(0.0, before - encoded.decode_ms - encoded.encode_ms),
+        "first_chunk": before + rollout_ms["first_chunk"],
+        "policy": rollout_ms["policy"],
+        "physics": rollout_ms["physics"],
+        "render": rollout_ms["render"],
+        "rollout": rollout_ms["total"],
+        "total": before + rollout_ms["total"],
     }
-    return result, timings
+
+
+async def _keep_video(
+    request: Request, state: ServiceState, frames: np.ndarray, max_steps: int
+) -> tuple[str | None, str | None]:
+    """The rollout video's URL, or why it was not kept (a full disk is the caller's news, not a 500)."""
+    fps = CONTROL_HZ / video_stride(max_steps, state.settings.max_act_video_frames)
+    try:
+        vid = await run_in_threadpool(state.videos.add, frames, fps)
+    except OSError as exc:
+        if not is_disk_full(exc):
+            raise
+        state.metrics.videos_unsaved.inc()
+        return (
+            None,
+            f"the rollout video was not kept: no space left in {state.videos.folder} ({exc.strerror})",
+        )
+    return str(request.url_for("act_video", video_id=vid)), None
 
 
 @router.get(
@@ -209,10 +236,9 @@ def act_video(video_id: str, request: Request) -> FileResponse:
     responses=error_responses(*BODY_ERRORS, *GUARDED_ERRORS, 409, 429, 503),
     openapi_extra=_video_form_doc(),
 )
-async def create_session(request: Request) -> SessionCreated:
+async def create_session(request: Request, models: ActModels = Depends(act_models)) -> SessionCreated:
     """Open a closed-loop session: the ``video`` prompt is encoded once; then step it with observations."""
-    state = get_state(request)
-    policy = require_policy(state)
+    state, policy = get_state(request), models.policy
 
     def no_fields(fields: dict[str, str]) -> None:
         if fields:
@@ -220,7 +246,7 @@ async def create_session(request: Request) -> SessionCreated:
                 f"POST /act/sessions takes only the 'video' file; unexpected fields {sorted(fields)}"
             )
 
-    _, encoded = await receive_and_encode(request, "POST /act/sessions", no_fields)
+    _, encoded = await receive_and_encode(request, "POST /act/sessions", no_fields, encoder=models.encoder)
     try:
         policy_session = policy.runner.new_session(encoded.embeddings)
     except ValueError as exc:

@@ -10,9 +10,11 @@ from starlette.concurrency import run_in_threadpool
 from retrieval.store import NewClip
 from server.auth import require_token
 from server.errors import InvalidInput
-from server.models import (
+from server.routes._body import body_and_video_doc, body_doc, parse_body, validate_fields
+from server.schemas import (
     BODY_ERRORS,
     GUARDED_ERRORS,
+    RESERVED_CLIP_IDS,
     ClipBatchIn,
     ClipBatchOut,
     ClipCreated,
@@ -23,18 +25,14 @@ from server.models import (
     ClipVideoFields,
     error_responses,
 )
-from server.routes._body import body_and_video_doc, body_doc, parse_body, validate_fields
 from server.state import get_state
 from server.uploads import is_multipart, receive_and_encode
 
 router = APIRouter(tags=["clips"])
 
 
-RESERVED_IDS = {"batch"}  # /clips/batch is a route of its own (OpenAPI matches it first)
-
-
 def _checked_id(clip_id: str | None) -> str | None:
-    if clip_id in RESERVED_IDS:
+    if clip_id in RESERVED_CLIP_IDS:  # /clips/batch is a route of its own (OpenAPI matches it first)
         raise InvalidInput(f"clip id {clip_id!r} is reserved (POST /clips/{clip_id} is another route)")
     return clip_id
 

@@ -9,7 +9,7 @@ from fastapi.responses import PlainTextResponse
 
 from server.auth import is_authorized
 from server.metrics import CONTENT_TYPE
-from server.models import EncoderInfo, Health, PolicyInfo, StoreHealth
+from server.schemas import EncoderInfo, Health, PolicyInfo, StoreHealth
 from server.state import get_state
 
 router = APIRouter(tags=["service"])

@@ -12,8 +12,8 @@ from retrieval.cancel import Cancelled, SearchGuard, guarded
 from retrieval.imagine import imagine_demo
 from server.auth import require_token
 from server.limits import ClientGone, raise_if_disconnected, stop_on_disconnect
-from server.models import BODY_ERRORS, GUARDED_ERRORS, ImagineIn, ImagineOptions, ImagineOut, error_responses
 from server.routes._body import body_and_video_doc, parse_body, validate_fields
+from server.schemas import BODY_ERRORS, GUARDED_ERRORS, ImagineIn, ImagineOptions, ImagineOut, error_responses
 from server.settings import Settings
 from server.state import ServiceState, get_state
 from server.uploads import is_multipart, receive_and_encode

@@ -19,7 +19,7 @@ from fastapi import APIRouter, HTTPException, Request
 from fastapi.responses import HTMLResponse, Response
 from starlette.concurrency import run_in_threadpool
 
-from server.models import PromptInfo, PromptList, StoreSummary, error_responses
+from server.schemas import PromptInfo, PromptList, StoreSummary, error_responses
 from server.state import ServiceState, get_state
 from server.thumbnails import png_bytes, strip
 

@@ -169,7 +169,8 @@ def eval_command(
     and the null-prompt control."""
     from training.evaluation.evaluate import evaluate_policy, write_result
     from training.evaluation.summary import headline, headline_text
-    from training.policy.runner import DEFAULT_MAX_STEPS, Execution
+    from training.policy.env_runner import DEFAULT_MAX_STEPS
+    from training.policy.runner import Execution
 
     try:
         result = evaluate_policy(

@@ -104,7 +104,7 @@ class EncoderConfig(Config):
     whiten: bool = False
     whiten_shrinkage: float = 0.03
     # Not in the reference: after whitening, rotate each demonstrator's cloud onto the robot's
-    # by Wasserstein-Procrustes (training/encoder/alignment.py), fitted on the same unpaired
+    # by Wasserstein-Procrustes (training/encoder/procrustes.py), fitted on the same unpaired
     # videos; descriptors are means of ``align_window`` frames, ``align_descriptors`` of them
     # per embodiment (halved: fit / held-out score), ``align_restarts`` restarts. Needs whiten.
     align: bool = False

@@ -36,8 +36,9 @@ from rhyme_data.dataset import Episode, KitchenDataset
 from training.encoder.embed import embodiment_of, load_embeddings
 from training.evaluation.metrics import exact_match, task_imprecision, task_recall
 from training.evaluation.summary import diagnostics, evaluation_figures, summarise
+from training.policy.env_runner import DEFAULT_MAX_STEPS
 from training.policy.prompts import check_embeddings
-from training.policy.runner import DEFAULT_MAX_STEPS, Execution, PolicyRunner
+from training.policy.runner import Execution, PolicyRunner
 
 BASE_SEED = 50_000
 NULL_PROMPTS = 6  # null-prompt rollouts per checkpoint (one per default held-out composition)

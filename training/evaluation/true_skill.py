@@ -15,7 +15,7 @@ head alone, the evaluation replaces the SAT by an oracle with perfect task infer
   (``progress_segments``), not the recorded segments, which end when the expert moves on
   (for the kettle often 60 steps after its test holds). The video: for a held-out
   composition, its robot eval video; for a task alone, the training robot episodes that
-  start with it (``training/evaluation/policy_report.py``).
+  start with it (``training/evaluation/skill_trials.py``).
 
 Measured alternatives (docs/BENCHMARKS.md, "Policy heads"): the mean over the 8 nearest
 training frames of the task, or frames labelled by the recorded segments, gave lower

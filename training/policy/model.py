@@ -27,11 +27,11 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from training.policy.alignment import SkillAlignmentTransformer
 from training.policy.config import ROBOT_DIMS, PolicyConfig
 from training.policy.features import ObservationFeatures
 from training.policy.heads import make_head
 from training.policy.normalizer import StandardNormalizer
+from training.policy.skill_transformer import SkillAlignmentTransformer
 
 
 def perturb_skill(z: torch.Tensor, scale: float) -> torch.Tensor:

@@ -1,31 +1,26 @@
-"""Running a trained policy: prompt sessions (one chunk per call) and rollouts in the sim.
+"""Running a trained policy: inference, one prompt session (one chunk per call) at a time.
 
 ``PolicyRunner.load(run)`` takes the latest checkpoint's EMA weights. A ``PromptSession``
 holds one prompt's snapshot (evenly spaced frames, deterministic) and the observation
 history, and answers each ``step(observation)`` with the next ``action_horizon`` actions.
-``rollout`` drives ``FrankaKitchenEnv`` with it from the standard start and records what
-was completed and what was attempted (moved), for Task Recall / Imprecision.
+``PolicyRunner.rollout`` hands a session to ``env_runner.rollout``, the loop that drives
+the simulated kitchen.
 """
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 
-from sim.constants import EVAL_STEPS
 from training.policy.config import PolicyConfig
 from training.policy.data import snapshot_indices
+from training.policy.env_runner import RolloutResult, rollout
 from training.policy.model import PromptPolicy
 from training.runs import checkpoint_paths, latest_checkpoint, read_checkpoint
-
-# Evaluation horizon: the scripted expert needs 250-400 steps for 4 tasks (servos are
-# force-limited), so the paper's 280 would cut off demonstrations the data itself holds.
-DEFAULT_MAX_STEPS = EVAL_STEPS
 
 
 @dataclass(frozen=True)
@@ -46,16 +41,6 @@ class Execution:
 
     def apply(self, cfg: PolicyConfig) -> PolicyConfig:
         return cfg.replace(**self.given())  # validated by PolicyConfig
-
-
-@dataclass
-class RolloutResult:
-    actions: np.ndarray  # [N, 9] float32, every executed action
-    completed_tasks: list[str]  # in order of completion (tasks already done at the start excluded)
-    attempted_tasks: list[str]  # objects moved beyond ATTEMPT_EPS at any time (includes completed)
-    steps: int
-    frames: np.ndarray | None = None  # [N + 1, H, W, 3] uint8 when rendered
-    timings_ms: dict[str, float] = field(default_factory=dict)
 
 
 def check_prompt(prompt: np.ndarray, emb_dim: int) -> np.ndarray:
@@ -145,97 +130,10 @@ class PolicyRunner:
     def new_session(self, prompt: np.ndarray, seed: int | None = None) -> PromptSession:
         return PromptSession(self, prompt, seed)
 
-    def rollout(
-        self,
-        prompt: np.ndarray,
-        seed: int = 0,
-        max_steps: int = DEFAULT_MAX_STEPS,
-        render_size: int | None = None,
-        on_chunk: Callable[[int, np.ndarray], None] | None = None,
-        camera: str | None = None,
-        render_every: int = 1,
-    ) -> RolloutResult:
-        """Run the policy in the kitchen from the standard start (seeded noise) for ``max_steps``."""
-        session = self.new_session(prompt, seed)
-        return rollout(
-            session.step, self.cfg.obs_horizon, seed, max_steps, render_size, on_chunk, camera, render_every
-        )
+    def rollout(self, prompt: np.ndarray, seed: int = 0, **options: Any) -> RolloutResult:
+        """Run the policy in the kitchen from the standard start (seeded noise).
 
-
-def rollout(
-    next_chunk: Callable[[np.ndarray], np.ndarray],
-    obs_horizon: int = 2,
-    seed: int = 0,
-    max_steps: int = DEFAULT_MAX_STEPS,
-    render_size: int | None = None,
-    on_chunk: Callable[[int, np.ndarray], None] | None = None,
-    camera: str | None = None,
-    render_every: int = 1,
-) -> RolloutResult:
-    """Drive the kitchen with any chunked controller: ``next_chunk(obs_history [k, 30]) -> [n, 9]``.
-
-    With ``render_size`` the start and every ``render_every``-th step are rendered (rendering
-    costs ~8x the physics of a step, so long rollouts keep their video affordable).
-
-    Starts from the standard start with ``seed``'s noise; every action of a chunk is
-    executed (up to ``max_steps``) before the next chunk is asked for. Tasks complete at
-    the start are not counted as completed.
-    """
-    from sim.env import FrankaKitchenEnv
-    from sim.tasks import TASK_NAMES, completed_tasks, moved_tasks
-
-    started = time.perf_counter()
-    kwargs: dict = {"width": render_size, "height": render_size} if render_size else {}
-    if camera:
-        kwargs["camera"] = camera
-    env = FrankaKitchenEnv(**kwargs)
-    timings = {"policy": 0.0, "physics": 0.0, "render": 0.0}
-    try:
-        obs, _ = env.reset(seed=seed)
-        start_q = obs.copy()
-        done_at_start = set(completed_tasks(start_q, TASK_NAMES))
-        history = [obs]
-        frames = [env.render()] if render_size else None
-        actions: list[np.ndarray] = []
-        completed: list[str] = []
-        attempted: set[str] = set()
-        chunk_index = 0
-        first_chunk_ms = None
-        while len(actions) < max_steps:
-            t0 = time.perf_counter()
-            chunk = np.asarray(next_chunk(np.stack(history[-obs_horizon:])), dtype=np.float32)
-            timings["policy"] += time.perf_counter() - t0
-            if first_chunk_ms is None:
-                first_chunk_ms = 1e3 * (time.perf_counter() - started)
-            if len(chunk) == 0:
-                break  # the controller has nothing more to do
-            if on_chunk is not None:
-                on_chunk(chunk_index, chunk)
-            chunk_index += 1
-            for action in chunk[: max_steps - len(actions)]:
-                t0 = time.perf_counter()
-                obs, _, _, _, info = env.step(action.astype(np.float64))
-                timings["physics"] += time.perf_counter() - t0
-                actions.append(action)
-                history = history[-obs_horizon:] + [obs]
-                completed += [
-                    t for t in info["completed_tasks"] if t not in done_at_start and t not in completed
-                ]
-                attempted |= set(moved_tasks(obs, start_q))
-                if frames is not None and len(actions) % render_every == 0:
-                    t0 = time.perf_counter()
-                    frames.append(env.render())
-                    timings["render"] += time.perf_counter() - t0
-    finally:
-        env.close()
-    ms = {k: 1e3 * v for k, v in timings.items()}
-    ms["first_chunk"] = first_chunk_ms or 0.0
-    ms["total"] = 1e3 * (time.perf_counter() - started)
-    return RolloutResult(
-        actions=np.asarray(actions, dtype=np.float32).reshape(-1, 9),
-        completed_tasks=completed,
-        attempted_tasks=sorted(attempted | set(completed)),
-        steps=len(actions),
-        frames=np.stack(frames) if frames is not None else None,
-        timings_ms=ms,
-    )
+        ``options`` are ``env_runner.rollout``'s: ``max_steps``, ``render_size``,
+        ``on_chunk``, ``camera``, ``render_every``.
+        """
+        return rollout(self.new_session(prompt, seed).step, self.cfg.obs_horizon, seed, **options)

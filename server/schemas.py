@@ -35,6 +35,18 @@ def json_int(**constraints: int) -> Any:
 
 # NaN/Inf are accepted by the parser here and rejected with a message naming the frame.
 # A row of zeros has no direction and is refused; the schema says so ("not every value 0").
+# A clip id a client may choose: the store's pattern, less the names of routes under /clips/.
+RESERVED_CLIP_IDS = ("batch",)
+ClipId = Annotated[
+    str,
+    Field(
+        pattern=CLIP_ID_PATTERN.pattern,
+        json_schema_extra={"not": {"enum": list(RESERVED_CLIP_IDS)}},
+        description="Clip id (1-128 of letters, digits, ._:@-, not starting with a symbol; not "
+        + ", ".join(RESERVED_CLIP_IDS)
+        + "); generated when absent.",
+    ),
+]
 EmbeddingRow = Annotated[list[float], Field(min_length=1, json_schema_extra={"not": {"items": {"const": 0}}})]
 Embeddings = Annotated[
     list[EmbeddingRow],
@@ -88,11 +100,7 @@ class _DemonstratorOut(BaseModel):
 
 class ClipIn(_DemonstratorIn):
     embeddings: Embeddings
-    id: str | None = Field(
-        None,
-        pattern=CLIP_ID_PATTERN.pattern,
-        description="Clip id (1-128 of letters, digits, ._:@-, not starting with a symbol); generated when absent.",
-    )
+    id: ClipId | None = None
     task: str | None = Field(None, max_length=256)
     demonstrator: str | None = Field(None, max_length=256, description=DEMONSTRATOR_DOC)
     embodiment: str | None = Field(None, max_length=256, deprecated=True, description=EMBODIMENT_IN_DOC)
@@ -159,7 +167,7 @@ class ImagineIn(ImagineOptions):
 class ClipVideoFields(_DemonstratorIn):
     """Form fields of a ``POST /clips`` video upload beside the ``video`` file."""
 
-    id: str | None = None
+    id: ClipId | None = None
     task: str | None = Field(None, max_length=256)
     demonstrator: str | None = Field(None, max_length=256, description=DEMONSTRATOR_DOC)
     embodiment: str | None = Field(None, max_length=256, deprecated=True, description=EMBODIMENT_IN_DOC)
@@ -282,7 +290,8 @@ class ActOut(BaseModel):
     seed: int
     prompt_frames: int
     timings_ms: dict[str, float] = Field(
-        description="decode, encode, first_chunk (request start to the first action chunk), rollout, total."
+        description="decode, encode, first_chunk (request start to the first action chunk), rollout, total; "
+        "and the rollout's parts: wait (queued for a rollout place), policy, physics, render, video."
     )
     video_url: str | None = None
     video_error: str | None = Field(

@@ -40,7 +40,7 @@ make, and the best ``restarts - 1`` of them start the alternation beside the ide
 Measured (docs/BENCHMARKS.md): on real encoders these starts reach *lower* held-out costs
 than the identity's and far worse retrieval, so the transport cost does not single out the
 right rotation; ``EncoderConfig.align`` starts every restart from the identity, and the
-matchings stay a research instrument (``benchmarks/alignment_draws.py --clusters``).
+matchings stay a research instrument (``benchmarks/rotation_draws.py --clusters``).
 
 The robot is the anchor (its rotation is the identity); a demonstrator's rotation is applied
 after its whitening. Rotations keep unit rows unit, so OT and TCC costs and the certified
@@ -69,7 +69,7 @@ KMEANS_INITS = 5
 
 
 @dataclass(frozen=True)
-class AlignmentFit:
+class RotationFit:
     """The kept rotation ``[D, D]`` (demonstrator -> anchor: ``y -> Q y``), every restart's
     held-out transport cost (``costs[kept]`` is the lowest) and every restart's rotation."""
 
@@ -174,7 +174,7 @@ def matching_starts(
     return [procrustes(cx[perms[i]].T @ cy) for i in np.argsort(-scores)[:count]]
 
 
-def fit_alignment(
+def fit_rotation(
     anchor: np.ndarray,
     other: np.ndarray,
     restarts: int = 4,
@@ -184,7 +184,7 @@ def fit_alignment(
     held_out: float = 1 / 3,
     clusters: int = 0,
     progress: bool = False,
-) -> AlignmentFit:
+) -> RotationFit:
     """Rotation of ``other``'s descriptors onto ``anchor``'s (both ``[N, D]`` unit rows).
 
     A ``held_out`` share of each set is put aside once; each restart fits on a random 3/4 of
@@ -225,4 +225,4 @@ def fit_alignment(
         rotations.append(wasserstein_procrustes(sub_a, sub_o, regs, iterations, starts[r]))
         costs.append(transport_cost(held_a, held_o, rotations[-1], regs[-1]))
     kept = int(np.argmin(costs))
-    return AlignmentFit(rotations[kept], costs, kept, rotations)
+    return RotationFit(rotations[kept], costs, kept, rotations)

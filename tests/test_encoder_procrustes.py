@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from training.encoder.alignment import (
-    fit_alignment,
+from training.encoder.procrustes import (
+    fit_rotation,
     matching_scores,
     procrustes,
     transport_cost,
@@ -52,7 +52,7 @@ def test_unpaired_shuffled_clouds_are_rotated_back_onto_each_other():
     truth = _rotation(rng, dim)
     y_src, y_labels = _clusters(rng, 300, dim, centres=centres)  # a separate draw
     y = y_src @ truth  # rows truth^T y: what the rotation must undo
-    fit = fit_alignment(x, y, restarts=4, regs=(0.1, 0.03), iterations=20, seed=0)
+    fit = fit_rotation(x, y, restarts=4, regs=(0.1, 0.03), iterations=20, seed=0)
     assert len(fit.costs) == 4 and fit.costs[fit.kept] == min(fit.costs)
 
     # Each rotated y lands next to x points of its own cluster, which the identity does not do.
@@ -89,11 +89,11 @@ def test_window_descriptors_are_unit_means_of_consecutive_rows():
 def test_bad_input_is_a_clear_error():
     rng = np.random.default_rng(4)
     with pytest.raises(ValueError, match="one D"):
-        fit_alignment(rng.normal(size=(10, 3)), rng.normal(size=(10, 4)))
+        fit_rotation(rng.normal(size=(10, 3)), rng.normal(size=(10, 4)))
     with pytest.raises(ValueError, match="at least 8"):
-        fit_alignment(rng.normal(size=(7, 3)), rng.normal(size=(10, 3)))
+        fit_rotation(rng.normal(size=(7, 3)), rng.normal(size=(10, 3)))
     with pytest.raises(ValueError, match="restarts"):
-        fit_alignment(rng.normal(size=(10, 3)), rng.normal(size=(10, 3)), restarts=0)
+        fit_rotation(rng.normal(size=(10, 3)), rng.normal(size=(10, 3)), restarts=0)
     with pytest.raises(ValueError, match="non-empty"):
         window_descriptors([np.zeros((0, 3))], 4, 2, rng)
 
@@ -163,10 +163,10 @@ def test_centroid_matching_starts_escape_the_identity_basin():
     def nn_agreement(q: np.ndarray) -> float:
         return float(np.mean(x_labels[np.argmax((y @ q.T) @ x.T, axis=1)] == y_labels))
 
-    plain = fit_alignment(x, y, restarts=3, seed=0)
-    matched = fit_alignment(x, y, restarts=3, seed=0, clusters=k)
+    plain = fit_rotation(x, y, restarts=3, seed=0)
+    matched = fit_rotation(x, y, restarts=3, seed=0, clusters=k)
     assert nn_agreement(plain.rotation) < 0.7
     assert nn_agreement(matched.rotation) > 0.95
     assert matched.costs[matched.kept] < min(plain.costs)
     with pytest.raises(ValueError, match="clusters"):
-        fit_alignment(x, y, restarts=2, clusters=9)
+        fit_rotation(x, y, restarts=2, clusters=9)

@@ -1,16 +1,16 @@
 """OT top-1 of an encoder whitened, then rotated onto the robot (Wasserstein-Procrustes), over
 several random draws of the descriptors the rotation is fitted on.
 
-The rotation (``training/encoder/alignment.py``) is fitted without labels or pairs; its
+The rotation (``training/encoder/procrustes.py``) is fitted without labels or pairs; its
 problem has local optima, so one fit is a draw. This script fits ``--draws`` of them (each
-from its own descriptors, ``fit_alignment`` with the run's restarts), evaluates each with
+from its own descriptors, ``fit_rotation`` with the run's restarts), evaluates each with
 ``rhyme encoder eval``'s retrieval on the same queries, and prints the whitened baseline
 (no rotation) beside them. The run's whitening is fitted here on its raw embeddings (its
 config's shrinkage), so the run's own files are left alone. ``--every-restart`` also scores
 each restart's rotation (does the kept, lowest-cost one retrieve best?); ``--clusters K``
 starts all but the first restart from k-means centroid matchings instead of the identity.
 
-    python benchmarks/alignment_draws.py --encoder runs/enc-small-s1 --data data/small \\
+    python benchmarks/rotation_draws.py --encoder runs/enc-small-s1 --data data/small \\
         --demonstrator sphere-easy --draws 4 --out runs/bench/alignment-draws-easy-s1.json
 """
 
@@ -35,7 +35,7 @@ def main() -> None:
         "--clusters",
         type=int,
         default=0,
-        help="> 0: restarts from k-means centroid matchings (fit_alignment)",
+        help="> 0: restarts from k-means centroid matchings (fit_rotation)",
     )
     parser.add_argument("--window", type=int, default=None, help="default: the run's align_window")
     parser.add_argument(
@@ -47,9 +47,9 @@ def main() -> None:
     args = parser.parse_args()
 
     from rhyme_data.dataset import KitchenDataset
-    from training.encoder.alignment import fit_alignment, window_descriptors
     from training.encoder.embed import load_embeddings, run_config
     from training.encoder.evaluate import evaluate_demonstrator, worst_row
+    from training.encoder.procrustes import fit_rotation, window_descriptors
     from training.encoder.whitening import EmbodimentWhitening, fit_whitening
 
     cfg = run_config(args.encoder)
@@ -82,7 +82,7 @@ def main() -> None:
         anchor = window_descriptors(list(robot.values()), cfg.align_descriptors, window, rng)
         other = window_descriptors(list(play.values()), cfg.align_descriptors, window, rng)
         start = time.perf_counter()
-        fit = fit_alignment(anchor, other, restarts, seed=draw, clusters=clusters)
+        fit = fit_rotation(anchor, other, restarts, seed=draw, clusters=clusters)
         fit_s = round(time.perf_counter() - start, 1)
         # Each scored rotation is one full retrieval: the kept one is scored once, not twice.
         scored = fit.rotations if args.every_restart else [fit.rotation]
