@@ -3,8 +3,9 @@
 Measures, through the SDK over loopback:
 
 * ``POST /act``: the server's time to the first action chunk (upload received -> decode ->
-  phi -> first policy step) and the whole rollout in the MuJoCo kitchen, plus the client's
-  wall time (upload and JSON included);
+  phi -> first policy step), the same after decoding (``first_chunk_after_decode``), the
+  rollout's own parts (``policy``, ``physics``) and the whole rollout in the MuJoCo kitchen,
+  plus the client's wall time (upload and JSON included);
 * closed loop: ``POST /act/sessions`` (decode + phi once) then ``.../step`` latency p50/p99,
   the observations coming from a local sim that executes each returned chunk. Create +
   first step is the client-observed time to the first chunk of a session.
@@ -52,8 +53,17 @@ def bench_act(client, prompt: Path, repeats: int, max_steps: int) -> dict:
         t0 = time.perf_counter()
         result = client.act(prompt, seed=i, max_steps=max_steps)
         wall = (time.perf_counter() - t0) * 1e3
-        rows.append({**result.timings_ms, "client_wall": wall, "steps": result.steps})
-    keys = ["decode", "encode", "first_chunk", "rollout", "total", "client_wall"]
+        t = result.timings_ms
+        rows.append(
+            {
+                **t,
+                "first_chunk_after_decode": t["first_chunk"] - t["decode"],
+                "client_wall": wall,
+                "steps": result.steps,
+            }
+        )
+    keys = ["decode", "encode", "wait", "first_chunk", "first_chunk_after_decode", "policy", "physics"]
+    keys += ["rollout", "total", "client_wall"]
     return {
         "repeats": repeats,
         "max_steps": max_steps,
@@ -160,7 +170,8 @@ def main() -> None:
     m = act["median_ms"]
     print(
         f"\n/act {PROMPT_FRAMES}-frame prompt, {args.max_steps} steps (median of {args.repeats}): "
-        f"first chunk {m['first_chunk']:.0f} ms (decode {m['decode']:.0f}, encode {m['encode']:.0f}), "
+        f"first chunk {m['first_chunk']:.0f} ms (decode {m['decode']:.0f}, encode {m['encode']:.0f}; "
+        f"{m['first_chunk_after_decode']:.0f} after decoding), "
         f"rollout {m['rollout']:.0f} ms, client wall {m['client_wall']:.0f} ms; "
         f"session step p50 {session['step_ms']['p50']:.1f} ms, p99 {session['step_ms']['p99']:.1f} ms",
         file=sys.stderr,

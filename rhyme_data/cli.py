@@ -127,7 +127,7 @@ def import_robot_cmd(
 
     from rhyme_data.dataset import FormatError
     from rhyme_data.hdf5_format import import_hdf5
-    from rhyme_data.lerobot_format import import_lerobot
+    from rhyme_data.lerobot_import import import_lerobot
 
     _check_format(fmt)
     if not source.exists():

@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 
 from rhyme_cli import app
 from rhyme_data.dataset import FormatError, KitchenDataset, all_episodes
-from rhyme_data.lerobot_format import import_lerobot
+from rhyme_data.lerobot_import import import_lerobot
 from rhyme_data.video import write_video
 
 
