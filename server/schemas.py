@@ -37,16 +37,22 @@ def json_int(**constraints: int) -> Any:
 # A row of zeros has no direction and is refused; the schema says so ("not every value 0").
 # A clip id a client may choose: the store's pattern, less the names of routes under /clips/.
 RESERVED_CLIP_IDS = ("batch",)
+CLIP_ID_DOC = (
+    "Clip id (1-128 of letters, digits, ._:@-, not starting with a symbol; not "
+    + ", ".join(RESERVED_CLIP_IDS)
+    + "); generated when absent."
+)
 ClipId = Annotated[
     str,
     Field(
         pattern=CLIP_ID_PATTERN.pattern,
         json_schema_extra={"not": {"enum": list(RESERVED_CLIP_IDS)}},
-        description="Clip id (1-128 of letters, digits, ._:@-, not starting with a symbol; not "
-        + ", ".join(RESERVED_CLIP_IDS)
-        + "); generated when absent.",
+        description=CLIP_ID_DOC,
     ),
 ]
+# The same in a multipart form, without the "not": schemathesis cannot generate around a "not"
+# in an object that holds a binary file (its coverage phase fails on the file's value).
+ClipIdField = Annotated[str, Field(pattern=CLIP_ID_PATTERN.pattern, description=CLIP_ID_DOC)]
 EmbeddingRow = Annotated[list[float], Field(min_length=1, json_schema_extra={"not": {"items": {"const": 0}}})]
 Embeddings = Annotated[
     list[EmbeddingRow],
@@ -167,11 +173,13 @@ class ImagineIn(ImagineOptions):
 class ClipVideoFields(_DemonstratorIn):
     """Form fields of a ``POST /clips`` video upload beside the ``video`` file."""
 
-    id: ClipId | None = None
+    id: ClipIdField | None = None
     task: str | None = Field(None, max_length=256)
     demonstrator: str | None = Field(None, max_length=256, description=DEMONSTRATOR_DOC)
     embodiment: str | None = Field(None, max_length=256, deprecated=True, description=EMBODIMENT_IN_DOC)
-    meta: Json[dict[str, Any]] | None = Field(None, description="A JSON object, as text.")
+    meta: Json[dict[str, Any]] | None = Field(
+        None, description="A JSON object (the part holds its JSON text)."
+    )
 
 
 class SegmentOut(_DemonstratorOut):

@@ -118,8 +118,8 @@ def test_the_document_carries_the_configured_rollout_limit(tmp_path):
     for limit in (600, 50):
         live = create_app(Settings(store_dir=tmp_path / "store", max_act_steps=limit)).openapi()
         form = live["paths"]["/act"]["post"]["requestBody"]["content"]["multipart/form-data"]["schema"]
-        integer = next(b for b in form["properties"]["max_steps"]["anyOf"] if b.get("type") == "integer")
-        assert (integer["minimum"], integer["maximum"]) == (1, limit)
+        max_steps = form["properties"]["max_steps"]  # optional: left out for the default, never null
+        assert (max_steps["type"], max_steps["minimum"], max_steps["maximum"]) == ("integer", 1, limit)
 
 
 def test_a_session_step_observation_has_the_loaded_policy_width(tmp_path):

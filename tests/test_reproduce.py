@@ -12,6 +12,7 @@ import pytest
 
 from training.policy.config import MODES
 from training.reproduce import DEMONSTRATORS
+from training.runs import RunDir
 
 pytestmark = pytest.mark.slow  # a real server process or the whole pipeline (fast lane: -m 'not slow')
 
@@ -79,10 +80,9 @@ def test_tiny_pipeline_writes_results_manifest_and_report(tiny_reproduction):
     assert manifest["policy_encoders"]["sphere-easy"] == {
         "xskill": manifest["encoders"]["sphere-easy"] + "+raw"
     }
-    view = json.loads(
-        (Path(manifest["policy_encoders"]["sphere-easy"]["xskill"]) / "config.json").read_text()
-    )
-    assert view["whiten"] is False and view["view_of"] == manifest["encoders"]["sphere-easy"]
+    view = RunDir(manifest["policy_encoders"]["sphere-easy"]["xskill"])
+    assert view.config_dict()["whiten"] is False
+    assert view.meta()["view_of"] == manifest["encoders"]["sphere-easy"]
     stages = doc["stage_seconds"]  # where the time went, and all of it
     assert {
         "data",
@@ -357,8 +357,8 @@ def test_q5_end_to_end_trains_and_scores_one_rhyme_ot_policy_per_share(
         assert list((root / "policies" / name / "checkpoints").glob("step_000040.pt"))
         assert (root / "stores" / name / "clips.sqlite").is_file()
         assert json.loads((root / "eval" / f"{name}.json").read_text())["trials"] == 2
-        cfg = json.loads((root / "policies" / name / "config.json").read_text())
-        assert Path(cfg["encoder"]).name == name  # each share's own encoder imagines and prompts
+        meta = RunDir(root / "policies" / name).meta()
+        assert Path(meta["encoder"]).name == name  # each share's own encoder imagines and prompts
     assert (root / "q5.png").stat().st_size > 10_000
     assert {p: p.stat().st_mtime_ns for p in base_stamps} == base_stamps  # the base encoder reused
 

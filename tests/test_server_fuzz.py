@@ -23,12 +23,14 @@ pytest_plugins = ["act_fixtures"]
 ST = shutil.which("st", path=str(Path(sys.executable).parent))
 
 
-def _schemathesis(url: str, max_examples: int, token: str) -> tuple[int, str]:
+def _schemathesis(
+    url: str, max_examples: int, token: str, config: str = "schemathesis.toml"
+) -> tuple[int, str]:
     run = subprocess.run(
         [
             str(ST),
             "--config-file",
-            str(REPO / "tests" / "schemathesis.toml"),
+            str(REPO / "tests" / config),
             "run",
             f"{url}/openapi.json",
             "--checks",
@@ -69,7 +71,7 @@ def test_schemathesis_with_models_loaded(
     args = ("--encoder", str(tiny_encoder_run), "--policy", str(tiny_policy_run))
     server = ServerProcess(tmp_path / "store", args, env={"RHYME_API_TOKEN": "fuzz"})
     try:
-        code, report = _schemathesis(server.url, 10, "fuzz")
+        code, report = _schemathesis(server.url, 10, "fuzz", "schemathesis-models.toml")
     finally:
         server.stop()
     assert code == 0, report[-6000:]

@@ -27,7 +27,7 @@ from server.auth import require_token
 from server.errors import InvalidInput
 from server.limits import ClientGone, stop_on_disconnect
 from server.loading import LoadedEncoder, LoadedPolicy
-from server.routes._body import body_doc, parse_body, validate_fields
+from server.routes._body import body_doc, parse_body, validate_fields, video_form
 from server.schemas import (
     BODY_ERRORS,
     GUARDED_ERRORS,
@@ -53,13 +53,7 @@ GUARDED = [Depends(require_token)]  # when a token is set (server.auth)
 
 def _video_form_doc(options: type[BaseModel] | None = None) -> dict[str, Any]:
     """``openapi_extra`` for a multipart body: a ``video`` file plus ``options``' fields."""
-    properties: dict[str, Any] = {
-        "video": {"type": "string", "format": "binary", "description": "MP4, WebM, GIF or .npz of frames"}
-    }
-    if options is not None:
-        properties.update(options.model_json_schema()["properties"])
-    schema = {"type": "object", "required": ["video"], "properties": properties}
-    return {"requestBody": {"required": True, "content": {"multipart/form-data": {"schema": schema}}}}
+    return {"requestBody": {"required": True, "content": {"multipart/form-data": video_form(options)}}}
 
 
 def video_stride(max_steps: int, max_frames: int) -> int:
