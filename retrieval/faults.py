@@ -77,7 +77,7 @@ class DiskState:
         room = "unknown" if free is None else f"{free:,} bytes"
         return StoreFull(
             f"the store at {self.directory} is out of disk space ({room} free on its filesystem): "
-            f"{what} was not written, and nothing of it is stored; free space there and retry "
+            f"{what} was refused, and nothing of it is stored; free space there and retry "
             "(reads and searches keep working)",
             self.directory,
             free,

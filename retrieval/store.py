@@ -77,6 +77,11 @@ INDEX_DIR = "index"  # the index file of an index_on_disk store (a cache)
 DEFAULT_FRAMES_PER_CLIP = 30
 
 
+def _write_of(n: int, part: str = "") -> str:
+    """What a refused write was, for its 507: "a write of 8 clips (their index copies)"."""
+    return f"a write of {n} clip{'' if n == 1 else 's'}{part}"
+
+
 class ClipStore:
     """Durable clips and their search index; see the module docstring."""
 
@@ -303,7 +308,7 @@ class ClipStore:
                 if not is_disk_full(exc):
                     raise
                 self._unwrite(keys)
-                raise self.disk.refuse(f"{len(prepared)} clip(s) (their index copies)") from exc
+                raise self.disk.refuse(_write_of(len(prepared), " (their index copies)")) from exc
         return ids
 
     def _unwrite(self, keys: list[int]) -> None:
@@ -321,7 +326,7 @@ class ClipStore:
             raise DuplicateClip(f"clip id {clashing[0]!r} already exists" if clashing else str(exc)) from exc
         except BaseException as exc:
             if is_disk_full(exc):
-                raise self.disk.refuse(f"{len(prepared)} clip(s)") from exc
+                raise self.disk.refuse(_write_of(len(prepared))) from exc
             raise
         self.disk.wrote()
         return keys
