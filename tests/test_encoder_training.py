@@ -150,3 +150,27 @@ def test_cosine_schedule_decays_to_a_hundredth_and_is_a_function_of_the_step(dat
     )  # constant: the reference
     with pytest.raises(ValueError, match="lr_schedule"):
         preset("tiny", lr_schedule="step")
+
+
+def test_device_option_resolves_here_and_names_the_fix_where_there_is_no_gpu(tmp_path, data):
+    from training.runs import resolve_device
+
+    expected = "cuda" if torch.cuda.is_available() else "cpu"
+    assert resolve_device("auto").type == expected and resolve_device("cpu").type == "cpu"
+    with pytest.raises(ValueError, match="unknown device 'tpu'"):
+        resolve_device("tpu")
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match="no CUDA GPU here; use --device cpu"):
+            resolve_device("cuda")
+    # Every draw stays on the CPU generators: a run on an explicit device is the default run.
+    cfg = preset("tiny", steps=2, checkpoint_every=2, whiten=False, align=False)
+    for name, device in (("default", None), ("cpu", "cpu"), ("auto", "auto")):
+        kwargs = {} if device is None else {"device": device}
+        train(cfg, "synthetic", "sphere-easy", tmp_path / name, progress=False, data=data, **kwargs)
+    weights = [load_encoder(tmp_path / n)[0] for n in ("default", "cpu", "auto")]
+    if expected == "cpu":
+        assert torch.equal(_params(weights[0]), _params(weights[1])) and torch.equal(
+            _params(weights[0]), _params(weights[2])
+        )
+    else:  # same objective and draws, other arithmetic: equal within float noise
+        assert torch.allclose(_params(weights[0]), _params(weights[2]), atol=1e-3)

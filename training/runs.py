@@ -48,6 +48,22 @@ def seed_everything(seed: int, threads: int = 0) -> None:
         torch.set_num_threads(threads)
 
 
+DEVICES = ("auto", "cpu", "cuda")
+
+
+def resolve_device(name: str = "auto") -> torch.device:
+    """``auto`` -> CUDA where torch sees a GPU, else the CPU; ``cpu``; ``cuda`` or ``cuda:N``
+    (refused, naming the fix, where there is none)."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name != "cpu" and not name.startswith("cuda"):
+        raise ValueError(f"unknown device {name!r}; choose one of {list(DEVICES)} (or cuda:N)")
+    device = torch.device(name)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"--device {name}: torch sees no CUDA GPU here; use --device cpu (or auto)")
+    return device
+
+
 def checkpoint_paths(run: str | Path) -> list[Path]:
     folder = Path(run) / CHECKPOINTS
     return sorted(folder.glob("step_*.pt")) if folder.is_dir() else []

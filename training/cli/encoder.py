@@ -31,6 +31,9 @@ def encoder_train(
     settings: list[str] = typer.Option(
         None, "--set", help="Any EncoderConfig field, KEY=VALUE (JSON value), e.g. --set sampling=spread."
     ),
+    device: str = typer.Option(
+        "auto", "--device", help="auto (CUDA where there is one, else the CPU), cpu, cuda or cuda:N."
+    ),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
 ) -> None:
     """Train phi on unpaired robot videos plus one demonstrator's play videos."""
@@ -49,7 +52,7 @@ def encoder_train(
                 task_weight=task_weight,
             ),
         )
-        ckpt = train(cfg, data, demonstrator, out, progress=not quiet)
+        ckpt = train(cfg, data, demonstrator, out, progress=not quiet, device=device)
     except (ValueError, FileNotFoundError) as exc:
         fail(str(exc))
     typer.echo(f"checkpoint: {ckpt}")

@@ -58,7 +58,7 @@ def preprocess_eval(frames: torch.Tensor, cfg: EncoderConfig) -> torch.Tensor:
 
 
 def _gray(x: torch.Tensor) -> torch.Tensor:
-    return (x * _GRAY.view(3, 1, 1)).sum(-3, keepdim=True)
+    return (x * _GRAY.to(x.device).view(3, 1, 1)).sum(-3, keepdim=True)
 
 
 def _uniform(n: int, lo: float, hi: float, gen: torch.Generator) -> torch.Tensor:
@@ -103,8 +103,9 @@ def augment_sequences(x: torch.Tensor, cfg: EncoderConfig, gen: torch.Generator)
         ]
     )
 
+    # Every draw comes from the CPU generator (the same stream on any device) and moves to x's.
     def per_seq(v: torch.Tensor) -> torch.Tensor:
-        return v.view(b, 1, 1, 1, 1)
+        return v.to(x.device).view(b, 1, 1, 1, 1)
 
     bri, con, sat, hue = cfg.jitter
     apply = (torch.rand(b, generator=gen) < cfg.jitter_p).float()
@@ -114,7 +115,7 @@ def augment_sequences(x: torch.Tensor, cfg: EncoderConfig, gen: torch.Generator)
     h = apply * _uniform(b, -hue, hue, gen)
     m, offset = jitter_matrices(f_b, f_c, f_s, h)
     mean = _gray(x).mean(dim=(-1, -2, -3), keepdim=True)  # [b, L, 1, 1, 1]
-    x = torch.matmul(m.view(b, 1, 3, 3), x.flatten(-2)).view_as(x) + per_seq(offset) * mean
+    x = torch.matmul(m.to(x.device).view(b, 1, 3, 3), x.flatten(-2)).view_as(x) + per_seq(offset) * mean
     x = x.clamp(0, 1)
     # Grayscale.
     gray = per_seq((torch.rand(b, generator=gen) < cfg.grayscale_p).float())
@@ -128,13 +129,13 @@ def augment_sequences(x: torch.Tensor, cfg: EncoderConfig, gen: torch.Generator)
         k1 = torch.exp(-(r[None] ** 2) / (2 * sigma[picked, None] ** 2))
         k1 = k1 / k1.sum(1, keepdim=True)  # [p, 5]
         channels = length * 3
-        kernels = k1.repeat_interleave(channels, dim=0)  # [p * L * 3, 5]
+        kernels = k1.repeat_interleave(channels, dim=0).to(x.device)  # [p * L * 3, 5]
         n = len(picked) * channels
         flat = F.pad(x[picked].reshape(1, n, cfg.crop, cfg.crop), (2, 2, 2, 2), mode="reflect")
         flat = F.conv2d(flat, kernels.view(-1, 1, 1, 5), groups=n)
         flat = F.conv2d(flat, kernels.view(-1, 1, 5, 1), groups=n)
         x = x.clone()
-        x[picked] = flat.view(len(picked), length, 3, cfg.crop, cfg.crop)
+        x[picked.to(x.device)] = flat.view(len(picked), length, 3, cfg.crop, cfg.crop)
     if cfg.erase_p > 0:
         x = erase_rectangles(x, cfg.erase_p, cfg.erase_count, cfg.erase_scale, gen)
     return normalise_pixels(x)
@@ -169,5 +170,5 @@ def erase_rectangles(
     cols = (pix >= left.unsqueeze(-1)) & (pix < (left + w).unsqueeze(-1))
     for k in range(count):
         mask = (rows[:, k, :, None] & cols[:, k, None, :] & keep[:, k, None, None]).view(b, 1, 1, size, size)
-        x = torch.where(mask, colour[:, k].view(b, 1, 3, 1, 1), x)
+        x = torch.where(mask.to(x.device), colour[:, k].view(b, 1, 3, 1, 1).to(x.device), x)
     return x

@@ -55,17 +55,20 @@ def embed_video(model: Encoder, frames: np.ndarray, batch: int = 512, unit: bool
     policies read it)."""
     model.eval()
     cfg = model.cfg
+    device = model.prototypes.device
     n = len(frames)
     feats = torch.cat(
         [
-            model.frame_features(preprocess_eval(torch.from_numpy(np.asarray(frames[i : i + batch])), cfg))
+            model.frame_features(
+                preprocess_eval(torch.from_numpy(np.asarray(frames[i : i + batch])).to(device), cfg)
+            )
             for i in range(0, n, batch)
         ]
     )
     last = torch.clamp(torch.arange(n) + cfg.slide, max=n - 1)
     head = model.from_features if unit else model.trajectory_representation
     out = torch.cat([head(feats[i : i + batch], feats[last[i : i + batch]]) for i in range(0, n, batch)])
-    return out.numpy().astype(np.float32)
+    return out.cpu().numpy().astype(np.float32)
 
 
 def split_files(ds: KitchenDataset) -> list[tuple[str, str | None, str]]:

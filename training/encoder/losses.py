@@ -175,7 +175,7 @@ def task_alignment_loss(
     """
     costs = 1.0 - torch.einsum("and,bmd->abnm", robot, demo)
     logits = -sinkhorn_ot(costs, reg, iters) / temperature  # [P, P]
-    target = torch.arange(len(robot))
+    target = torch.arange(len(robot), device=logits.device)
     return 0.5 * (F.cross_entropy(logits, target) + F.cross_entropy(logits.t(), target))
 
 
@@ -234,7 +234,7 @@ def _partner_nce(
     rows: torch.Tensor, others: torch.Tensor, partners: torch.Tensor, sequence_length: int, temperature: float
 ) -> torch.Tensor:
     """``-mean_i sum_j partners_ij log softmax([rows_i . others, rows_i . rows_(other sequences)] / tau)_j``."""
-    seq = torch.arange(len(rows)) // sequence_length
+    seq = torch.arange(len(rows), device=rows.device) // sequence_length
     own = (rows @ rows.t()).masked_fill(seq.unsqueeze(0) == seq.unsqueeze(1), float("-inf"))
     logits = torch.cat([rows @ others.t(), own], dim=1) / temperature
     log_p = F.log_softmax(logits, dim=1)[:, : len(others)]
@@ -245,8 +245,8 @@ def transport_plan(costs: torch.Tensor, reg: float = 0.05, iters: int = 20) -> t
     """The entropic plans ``P [..., n, m]`` of ``sinkhorn_ot`` (uniform marginals; see there)."""
     n, m = costs.shape[-2:]
     log_a, log_b = -math.log(n), -math.log(m)
-    f = torch.zeros(costs.shape[:-1], dtype=costs.dtype)
-    g = torch.zeros(costs.shape[:-2] + (m,), dtype=costs.dtype)
+    f = costs.new_zeros(costs.shape[:-1])
+    g = costs.new_zeros(costs.shape[:-2] + (m,))
     for _ in range(iters):
         f = reg * log_a - reg * torch.logsumexp((g.unsqueeze(-2) - costs) / reg, dim=-1)
         g = reg * log_b - reg * torch.logsumexp((f.unsqueeze(-1) - costs) / reg, dim=-2)
@@ -285,4 +285,4 @@ def embodiment_adversary_loss(logits: torch.Tensor, is_demonstrator: torch.Tenso
     removes from ``z`` what tells the robot from the demonstrator. Only the embodiment is
     used, never a pairing, so the encoder stays unpaired.
     """
-    return F.binary_cross_entropy_with_logits(logits, is_demonstrator.to(logits.dtype))
+    return F.binary_cross_entropy_with_logits(logits, is_demonstrator.to(logits))

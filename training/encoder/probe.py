@@ -56,6 +56,6 @@ class AlignmentProbe:
         demo = np.concatenate([embed_video(model, f) for f in self.clips])
         model.train(was_training)
         robot_frames = np.concatenate([z for z, _ in robot])
-        protos = model.prototypes.detach().numpy()
+        protos = model.prototypes.detach().cpu().numpy()
         figures = embodiment_figures(robot_frames, demo, protos)
         return {**figures, "paired_match": paired_match(robot, paired) if paired else None}

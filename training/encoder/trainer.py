@@ -59,7 +59,15 @@ from training.encoder.losses import (
 from training.encoder.model import Encoder
 from training.encoder.plots import plot_alignment
 from training.encoder.probe import ALIGNMENT, ALIGNMENT_PLOT, AlignmentProbe
-from training.runs import METRICS, RunDir, latest_checkpoint, read_checkpoint, read_metrics, seed_everything
+from training.runs import (
+    METRICS,
+    RunDir,
+    latest_checkpoint,
+    read_checkpoint,
+    read_metrics,
+    resolve_device,
+    seed_everything,
+)
 from training.train_loop import Schedule, run_steps
 
 LOSS_PLOT = "losses.png"
@@ -102,11 +110,14 @@ class StepResult:
 class EncoderTrainer:
     """One run: model, optimiser and the sampling RNGs, steppable for tests."""
 
-    def __init__(self, cfg: EncoderConfig, data: TrainingData) -> None:
+    def __init__(self, cfg: EncoderConfig, data: TrainingData, device: str | torch.device = "cpu") -> None:
         self.cfg = cfg
         self.data = data
+        self.device = torch.device(device)
         seed_everything(cfg.seed, cfg.threads)
-        self.model = Encoder(cfg)
+        # Built on the CPU and moved, so a device changes the arithmetic but not the initial
+        # weights; every random draw stays on the CPU generators below for the same reason.
+        self.model = Encoder(cfg).to(self.device)
         self.optim = torch.optim.AdamW(self.model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
         self.rng = np.random.default_rng(cfg.seed)
         self.gen = torch.Generator().manual_seed(cfg.seed)
@@ -155,7 +166,7 @@ class EncoderTrainer:
                     sample_sequences(self.data.demo, n_demo, count, self.rng),
                 ]
             )
-        x = to_float(seqs, cfg.resize)
+        x = to_float(seqs.to(self.device), cfg.resize)  # uint8 crosses to the device: 4x fewer bytes
         if cfg.sampling == "spread" and cfg.augment_per == "window":
             # Each (anchor, partner) window its own draw, as the reference augments every window.
             b = x.shape[0]
@@ -210,7 +221,7 @@ class EncoderTrainer:
         adversary = torch.zeros(())
         if cfg.adversary_weight > 0:
             z_all = torch.cat([flat1, flat2])
-            is_demo = torch.zeros(len(flat1), dtype=torch.bool)
+            is_demo = torch.zeros(len(flat1), dtype=torch.bool, device=self.device)
             is_demo[n_robot * frames :] = True  # robot rows first, as in the SwAV groups
             scale = adversary_scale(self.step, cfg.adversary_warmup)
             logits = self.model.critic(reverse_gradient(z_all, scale)).squeeze(-1)
@@ -250,7 +261,7 @@ class EncoderTrainer:
             self.data.paired, cfg.task_pairs, cfg.task_frames, cfg.slide, self.rng
         )
         p, f = rf.shape[:2]
-        imgs = torch.cat([rf, rl, df, dl]).flatten(0, 1)  # [4 p f, H, W, 3]
+        imgs = torch.cat([rf, rl, df, dl]).flatten(0, 1).to(self.device)  # [4 p f, H, W, 3]
         x = to_float(imgs, cfg.resize).view(4 * p, f, 3, cfg.resize, cfg.resize)
         x = augment_sequences(x, cfg, self.gen).flatten(0, 1)
         feats = self.model.frame_features(x).view(4, p * f, -1)
@@ -290,13 +301,16 @@ def train(
     data: TrainingData | None = None,
     probe: AlignmentProbe | None = None,
     init: str | Path | None = None,
+    device: str = "auto",
 ) -> Path:
     """Train (or resume) an encoder run in ``out``; returns the last checkpoint's path.
 
     ``data`` / ``probe`` replace what would be read from ``data_dir`` (tests); without a
     probe and with ``data`` given, no alignment diagnostics are logged. ``init`` (an encoder
     run or checkpoint of the same architecture) gives a new run its starting weights, for
-    fine-tuning; the optimiser and the step count start afresh.
+    fine-tuning; the optimiser and the step count start afresh. ``device`` (``resolve_device``:
+    ``auto`` takes CUDA where there is one) runs the model and augmentation there; checkpoints
+    are the same either way and resume on any device.
 
     A run directory that already holds checkpoints is resumed from its latest one with its
     saved config; only ``steps`` and ``max_minutes`` are taken from ``cfg`` (to extend a run).
@@ -328,7 +342,7 @@ def train(
     from_dataset = data is None
     if data is None:
         data = load_training_data(data_dir, demonstrator, cfg.task_weight > 0, cfg.paired_share)
-    trainer = EncoderTrainer(cfg, data)
+    trainer = EncoderTrainer(cfg, data, resolve_device(device))
     if state is not None:
         trainer.load_state(state)
     elif start is not None:
