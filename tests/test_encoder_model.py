@@ -60,6 +60,28 @@ def test_augment_shape_range_and_seeded():
     assert torch.equal(a, b) and not torch.equal(a, c)
 
 
+def test_augmenting_uint8_frames_equals_augmenting_them_as_floats():
+    """The trainer's fast path (crop the uint8 frames, then convert) makes the views the float
+    path makes from the same draws; and resizing once at load is the resize of every step,
+    rounded to uint8."""
+    from training.encoder.augment import augment_frames
+    from training.encoder.data import resize_video
+
+    cfg = preset("small", resize=60, crop=52, grayscale_p=0.5, blur_p=0.5, erase_p=0.5)
+    frames = torch.from_numpy(np.stack([_video(4, seed) for seed in range(6)]))  # [6, 4, 64, 64, 3]
+    small = torch.from_numpy(np.stack([resize_video(v.numpy(), cfg.resize) for v in frames]))
+    assert small.shape == (6, 4, 60, 60, 3) and small.dtype == torch.uint8
+    np.testing.assert_allclose(
+        to_float(small, cfg.resize).numpy(), to_float(frames, cfg.resize).numpy(), atol=0.5 / 255 + 1e-6
+    )
+    fast = augment_frames(small, cfg, torch.Generator().manual_seed(7))
+    slow = augment_sequences(to_float(small, cfg.resize), cfg, torch.Generator().manual_seed(7))
+    assert fast.shape == (6, 4, 3, 52, 52)
+    torch.testing.assert_close(fast, slow, atol=1e-5, rtol=0)
+    with pytest.raises(ValueError, match="needs frames at resize=60"):
+        augment_frames(frames, cfg, torch.Generator())
+
+
 def test_config_round_trip(tmp_path):
     cfg = preset("small", steps=17, seed=3)
     cfg.save(tmp_path / "c.json")

@@ -88,20 +88,47 @@ def jitter_matrices(
 def augment_sequences(x: torch.Tensor, cfg: EncoderConfig, gen: torch.Generator) -> torch.Tensor:
     """Augment float sequences ``[B, L, 3, resize, resize]`` in [0, 1] -> ``[B, L, 3, crop, crop]`` in [-1, 1].
 
-    The colour jitter is one fused affine map per sequence (``jitter_matrices``) clamped once
-    at the end, and the blur runs only on the sequences that draw it.
+    ``random_crop`` then ``colour_augment``: the colour jitter is one fused affine map per
+    sequence (``jitter_matrices``) clamped once at the end, and the grayscale and blur run
+    only on the sequences that draw them.
     """
-    b, length, _, size, _ = x.shape
-    # Random crop: one offset per sequence.
-    span = size - cfg.crop + 1
+    return colour_augment(random_crop(x, cfg.crop, gen), cfg, gen)
+
+
+def augment_frames(frames: torch.Tensor, cfg: EncoderConfig, gen: torch.Generator) -> torch.Tensor:
+    """``augment_sequences`` of uint8 frames ``[B, L, resize, resize, 3]`` (already at
+    ``cfg.resize``): the same draws in the same order, so the same output, but the crop is
+    taken of the uint8 frames and only the crop is converted to float (a quarter of the bytes
+    per copy, and no conversion of the pixels the crop drops)."""
+    if frames.shape[-2] != cfg.resize or frames.shape[-3] != cfg.resize:
+        raise ValueError(f"augment_frames needs frames at resize={cfg.resize}, got {tuple(frames.shape)}")
+    crops = random_crop(frames, cfg.crop, gen, channels_last=True)
+    return colour_augment(to_float(crops, cfg.crop), cfg, gen)
+
+
+def random_crop(
+    x: torch.Tensor, crop: int, gen: torch.Generator, channels_last: bool = False
+) -> torch.Tensor:
+    """One random ``crop x crop`` window per sequence of ``x [B, L, 3, S, S]`` (or, with
+    ``channels_last``, of ``[B, L, S, S, 3]``); the offsets are the generator's next ``2 B``
+    integers (all tops, then all lefts)."""
+    b, size = x.shape[0], x.shape[-2] if channels_last else x.shape[-1]
+    span = size - crop + 1
     tops = torch.randint(0, span, (b,), generator=gen).tolist()
     lefts = torch.randint(0, span, (b,), generator=gen).tolist()
-    x = torch.stack(
-        [
-            x[i, :, :, t : t + cfg.crop, c : c + cfg.crop]
-            for i, (t, c) in enumerate(zip(tops, lefts, strict=True))
-        ]
+    if channels_last:
+        return torch.stack(
+            [x[i, :, t : t + crop, c : c + crop] for i, (t, c) in enumerate(zip(tops, lefts, strict=True))]
+        )
+    return torch.stack(
+        [x[i, :, :, t : t + crop, c : c + crop] for i, (t, c) in enumerate(zip(tops, lefts, strict=True))]
     )
+
+
+def colour_augment(x: torch.Tensor, cfg: EncoderConfig, gen: torch.Generator) -> torch.Tensor:
+    """Colour jitter, grayscale, blur (and erasing) of cropped sequences ``[B, L, 3, C, C]`` in
+    [0, 1] -> the same shape in [-1, 1]; one draw of each per sequence."""
+    b, length, _, crop, _ = x.shape
 
     # Every draw comes from the CPU generator (the same stream on any device) and moves to x's.
     def per_seq(v: torch.Tensor) -> torch.Tensor:
@@ -114,12 +141,14 @@ def augment_sequences(x: torch.Tensor, cfg: EncoderConfig, gen: torch.Generator)
     f_s = 1 + apply * (_uniform(b, 1 - sat, 1 + sat, gen) - 1)
     h = apply * _uniform(b, -hue, hue, gen)
     m, offset = jitter_matrices(f_b, f_c, f_s, h)
-    mean = _gray(x).mean(dim=(-1, -2, -3), keepdim=True)  # [b, L, 1, 1, 1]
-    x = torch.matmul(m.to(x.device).view(b, 1, 3, 3), x.flatten(-2)).view_as(x) + per_seq(offset) * mean
-    x = x.clamp(0, 1)
-    # Grayscale.
-    gray = per_seq((torch.rand(b, generator=gen) < cfg.grayscale_p).float())
-    x = gray * _gray(x) + (1 - gray) * x
+    # mean(gray(x)) = sum_c w_c mean(x_c): the channel means first, no full-size product.
+    mean = (x.mean(dim=(-1, -2)) @ _GRAY.to(x.device)).view(b, length, 1, 1, 1)
+    x = torch.matmul(m.to(x.device).view(b, 1, 3, 3), x.flatten(-2)).view_as(x)
+    x.addcmul_(per_seq(offset), mean).clamp_(0, 1)
+    # Grayscale, only on the sequences that draw it.
+    gray = (torch.rand(b, generator=gen) < cfg.grayscale_p).nonzero().flatten().to(x.device)
+    if len(gray):
+        x[gray] = _gray(x[gray]).expand(-1, -1, 3, -1, -1)
     # Gaussian blur (5x5 separable, sigma ~ U[blur_sigma]), only on the sequences that draw it.
     blur = torch.rand(b, generator=gen) < cfg.blur_p
     sigma = _uniform(b, *cfg.blur_sigma, gen)
@@ -131,14 +160,13 @@ def augment_sequences(x: torch.Tensor, cfg: EncoderConfig, gen: torch.Generator)
         channels = length * 3
         kernels = k1.repeat_interleave(channels, dim=0).to(x.device)  # [p * L * 3, 5]
         n = len(picked) * channels
-        flat = F.pad(x[picked].reshape(1, n, cfg.crop, cfg.crop), (2, 2, 2, 2), mode="reflect")
+        flat = F.pad(x[picked].reshape(1, n, crop, crop), (2, 2, 2, 2), mode="reflect")
         flat = F.conv2d(flat, kernels.view(-1, 1, 1, 5), groups=n)
         flat = F.conv2d(flat, kernels.view(-1, 1, 5, 1), groups=n)
-        x = x.clone()
-        x[picked.to(x.device)] = flat.view(len(picked), length, 3, cfg.crop, cfg.crop)
+        x[picked.to(x.device)] = flat.view(len(picked), length, 3, crop, crop)
     if cfg.erase_p > 0:
         x = erase_rectangles(x, cfg.erase_p, cfg.erase_count, cfg.erase_scale, gen)
-    return normalise_pixels(x)
+    return x.mul_(2.0).sub_(1.0)  # normalise_pixels, in place
 
 
 def erase_rectangles(

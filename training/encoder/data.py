@@ -52,11 +52,33 @@ class TrainingData:
     paired: PairedSnippets | None = None
 
 
-def load_videos(ds: KitchenDataset, split: str, demonstrator: str | None = None) -> VideoSet:
+def resize_video(video: np.ndarray, size: int, chunk: int = 256) -> np.ndarray:
+    """uint8 ``[T, H, W, 3]`` -> ``[T, size, size, 3]`` by the resize every step would do
+    (``augment.to_float``: bilinear, antialiased), rounded back to uint8; a no-op at ``size``.
+
+    Resizing once at load instead of every step changes a pixel by at most half a grey
+    level and leaves the training stream (every random draw) as it was.
+    """
+    if video.shape[1] == video.shape[2] == size:
+        return video
+    from training.encoder.augment import to_float
+
+    out = np.empty((len(video), size, size, 3), dtype=np.uint8)
+    for i in range(0, len(video), chunk):
+        x = to_float(torch.from_numpy(np.ascontiguousarray(video[i : i + chunk])), size)
+        out[i : i + chunk] = x.mul_(255.0).round_().clamp_(0, 255).to(torch.uint8).permute(0, 2, 3, 1).numpy()
+    return out
+
+
+def load_videos(
+    ds: KitchenDataset, split: str, demonstrator: str | None = None, resize: int | None = None
+) -> VideoSet:
+    """The split's videos in memory (at ``resize`` px if given: ``resize_video``)."""
     out = VideoSet()
     for ep in ds.episodes(split, demonstrator):
+        video = np.asarray(ep.group["frames"][:])
         out.names.append(ep.path)
-        out.videos.append(np.asarray(ep.group["frames"][:]))
+        out.videos.append(video if resize is None else resize_video(video, resize))
     return out
 
 
@@ -78,7 +100,9 @@ def paired_subset(keys: list[str], share: float) -> set[str]:
     return {ordered[i] for i in order[:count]}
 
 
-def load_paired(ds: KitchenDataset, demonstrator: str, robot: VideoSet, share: float = 1.0) -> PairedSnippets:
+def load_paired(
+    ds: KitchenDataset, demonstrator: str, robot: VideoSet, share: float = 1.0, resize: int | None = None
+) -> PairedSnippets:
     """Snippet pairs: the same task's segment in ``robot/ep_i`` and ``paired/<demo>/ep_i``, for
     the ``share`` of the paired episodes that ``paired_subset`` picks."""
     robot_index = {name.rsplit("/", 1)[-1]: i for i, name in enumerate(robot.names)}
@@ -93,7 +117,8 @@ def load_paired(ds: KitchenDataset, demonstrator: str, robot: VideoSet, share: f
             continue
         d_idx = len(demo)
         demo.names.append(ep.path)
-        demo.videos.append(np.asarray(ep.group["frames"][:]))
+        video = np.asarray(ep.group["frames"][:])
+        demo.videos.append(video if resize is None else resize_video(video, resize))
         demo_ranges = {task: (s, e) for task, s, e in ep.segments}
         for task, s, e in robot_segments.get(key, []):
             if task in demo_ranges and e > s:
@@ -104,20 +129,24 @@ def load_paired(ds: KitchenDataset, demonstrator: str, robot: VideoSet, share: f
 
 
 def load_training_data(
-    data_dir: str | Path, demonstrator: str, paired: bool = False, paired_share: float = 1.0
+    data_dir: str | Path,
+    demonstrator: str,
+    paired: bool = False,
+    paired_share: float = 1.0,
+    resize: int | None = None,
 ) -> TrainingData:
     """Robot videos plus ``demonstrator``'s play videos (and, if ``paired``, the snippets of
-    ``paired_share`` of the paired episodes)."""
+    ``paired_share`` of the paired episodes), resized once to ``resize`` px if given."""
     ds = KitchenDataset(data_dir)
     if demonstrator not in ds.demonstrators:
         raise ValueError(f"unknown demonstrator {demonstrator!r}; this dataset has {ds.demonstrators}")
-    robot = load_videos(ds, "robot")
-    demo = load_videos(ds, "play", demonstrator)
+    robot = load_videos(ds, "robot", resize=resize)
+    demo = load_videos(ds, "play", demonstrator, resize=resize)
     if not len(robot) or not len(demo):
         raise ValueError(
             f"{data_dir}: need robot episodes and {demonstrator} play clips (found {len(robot)}, {len(demo)})"
         )
-    snippets = load_paired(ds, demonstrator, robot, paired_share) if paired else None
+    snippets = load_paired(ds, demonstrator, robot, paired_share, resize) if paired else None
     if paired and not snippets.pairs:
         raise ValueError(
             f"{data_dir}: no paired {demonstrator} snippets for the task-alignment loss"

@@ -51,9 +51,13 @@ class FrameCNN(nn.Module):
         if side < 1:
             raise ValueError(f"image size {image_size} is too small for the CNN")
         self.proj = nn.Linear(c_in * side * side, width)
+        # Channels-last convolutions: the same maps, 1.3-1.6x faster forward and backward on
+        # the CPU at 56-112 px (docs/BENCHMARKS.md, "Encoder at the reference's scale").
+        self.conv.to(memory_format=torch.channels_last)
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
-        return self.proj(self.conv(images).flatten(1))
+        maps = self.conv(images.contiguous(memory_format=torch.channels_last))
+        return self.proj(maps.flatten(1))  # flatten reads C, H, W in the usual order
 
 
 class Encoder(nn.Module):

@@ -37,7 +37,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from training.encoder.augment import augment_sequences, to_float
+from training.encoder.augment import augment_frames, augment_sequences, to_float
 from training.encoder.config import EncoderConfig
 from training.encoder.data import (
     TrainingData,
@@ -166,20 +166,20 @@ class EncoderTrainer:
                     sample_sequences(self.data.demo, n_demo, count, self.rng),
                 ]
             )
-        x = to_float(seqs.to(self.device), cfg.resize)  # uint8 crosses to the device: 4x fewer bytes
+        x = seqs.to(self.device)  # uint8 [b, L, H, W, 3] crosses to the device: 4x fewer bytes
         if cfg.sampling == "spread" and cfg.augment_per == "window":
             # Each (anchor, partner) window its own draw, as the reference augments every window.
             b = x.shape[0]
             pairs = torch.stack([x[:, :frames], x[:, frames:]], dim=2).flatten(0, 1)  # [b F, 2, ...]
 
             def per_window() -> torch.Tensor:
-                out = augment_sequences(pairs, cfg, self.gen)
+                out = self.augment(pairs)
                 out = out.view(b, frames, 2, *out.shape[-3:])
                 return torch.cat([out[:, :, 0], out[:, :, 1]], dim=1)
 
             views = torch.cat([per_window() for _ in range(2)])
         else:
-            views = torch.cat([augment_sequences(x, cfg, self.gen) for _ in range(2)])
+            views = torch.cat([self.augment(x) for _ in range(2)])
         # One CNN pass over both views.
         if cfg.sampling == "spread":
             b = views.shape[0]
@@ -248,6 +248,18 @@ class EncoderTrainer:
         values = (total, swav, tcn, task, adversary, cross)
         return total, StepResult(*(float(v.detach()) for v in values))
 
+    def augment(self, frames: torch.Tensor) -> torch.Tensor:
+        """Augmented views ``[B, L, 3, crop, crop]`` of uint8 sequences ``[B, L, H, W, 3]``.
+
+        Frames already at ``resize`` (``load_training_data`` resizes them once) are cropped as
+        uint8 and only the crop goes to float (``augment_frames``); others are resized here
+        first, every step (``augment_sequences``). The draws, and so the views, are the same.
+        """
+        cfg = self.cfg
+        if frames.shape[-3] == frames.shape[-2] == cfg.resize:
+            return augment_frames(frames, cfg, self.gen)
+        return augment_sequences(to_float(frames, cfg.resize), cfg, self.gen)
+
     def cross_scale(self) -> float:
         """The cross-embodiment term's share of ``cross_weight`` at this step (0 before ``cross_start``)."""
         cfg = self.cfg
@@ -261,9 +273,8 @@ class EncoderTrainer:
             self.data.paired, cfg.task_pairs, cfg.task_frames, cfg.slide, self.rng
         )
         p, f = rf.shape[:2]
-        imgs = torch.cat([rf, rl, df, dl]).flatten(0, 1).to(self.device)  # [4 p f, H, W, 3]
-        x = to_float(imgs, cfg.resize).view(4 * p, f, 3, cfg.resize, cfg.resize)
-        x = augment_sequences(x, cfg, self.gen).flatten(0, 1)
+        imgs = torch.cat([rf, rl, df, dl]).to(self.device)  # [4 p, f, H, W, 3]
+        x = self.augment(imgs).flatten(0, 1)
         feats = self.model.frame_features(x).view(4, p * f, -1)
         robot = self.model.from_features(feats[0], feats[1]).view(p, f, -1)
         demo = self.model.from_features(feats[2], feats[3]).view(p, f, -1)
@@ -341,7 +352,9 @@ def train(
     )
     from_dataset = data is None
     if data is None:
-        data = load_training_data(data_dir, demonstrator, cfg.task_weight > 0, cfg.paired_share)
+        data = load_training_data(
+            data_dir, demonstrator, cfg.task_weight > 0, cfg.paired_share, resize=cfg.resize
+        )
     trainer = EncoderTrainer(cfg, data, resolve_device(device))
     if state is not None:
         trainer.load_state(state)

@@ -1,0 +1,168 @@
+"""Which part of the reference's scale buys retrieval? The sphere-hard encoder trained one
+factor at a time from the ``small`` preset towards the reference's, plus the fully paired
+bound at the reference's resolution, all scored on the same queries (every robot task-pair
+segment against the 360 sphere-hard play clips, ``rhyme encoder eval``).
+
+Runs (each an ordinary encoder run directory under ``--runs``, resumed if interrupted):
+
+* ``paired-bound``: the reference's frames (124 px, random 112 crop, 10 x 10 feature map)
+  with the OT task-alignment loss on every paired episode (``task_weight=1``);
+* ``small``: the preset as it is (64 px, 56 crop, 3 x 3 map, 2 x 128 transformer, 4 + 4
+  sequences x 32 frames per step);
+* ``feature-map``: a 10 x 10 map at 64 px (strides 2-2-1: 56 -> 27 -> 12 -> 10);
+* ``resolution``: the reference's frames and convolutions (124 / 112 px, 10 x 10 map);
+* ``transformer``: 8 layers x 256 wide;
+* ``batch``: 8 + 8 sequences x 64 frames per step;
+* ``steps``: twice the steps.
+
+Each is scored raw (the reference's embeddings) and with per-embodiment whitening (the
+``xskill+whiten`` view); OT top-1, TCC, frame centroid and the paired-frame match come
+from ``training.encoder.evaluate``. The 64 px runs read ``--data``, the 124 px ones
+``--data-hr`` (the same episodes rendered at 128 px: ``rhyme data generate --preset small
+--demonstrator sphere-hard --image-size 128``). Writes ``--out`` (JSON) and a bar chart beside it.
+
+    python benchmarks/encoder_scale.py --data data/small --data-hr data/small-128-hard \\
+        --runs runs/encoder-scale --out docs/results/encoder-scale.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+DEMONSTRATOR = "sphere-hard"
+REFERENCE_FRAMES = {
+    "resize": 124,
+    "crop": 112,
+    "blur_sigma": [1.0, 2.0],
+}  # the reference's 1-2 px blur at 112
+FACTORS: dict[str, dict[str, Any]] = {
+    "paired-bound": {**REFERENCE_FRAMES, "task_weight": 1.0},
+    "small": {},
+    "feature-map": {"cnn_kernels": [[4, 2], [4, 2], [3, 1]]},
+    "resolution": dict(REFERENCE_FRAMES),
+    "transformer": {"width": 256, "layers": 8},
+    "batch": {"batch_episodes": 16, "frames_per_episode": 64},
+    "steps": {"steps_factor": 2},
+}
+
+
+def run_config(name: str, steps: int, threads: int):
+    from training.encoder.config import preset
+
+    overrides = dict(FACTORS[name])
+    factor = overrides.pop("steps_factor", 1)
+    if "cnn_kernels" in overrides:
+        overrides["cnn_kernels"] = tuple(tuple(k) for k in overrides["cnn_kernels"])
+    if "blur_sigma" in overrides:
+        overrides["blur_sigma"] = tuple(overrides["blur_sigma"])
+    return preset("small", steps=steps * factor, max_minutes=0.0, threads=threads, **overrides)
+
+
+def feature_map(cfg) -> int:
+    from training.encoder.model import conv_output_size
+
+    return conv_output_size(cfg.crop, cfg.cnn_kernels)
+
+
+def train_and_score(
+    name: str, data: Path, out: Path, steps: int, threads: int, device: str
+) -> dict[str, Any]:
+    from training.encoder.evaluate import evaluate_run
+    from training.encoder.trainer import train
+    from training.runs import read_checkpoint
+
+    cfg = run_config(name, steps, threads)
+    checkpoint = train(cfg, data, DEMONSTRATOR, out, progress=True, device=device)
+    state = read_checkpoint(checkpoint)
+    scores = {}
+    for whiten in (False, True):
+        r = evaluate_run(out, data, [DEMONSTRATOR], None, whiten=whiten)[DEMONSTRATOR]
+        keys = ("ot", "tcc", "frame_centroid", "paired_match", "knn_purity")
+        scores["whitened" if whiten else "raw"] = {k: r.get(k) for k in keys}
+        scores["queries"], scores["clips"] = r["queries"], r["clips"]
+    return {
+        "name": name,
+        "overrides": FACTORS[name],
+        "data": str(data),
+        "image_size": int(json.loads((data / "card.json").read_text())["image_size"]),
+        "resize": cfg.resize,
+        "crop": cfg.crop,
+        "feature_map": feature_map(cfg),
+        "transformer": [cfg.layers, cfg.width],
+        "sequences_x_frames": [cfg.batch_episodes, cfg.frames_per_episode],
+        "steps": int(state["step"]),
+        "train_seconds": round(float(state["elapsed"]), 1),
+        "seconds_per_step": round(float(state["elapsed"]) / max(1, int(state["step"])), 3),
+        # raw: the reference's embeddings; the top-level figures are these
+        "ot": scores["raw"]["ot"],
+        "paired_match": scores["raw"]["paired_match"],
+        **scores,
+    }
+
+
+def plot(result: dict[str, Any], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [result["paired_bound"], *result["factors"]] if result.get("paired_bound") else result["factors"]
+    names = [r["name"] for r in rows]
+    fig, ax = plt.subplots(figsize=(8, 3.6))
+    xs = range(len(rows))
+    ax.bar([x - 0.2 for x in xs], [r["raw"]["ot"] for r in rows], 0.4, label="OT top-1, raw")
+    ax.bar([x + 0.2 for x in xs], [r["whitened"]["ot"] for r in rows], 0.4, label="OT top-1, whitened")
+    ax.set_xticks(list(xs), names, rotation=20)
+    ax.set_ylim(0, 1)
+    ax.set_ylabel("sphere-hard OT top-1")
+    ax.set_title(f"{result['queries']} robot task-pair segments vs {result['clips']} clips")
+    ax.legend(loc="upper right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", type=Path, required=True, help="64 px dataset with sphere-hard.")
+    ap.add_argument("--data-hr", type=Path, required=True, help="The same episodes at 128 px.")
+    ap.add_argument("--runs", type=Path, required=True, help="Folder of the encoder runs (resumed).")
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--steps", type=int, default=3000, help="Steps of every run (the small preset's).")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--device", default="auto")
+    ap.add_argument("--only", action="append", choices=list(FACTORS), help="Run these (repeatable).")
+    args = ap.parse_args()
+    names = args.only or list(FACTORS)
+    previous = json.loads(args.out.read_text()) if args.out.is_file() else {}
+    rows = {r["name"]: r for r in previous.get("factors", [])}
+    if previous.get("paired_bound"):
+        rows["paired-bound"] = previous["paired_bound"]
+    for name in names:
+        data = args.data_hr if FACTORS[name].get("resize", 64) > 64 else args.data
+        started = time.time()
+        print(f"[encoder-scale] {name} on {data}", flush=True)
+        rows[name] = train_and_score(name, data, args.runs / name, args.steps, args.threads, args.device)
+        print(f"[encoder-scale] {name}: {json.dumps(rows[name])} ({time.time() - started:.0f} s)", flush=True)
+        result = {
+            "demonstrator": DEMONSTRATOR,
+            "queries": rows[name]["queries"],
+            "clips": rows[name]["clips"],
+            "paired_bound": rows.get("paired-bound"),
+            "factors": [rows[n] for n in FACTORS if n in rows and n != "paired-bound"],
+            "command": "python benchmarks/encoder_scale.py " + shlex.join(sys.argv[1:]),
+            "measured": time.strftime("%Y-%m-%d"),
+        }
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(result, indent=1) + "\n")  # after every run: partial results survive
+        plot(result, args.out.with_suffix(".png"))
+
+
+if __name__ == "__main__":
+    main()
