@@ -106,6 +106,15 @@ def augment_frames(frames: torch.Tensor, cfg: EncoderConfig, gen: torch.Generato
     return colour_augment(to_float(crops, cfg.crop), cfg, gen)
 
 
+def augment_uint8(frames: torch.Tensor, cfg: EncoderConfig, gen: torch.Generator) -> torch.Tensor:
+    """The trainer's views of uint8 sequences ``[B, L, H, W, 3]``: frames already at ``resize``
+    (``data.load_training_data`` resizes them once) through ``augment_frames``, others resized
+    here first, every step (``augment_sequences``). The draws, and so the views, are the same."""
+    if frames.shape[-3] == frames.shape[-2] == cfg.resize:
+        return augment_frames(frames, cfg, gen)
+    return augment_sequences(to_float(frames, cfg.resize), cfg, gen)
+
+
 def random_crop(
     x: torch.Tensor, crop: int, gen: torch.Generator, channels_last: bool = False
 ) -> torch.Tensor:

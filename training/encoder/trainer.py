@@ -37,7 +37,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from training.encoder.augment import augment_frames, augment_sequences, to_float
+from training.encoder.augment import augment_uint8
 from training.encoder.config import EncoderConfig
 from training.encoder.data import (
     TrainingData,
@@ -173,13 +173,13 @@ class EncoderTrainer:
             pairs = torch.stack([x[:, :frames], x[:, frames:]], dim=2).flatten(0, 1)  # [b F, 2, ...]
 
             def per_window() -> torch.Tensor:
-                out = self.augment(pairs)
+                out = augment_uint8(pairs, cfg, self.gen)
                 out = out.view(b, frames, 2, *out.shape[-3:])
                 return torch.cat([out[:, :, 0], out[:, :, 1]], dim=1)
 
             views = torch.cat([per_window() for _ in range(2)])
         else:
-            views = torch.cat([self.augment(x) for _ in range(2)])
+            views = torch.cat([augment_uint8(x, cfg, self.gen) for _ in range(2)])
         # One CNN pass over both views.
         if cfg.sampling == "spread":
             b = views.shape[0]
@@ -248,18 +248,6 @@ class EncoderTrainer:
         values = (total, swav, tcn, task, adversary, cross)
         return total, StepResult(*(float(v.detach()) for v in values))
 
-    def augment(self, frames: torch.Tensor) -> torch.Tensor:
-        """Augmented views ``[B, L, 3, crop, crop]`` of uint8 sequences ``[B, L, H, W, 3]``.
-
-        Frames already at ``resize`` (``load_training_data`` resizes them once) are cropped as
-        uint8 and only the crop goes to float (``augment_frames``); others are resized here
-        first, every step (``augment_sequences``). The draws, and so the views, are the same.
-        """
-        cfg = self.cfg
-        if frames.shape[-3] == frames.shape[-2] == cfg.resize:
-            return augment_frames(frames, cfg, self.gen)
-        return augment_sequences(to_float(frames, cfg.resize), cfg, self.gen)
-
     def cross_scale(self) -> float:
         """The cross-embodiment term's share of ``cross_weight`` at this step (0 before ``cross_start``)."""
         cfg = self.cfg
@@ -274,7 +262,7 @@ class EncoderTrainer:
         )
         p, f = rf.shape[:2]
         imgs = torch.cat([rf, rl, df, dl]).to(self.device)  # [4 p, f, H, W, 3]
-        x = self.augment(imgs).flatten(0, 1)
+        x = augment_uint8(imgs, cfg, self.gen).flatten(0, 1)
         feats = self.model.frame_features(x).view(4, p * f, -1)
         robot = self.model.from_features(feats[0], feats[1]).view(p, f, -1)
         demo = self.model.from_features(feats[2], feats[3]).view(p, f, -1)
