@@ -38,15 +38,16 @@ from training.encoder.data import TrainingData, VideoSet
 from training.encoder.model import FrameCNN
 from training.encoder.trainer import EncoderTrainer
 
-REFERENCE_FRAMES = {"resize": 124, "crop": 112, "blur_sigma": (1.0, 2.0)}
-CONFIGS: dict[str, tuple[int, dict[str, Any]]] = {  # name -> (frame px, overrides)
-    "small": (64, {}),
-    "feature-map": (64, {"cnn_kernels": ((4, 2), (4, 2), (3, 1))}),
-    "resolution": (128, REFERENCE_FRAMES),
-    "transformer": (64, {"width": 256, "layers": 8}),
-    "batch": (64, {"batch_episodes": 16, "frames_per_episode": 64}),
-    "paper": (128, {**REFERENCE_FRAMES, "width": 256, "layers": 8}),
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from encoder_scale import FACTORS, REFERENCE_FRAMES  # noqa: E402
+
+# The factor study's one-change configurations (their cost per step; steps and the paired
+# loss aside), plus the reference's frames and transformer together: name -> (frame px, overrides).
+CONFIGS: dict[str, tuple[int, dict[str, Any]]] = {
+    name: (128 if "resize" in FACTORS[name] else 64, FACTORS[name])
+    for name in ("small", "feature-map", "resolution", "transformer", "batch")
 }
+CONFIGS["paper"] = (128, {**REFERENCE_FRAMES, **FACTORS["transformer"]})
 PLAIN_FORWARD = FrameCNN.forward
 
 

@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _serve import start_server
+from _serve import free_port, start_server
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -116,13 +116,7 @@ def main() -> None:
     t = time.perf_counter()
     build_store(store, args.clips, args.dim, args.tasks)
     build_s = time.perf_counter() - t
-    port = args.port
-    if not port:
-        import socket
-
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            port = s.getsockname()[1]
+    port = args.port or free_port()
     t = time.perf_counter()
     proc = start_server(
         ["--store", str(store)], port, {**os.environ, "RHYME_THREADS": os.environ.get("RHYME_THREADS", "2")}

@@ -36,15 +36,12 @@ from pathlib import Path
 from typing import Any
 
 DEMONSTRATOR = "sphere-hard"
-REFERENCE_FRAMES = {
-    "resize": 124,
-    "crop": 112,
-    "blur_sigma": [1.0, 2.0],
-}  # the reference's 1-2 px blur at 112
+# The reference's frames: 124 px resizes, random 112 px crops, its 1-2 px blur at 112.
+REFERENCE_FRAMES = {"resize": 124, "crop": 112, "blur_sigma": (1.0, 2.0)}
 FACTORS: dict[str, dict[str, Any]] = {
     "paired-bound": {**REFERENCE_FRAMES, "task_weight": 1.0},
     "small": {},
-    "feature-map": {"cnn_kernels": [[4, 2], [4, 2], [3, 1]]},
+    "feature-map": {"cnn_kernels": ((4, 2), (4, 2), (3, 1))},
     "resolution": dict(REFERENCE_FRAMES),
     "transformer": {"width": 256, "layers": 8},
     "batch": {"batch_episodes": 16, "frames_per_episode": 64},
@@ -57,10 +54,6 @@ def run_config(name: str, steps: int, threads: int):
 
     overrides = dict(FACTORS[name])
     factor = overrides.pop("steps_factor", 1)
-    if "cnn_kernels" in overrides:
-        overrides["cnn_kernels"] = tuple(tuple(k) for k in overrides["cnn_kernels"])
-    if "blur_sigma" in overrides:
-        overrides["blur_sigma"] = tuple(overrides["blur_sigma"])
     return preset("small", steps=steps * factor, max_minutes=0.0, threads=threads, **overrides)
 
 

@@ -23,7 +23,6 @@ import contextlib
 import json
 import os
 import shlex
-import socket
 import subprocess
 import sys
 import tempfile
@@ -37,16 +36,10 @@ import httpx
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _serve import REPO, start_server  # noqa: E402
+from _serve import REPO, free_port, start_server  # noqa: E402
 
 DIM = 16
 PAGE = 4096
-
-
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _batch(rng: np.random.Generator, n: int, frames: int) -> dict:
@@ -67,7 +60,7 @@ class Server:
     """``rhyme serve --store DIR --dim 16`` on a free port, stopped on exit."""
 
     def __init__(self, store: Path) -> None:
-        self.port = _port()
+        self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         env = {**os.environ, "RHYME_TORCH_THREADS": "1"}
         self.proc = start_server(["--store", str(store), "--dim", str(DIM)], self.port, env)

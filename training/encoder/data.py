@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from rhyme_data.dataset import KitchenDataset
+from training.encoder.augment import to_float
 
 
 @dataclass
@@ -61,8 +62,6 @@ def resize_video(video: np.ndarray, size: int, chunk: int = 256) -> np.ndarray:
     """
     if video.shape[1] == video.shape[2] == size:
         return video
-    from training.encoder.augment import to_float
-
     out = np.empty((len(video), size, size, 3), dtype=np.uint8)
     for i in range(0, len(video), chunk):
         x = to_float(torch.from_numpy(np.ascontiguousarray(video[i : i + chunk])), size)
