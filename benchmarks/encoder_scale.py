@@ -28,6 +28,8 @@ from ``training.encoder.evaluate``. The 64 px runs read ``--data``, the 124 px o
 from __future__ import annotations
 
 import argparse
+import contextlib
+import fcntl
 import json
 import shlex
 import sys
@@ -63,20 +65,49 @@ def feature_map(cfg) -> int:
     return conv_output_size(cfg.crop, cfg.cnn_kernels)
 
 
+# Config fields that do not change what a run learns (so an existing run may stand in).
+RUN_ONLY_FIELDS = ("threads", "max_minutes")
+
+
+def finished_run(run: Path, cfg) -> Path:
+    """The last checkpoint of an existing, finished run trained with ``cfg``'s objective and scale.
+
+    Lets a run already made elsewhere (e.g. the reproduction's sphere-hard encoder, which is
+    the ``small`` preset at 3,000 steps) be scored as a factor's run instead of training it
+    again; its files are only read.
+    """
+    from training.encoder.config import EncoderConfig
+    from training.runs import latest_checkpoint, read_checkpoint
+
+    checkpoint = latest_checkpoint(run)
+    if checkpoint is None:
+        raise SystemExit(f"--reuse: {run} has no checkpoints")
+    state = read_checkpoint(checkpoint)
+    saved = EncoderConfig.from_dict(state["config"]).replace(**{f: getattr(cfg, f) for f in RUN_ONLY_FIELDS})
+    if saved != cfg or int(state["step"]) < cfg.steps:
+        raise SystemExit(
+            f"--reuse: {run} (step {state['step']}) is not a finished run of this factor's config"
+        )
+    return checkpoint
+
+
 def train_and_score(
-    name: str, data: Path, out: Path, steps: int, threads: int, device: str
+    name: str, data: Path, out: Path, steps: int, threads: int, device: str, reuse: bool = False
 ) -> dict[str, Any]:
     from training.encoder.evaluate import evaluate_run
     from training.encoder.trainer import train
     from training.runs import read_checkpoint
 
     cfg = run_config(name, steps, threads)
-    checkpoint = train(cfg, data, DEMONSTRATOR, out, progress=True, device=device)
+    if reuse:
+        checkpoint = finished_run(out, cfg)
+    else:
+        checkpoint = train(cfg, data, DEMONSTRATOR, out, progress=True, device=device)
     state = read_checkpoint(checkpoint)
     scores = {}
     for whiten in (False, True):
         r = evaluate_run(out, data, [DEMONSTRATOR], None, whiten=whiten)[DEMONSTRATOR]
-        keys = ("ot", "tcc", "frame_centroid", "paired_match", "knn_purity")
+        keys = ("ot", "tcc", "frame_centroid", "clip_separability", "paired_match", "knn_purity")
         scores["whitened" if whiten else "raw"] = {k: r.get(k) for k in keys}
         scores["queries"], scores["clips"] = r["queries"], r["clips"]
     return {
@@ -90,6 +121,10 @@ def train_and_score(
         "transformer": [cfg.layers, cfg.width],
         "sequences_x_frames": [cfg.batch_episodes, cfg.frames_per_episode],
         "steps": int(state["step"]),
+        # the cosine schedule's length: larger than steps for a run scored at an earlier checkpoint
+        "schedule_steps": int(state["config"]["steps"]),
+        "threads": int(state["config"]["threads"]),  # a resumed run keeps its own
+        "run": str(out),
         "train_seconds": round(float(state["elapsed"]), 1),
         "seconds_per_step": round(float(state["elapsed"]) / max(1, int(state["step"])), 3),
         # raw: the reference's embeddings; the top-level figures are these
@@ -111,11 +146,19 @@ def plot(result: dict[str, Any], path: Path) -> None:
     xs = range(len(rows))
     ax.bar([x - 0.2 for x in xs], [r["raw"]["ot"] for r in rows], 0.4, label="OT top-1, raw")
     ax.bar([x + 0.2 for x in xs], [r["whitened"]["ot"] for r in rows], 0.4, label="OT top-1, whitened")
+    ax.plot(
+        list(xs),
+        [r["raw"].get("clip_separability") for r in rows],
+        "k.",
+        label="sphere clips told apart (raw)",
+    )
+    if oracle := result.get("state_oracle"):
+        ax.axhline(oracle["ot"], color="grey", ls="--", lw=1, label="OT top-1 of the object state itself")
     ax.set_xticks(list(xs), names, rotation=20)
     ax.set_ylim(0, 1)
     ax.set_ylabel("sphere-hard OT top-1")
     ax.set_title(f"{result['queries']} robot task-pair segments vs {result['clips']} clips")
-    ax.legend(loc="upper right")
+    ax.legend(loc="upper right", fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -131,30 +174,79 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--device", default="auto")
     ap.add_argument("--only", action="append", choices=list(FACTORS), help="Run these (repeatable).")
+    ap.add_argument(
+        "--reuse",
+        action="append",
+        default=[],
+        metavar="NAME=RUN",
+        help="Score this finished encoder run as factor NAME instead of training one (its config must match).",
+    )
     args = ap.parse_args()
+    reuse = dict(item.split("=", 1) for item in args.reuse)
+    if unknown := set(reuse) - set(FACTORS):
+        ap.error(f"--reuse: no factor named {sorted(unknown)}; choose from {list(FACTORS)}")
     names = args.only or list(FACTORS)
-    previous = json.loads(args.out.read_text()) if args.out.is_file() else {}
-    rows = {r["name"]: r for r in previous.get("factors", [])}
-    if previous.get("paired_bound"):
-        rows["paired-bound"] = previous["paired_bound"]
+    lock = args.runs / "results.lock"
     for name in names:
         data = args.data_hr if FACTORS[name].get("resize", 64) > 64 else args.data
         started = time.time()
         print(f"[encoder-scale] {name} on {data}", flush=True)
-        rows[name] = train_and_score(name, data, args.runs / name, args.steps, args.threads, args.device)
-        print(f"[encoder-scale] {name}: {json.dumps(rows[name])} ({time.time() - started:.0f} s)", flush=True)
+        run = Path(reuse[name]) if name in reuse else args.runs / name
+        row = train_and_score(name, data, run, args.steps, args.threads, args.device, reuse=name in reuse)
+        print(f"[encoder-scale] {name}: {json.dumps(row)} ({time.time() - started:.0f} s)", flush=True)
+        command = "python benchmarks/encoder_scale.py " + shlex.join(sys.argv[1:])
+        record(args.out, row, command, lock)
+
+
+@contextlib.contextmanager
+def locked(path: Path):
+    """An exclusive ``flock`` on ``path``: drivers for different factors may run side by side."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def state_oracle(data: Path) -> dict[str, Any]:
+    """Retrieval on the same queries with the object state itself as the embedding
+    (``encoder_state_probe.state_oracle``): what an encoder that kept exactly the state would reach."""
+    from encoder_state_probe import state_oracle as oracle
+
+    from rhyme_data.dataset import KitchenDataset
+
+    return {"data": str(data), **oracle(KitchenDataset(data), DEMONSTRATOR)}
+
+
+def record(out: Path, row: dict[str, Any], command: str, lock: Path) -> None:
+    """Merge one run's row into ``out`` (re-read under ``lock``) and redraw its figure.
+
+    Written after every run, so partial results survive; each row keeps the command that made it.
+    """
+    from rhyme_common.atomic import write_text_atomic
+
+    with locked(lock):
+        previous = json.loads(out.read_text()) if out.is_file() else {}
+        rows = {r["name"]: r for r in previous.get("factors", [])}
+        if previous.get("paired_bound"):
+            rows["paired-bound"] = previous["paired_bound"]
+        rows[row["name"]] = {**row, "command": command}
+        data = Path(row["data"])
+        oracle = previous.get("state_oracle") or state_oracle(data)
         result = {
             "demonstrator": DEMONSTRATOR,
-            "queries": rows[name]["queries"],
-            "clips": rows[name]["clips"],
+            "queries": row["queries"],
+            "clips": row["clips"],
+            "state_oracle": oracle,
             "paired_bound": rows.get("paired-bound"),
             "factors": [rows[n] for n in FACTORS if n in rows and n != "paired-bound"],
-            "command": "python benchmarks/encoder_scale.py " + shlex.join(sys.argv[1:]),
+            "command": command,
             "measured": time.strftime("%Y-%m-%d"),
         }
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(result, indent=1) + "\n")  # after every run: partial results survive
-        plot(result, args.out.with_suffix(".png"))
+        write_text_atomic(out, json.dumps(result, indent=1) + "\n")
+        plot(result, out.with_suffix(".png"))
 
 
 if __name__ == "__main__":

@@ -90,3 +90,18 @@ def test_linear_probe_r2_reads_a_linear_target_and_not_noise():
     w = rng.normal(size=(8, 1))
     assert linear_probe_r2(x, x @ w, ridge=1e-6, scored=(x2, x2 @ w))[0] > 0.999
     assert linear_probe_r2(x, x @ w, ridge=1e-6, scored=(x2, -(x2 @ w)))[0] < -3
+
+
+def test_clip_separability_is_leave_one_out_ot_among_one_embodiments_clips():
+    from training.encoder.evaluate import clip_separability
+
+    rng = np.random.default_rng(0)
+    tasks = [frozenset({"kettle"}), frozenset({"microwave"}), frozenset({"light switch"})]
+    directions = _unit(rng.normal(size=(3, 16)))
+    labels = [tasks[i % 3] for i in range(12)]
+    # every clip of a task near its task's direction: each clip's nearest other clip shares its task
+    apart = _unit(np.stack([directions[i % 3] + rng.normal(scale=0.05, size=(10, 16)) for i in range(12)]))
+    assert clip_separability(apart, labels) == 1.0
+    # all clips from one cloud whatever their task: a clip never counts itself, so about chance (1/3)
+    alike = _unit(rng.normal(size=(12, 10, 16)) * 0.05 + directions[0])
+    assert clip_separability(alike, labels) < 0.7

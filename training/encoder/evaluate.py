@@ -14,6 +14,10 @@ query retrieves the top-1 clip by
 * ``frame_best``: max cosine over all frame pairs.
 
 A hit is a clip whose task set equals the query's; top-1 accuracy is the share of hits.
+``clip_separability`` is the same OT top-1 among the demonstrator's own clips, each left out
+of the pool it queries: how well the encoder tells that embodiment's clips apart at all, which
+cross-embodiment retrieval rarely beats (an encoder can align embodiments well and still map
+two tasks' clips onto one another).
 Beside the accuracies each demonstrator gets the alignment diagnostics of
 ``training.encoder.diagnostics`` (k-NN embodiment purity, paired-frame match, prototype
 overlap and span) and the run's final SwAV loss against ``ln K``.
@@ -113,6 +117,7 @@ def evaluate_demonstrator(
         result[method] = float(
             np.mean([clip_labels[b] == lab for b, lab in zip(best, queries.labels, strict=True)])
         )
+    result["clip_separability"] = clip_separability(pool, clip_labels)
     result["queries"] = len(qs)
     result["clips"] = len(clips)
     result["tasks_per_query"] = arity
@@ -124,6 +129,17 @@ def evaluate_demonstrator(
     result["ot_confusion"] = {q: dict(row.most_common()) for q, row in sorted(confusion.items())}
     extra = {"ot_costs": scores["ot"], "query_labels": queries.labels, "clip_labels": clip_labels}
     return result, extra
+
+
+def clip_separability(pool: np.ndarray, labels: list[frozenset[str]]) -> float:
+    """Leave-one-out OT top-1 of clips ``[B, F, D]`` among themselves: the share whose nearest
+    other clip (min entropic OT cost, as ``ot``) has the same task set."""
+    hits = []
+    for i, clip in enumerate(pool):
+        cost = sinkhorn_distances(clip, pool)
+        cost[i] = np.inf
+        hits.append(labels[int(cost.argmin())] == labels[i])
+    return float(np.mean(hits))
 
 
 def worst_confusions(confusion: dict[str, dict[str, int]]) -> dict[str, tuple[str | None, float]]:
