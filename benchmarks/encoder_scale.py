@@ -11,7 +11,7 @@ Runs (each an ordinary encoder run directory under ``--runs``, resumed if interr
   sequences x 32 frames per step);
 * ``feature-map``: a 10 x 10 map at 64 px (strides 2-2-1: 56 -> 27 -> 12 -> 10);
 * ``resolution``: the reference's frames and convolutions (124 / 112 px, 10 x 10 map);
-* ``transformer``: 8 layers x 256 wide;
+* ``transformer``: 8 layers x 256 wide, at the reference's learning rate (1e-4);
 * ``batch``: 8 + 8 sequences x 64 frames per step;
 * ``steps``: twice the steps.
 
@@ -45,7 +45,9 @@ FACTORS: dict[str, dict[str, Any]] = {
     "small": {},
     "feature-map": {"cnn_kernels": ((4, 2), (4, 2), (3, 1))},
     "resolution": dict(REFERENCE_FRAMES),
-    "transformer": {"width": 256, "layers": 8},
+    # at small's 3e-4 the 8 x 256 transformer collapses by step 60 (every embedding alike: the
+    # losses sit at ln K and ln 17 from there on); the reference trains it at 1e-4
+    "transformer": {"width": 256, "layers": 8, "lr": 1e-4},
     "batch": {"batch_episodes": 16, "frames_per_episode": 64},
     "steps": {"steps_factor": 2},
 }

@@ -178,7 +178,10 @@ def encoder_eval(
         return
     for demo, r in result.items():
         accs = "  ".join(f"{m} {r[m]:.1%}" for m in ("ot", "tcc", "frame_centroid", "frame_best"))
-        typer.echo(f"{demo}: {accs}  ({r['queries']} queries, {r['clips']} clips)")
+        typer.echo(
+            f"{demo}: {accs}  ({r['queries']} queries, {r['clips']} clips; "
+            f"its own clips told apart {r['clip_separability']:.1%})"
+        )
 
 
 @encoder_app.command("q5")
