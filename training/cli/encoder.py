@@ -1,4 +1,4 @@
-"""`rhyme encoder train / embed / view / whiten / eval / q5`: thin commands over ``training.encoder``."""
+"""`rhyme encoder train / embed / view / ensemble / whiten / eval / q5`: thin commands over ``training.encoder``."""
 
 from __future__ import annotations
 
@@ -99,6 +99,26 @@ def encoder_view_cmd(
     except (ValueError, FileNotFoundError) as exc:
         fail(str(exc))
     typer.echo(str(view))
+
+
+@encoder_app.command("ensemble")
+def encoder_ensemble_cmd(
+    members: list[Path] = typer.Option(
+        ..., "--member", help="A finished encoder run (repeat: two or more of one config, seeds apart)."
+    ),
+    out: Path = typer.Option(..., "--out", help="The ensemble's run directory (new)."),
+) -> None:
+    """Join encoder runs into one ensemble encoder (their embeddings side by side; ensemble.py).
+
+    `rhyme encoder train --set members=K` trains one from scratch instead.
+    """
+    from training.encoder.ensemble import ensemble_from_runs
+
+    try:
+        path = ensemble_from_runs(members, out)
+    except (ValueError, FileNotFoundError) as exc:
+        fail(str(exc))
+    typer.echo(f"checkpoint: {path}")
 
 
 @encoder_app.command("whiten")

@@ -40,6 +40,9 @@ class EncoderConfig(Config):
     layers: int = 2
     heads: int = 4
     dim: int = 256  # output embedding size (L2-normalised)
+    # Encoders trained apart (seeds seed .. seed + members - 1) whose embeddings are joined:
+    # an output of members x dim (ensemble.py).
+    members: int = 1
     # --- SwAV ---------------------------------------------------------------------------
     prototypes: int = 128
     swav_temperature: float = 0.1
@@ -192,8 +195,15 @@ class EncoderConfig(Config):
             raise ValueError(f"unknown cross_loss {self.cross_loss!r}; choose one of {list(CROSS_LOSSES)}")
         if self.adversary_weight < 0:
             raise ValueError(f"adversary_weight must be >= 0, got {self.adversary_weight}")
+        if self.members < 1:
+            raise ValueError(f"members must be >= 1, got {self.members}")
         if self.tcn_space not in TCN_SPACES:
             raise ValueError(f"unknown tcn_space {self.tcn_space!r}; choose one of {list(TCN_SPACES)}")
+
+    @property
+    def output_dim(self) -> int:
+        """The size of phi's embeddings: ``dim``, times ``members`` for an ensemble."""
+        return self.dim * self.members
 
 
 PRESETS: dict[str, EncoderConfig] = {

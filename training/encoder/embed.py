@@ -312,7 +312,7 @@ def embed_dataset(
             dataset=str(data_dir),
             card_sha256=hashlib.sha256((Path(data_dir) / "card.json").read_bytes()).hexdigest(),
             step=step,
-            dim=cfg.dim,
+            dim=cfg.output_dim,
             slide=cfg.slide,
             whitened=bool(whiten),
         )

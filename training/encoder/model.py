@@ -129,13 +129,21 @@ class Encoder(nn.Module):
 
 
 def load_encoder(run: str | Path, checkpoint: str | Path | None = None) -> tuple[Encoder, EncoderConfig, int]:
-    """The encoder of a run (latest checkpoint unless one is named), in eval mode: ``(model, cfg, step)``."""
+    """The encoder of a run (latest checkpoint unless one is named), in eval mode: ``(model, cfg, step)``.
+
+    An ensemble run (``cfg.members > 1``) gives an ``EncoderEnsemble``, which has the same interface.
+    """
     path = Path(checkpoint) if checkpoint else latest_checkpoint(run)
     if path is None:
         raise FileNotFoundError(f"{run}: no checkpoints under {Path(run) / CHECKPOINTS}")
     state = read_checkpoint(path)
     cfg = EncoderConfig.from_dict(state["config"])
-    model = Encoder(cfg)
+    if cfg.members > 1:
+        from training.encoder.ensemble import EncoderEnsemble  # which imports this module
+
+        model = EncoderEnsemble(cfg)
+    else:
+        model = Encoder(cfg)
     model.load_state_dict(state["model"])
     model.eval()
     return model, cfg, int(state["step"])

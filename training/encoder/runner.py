@@ -80,7 +80,7 @@ class EncoderRunner:
 
     @property
     def dim(self) -> int:
-        return int(self.cfg.dim)
+        return int(self.cfg.output_dim)
 
     @property
     def image_size(self) -> int:

@@ -59,6 +59,7 @@ from training.encoder.losses import (
 from training.encoder.model import Encoder
 from training.encoder.plots import plot_alignment
 from training.encoder.probe import ALIGNMENT, ALIGNMENT_PLOT, AlignmentProbe
+from training.encoder.queue import EmbeddingQueues
 from training.runs import (
     METRICS,
     RunDir,
@@ -71,30 +72,6 @@ from training.runs import (
 from training.train_loop import Schedule, run_steps
 
 LOSS_PLOT = "losses.png"
-
-
-class EmbeddingQueues:
-    """SwAV's queue, one per balancing group: the newest ``size`` detached embeddings of each.
-
-    Not checkpointed: a resumed run refills it within ``size / batch`` steps.
-    """
-
-    def __init__(self, size: int) -> None:
-        self.size = size
-        self.items: list[torch.Tensor] = []
-
-    def push(self, groups: list[torch.Tensor]) -> None:
-        if self.size <= 0:
-            return
-        if not self.items:
-            self.items = [g[:0] for g in groups]
-        self.items = [torch.cat([g, q])[: self.size] for g, q in zip(groups, self.items, strict=True)]
-
-    def read(self, groups: int) -> list[torch.Tensor | None] | None:
-        """The queues once full (None before, or without a queue)."""
-        if self.size <= 0 or len(self.items) != groups or any(len(q) < self.size for q in self.items):
-            return None
-        return list(self.items)
 
 
 @dataclass
@@ -313,10 +290,15 @@ def train(
 
     A run directory that already holds checkpoints is resumed from its latest one with its
     saved config; only ``steps`` and ``max_minutes`` are taken from ``cfg`` (to extend a run).
+    ``cfg.members > 1`` trains an ensemble (``ensemble.train_ensemble``).
     """
     from training.encoder.plots import plot_losses
 
     run = RunDir(out)
+    if cfg.members > 1 or run.config_dict().get("members", 1) > 1:
+        from training.encoder.ensemble import train_ensemble
+
+        return train_ensemble(cfg, data_dir, demonstrator, out, progress, device, data=data, init=init)
     state = run.resume_state()
     if state is not None:
         saved = EncoderConfig.from_dict(state["config"])

@@ -210,7 +210,7 @@ def train(
         cfg = saved.replace(steps=cfg.steps, max_minutes=cfg.max_minutes)
     _, enc_cfg, enc_step = load_encoder(encoder_run)
     check_embeddings(cfg.mode, encoder_run)
-    cfg = cfg.replace(emb_dim=enc_cfg.dim)
+    cfg = cfg.replace(emb_dim=enc_cfg.output_dim)
     if state is None:  # sizes come from the data: the kitchen's 30 / 9, or an imported robot's own
         obs_dim, action_dim = robot_dims(data_dir)
         cfg = cfg.replace(obs_dim=obs_dim, action_dim=action_dim)
