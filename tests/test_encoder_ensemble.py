@@ -9,8 +9,8 @@ import torch
 
 from training.encoder.config import preset
 from training.encoder.embed import embed_video
-from training.encoder.ensemble import EncoderEnsemble, member_dirs
-from training.encoder.model import Encoder, load_encoder
+from training.encoder.ensemble import member_dirs
+from training.encoder.model import Encoder, EncoderEnsemble, load_encoder
 from training.encoder.runner import EncoderRunner
 from training.encoder.trainer import train
 from training.runs import checkpoint_paths, read_checkpoint

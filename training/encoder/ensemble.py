@@ -27,18 +27,17 @@ have all finished, at the step they share.
 
 from __future__ import annotations
 
-import math
 import multiprocessing
 import shutil
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
 import torch
-from torch import nn
 
 from training.encoder.config import EncoderConfig
-from training.encoder.model import Encoder
+from training.encoder.model import EncoderEnsemble
 from training.runs import (
     CHECKPOINTS,
     CONFIG,
@@ -53,51 +52,6 @@ from training.runs import (
 MEMBERS = "members"
 # What may differ between the members of one ensemble: how each was run, not what it is.
 FREE_FIELDS = frozenset({"seed", "threads", "max_minutes"})
-
-
-class EncoderEnsemble(nn.Module):
-    """``members`` encoders of one config behind the ``Encoder`` interface (inference only)."""
-
-    def __init__(self, cfg: EncoderConfig) -> None:
-        super().__init__()
-        if cfg.members < 2:
-            raise ValueError(f"an ensemble needs members >= 2, got {cfg.members}")
-        self.cfg = cfg
-        self.members = nn.ModuleList(Encoder(member_config(cfg, k)) for k in range(cfg.members))
-
-    @property
-    def prototypes(self) -> torch.Tensor:
-        """Every member's prototypes in its own block of the ensemble's space ``[K P, K dim]``
-        (for the diagnostics: a prototype scores ``z^k . c / sqrt(K)``)."""
-        return torch.block_diag(*(m.prototypes for m in self.members))
-
-    def frame_features(self, images: torch.Tensor) -> torch.Tensor:
-        """``[N, 3, crop, crop]`` -> the members' features side by side ``[N, K width]``."""
-        return torch.cat([m.frame_features(images) for m in self.members], dim=-1)
-
-    def _split(self, feats: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        return feats.chunk(len(self.members), dim=-1)
-
-    def trajectory_representation(self, first: torch.Tensor, last: torch.Tensor) -> torch.Tensor:
-        """The members' representations before normalisation, side by side ``[N, K dim]``."""
-        pairs = zip(self.members, self._split(first), self._split(last), strict=True)
-        return torch.cat([m.trajectory_representation(f, x) for m, f, x in pairs], dim=-1)
-
-    def from_features(self, first: torch.Tensor, last: torch.Tensor) -> torch.Tensor:
-        """``[N, K width]`` twice -> unit ``z = [z^1 .. z^K] / sqrt(K)`` ``[N, K dim]``."""
-        pairs = zip(self.members, self._split(first), self._split(last), strict=True)
-        z = torch.cat([m.from_features(f, x) for m, f, x in pairs], dim=-1)
-        return z / math.sqrt(len(self.members))
-
-    def forward(self, first: torch.Tensor, last: torch.Tensor) -> torch.Tensor:
-        feats = self.frame_features(torch.cat([first, last]))
-        return self.from_features(*feats.chunk(2))
-
-    def embed_sequence(self, images: torch.Tensor) -> torch.Tensor:
-        """As ``Encoder.embed_sequence``: ``[B, L, 3, crop, crop]`` -> ``[B, L, K dim]``."""
-        return torch.cat([m.embed_sequence(images) for m in self.members], dim=-1) / math.sqrt(
-            len(self.members)
-        )
 
 
 def member_config(cfg: EncoderConfig, k: int, threads: int | None = None) -> EncoderConfig:
@@ -122,14 +76,6 @@ def finished(member: Path, steps: int) -> Path | None:
     return last if last is not None and int(read_checkpoint(last)["step"]) >= steps else None
 
 
-def _train_member(
-    cfg: EncoderConfig, data_dir: str, demonstrator: str, out: str, progress: bool, device: str
-) -> str:
-    from training.encoder.trainer import train
-
-    return str(train(cfg, data_dir, demonstrator, out, progress=progress, device=device))
-
-
 def train_ensemble(
     cfg: EncoderConfig,
     data_dir: str | Path,
@@ -139,11 +85,14 @@ def train_ensemble(
     device: str = "auto",
     data: object = None,
     init: str | Path | None = None,
+    *,
+    train_one: Callable[..., Path],
 ) -> Path:
     """Train (or resume) every member of an ensemble run in ``out``; returns its checkpoint.
 
     A run that already has a config keeps it; only ``steps`` and ``max_minutes`` come from
-    ``cfg``, as for one encoder. Members that stop on ``max_minutes`` before ``steps`` leave
+    ``cfg``, as for one encoder; ``train_one`` is ``trainer.train``, which trains a member
+    (passed in, since ``trainer.train`` hands ensembles to this function). Members that stop on ``max_minutes`` before ``steps`` leave
     the ensemble checkpoint at the step all of them reached; running again resumes them.
     """
     if data is not None or init is not None:
@@ -173,26 +122,19 @@ def train_ensemble(
     dirs = member_dirs(run.path, cfg.members)
     checkpoints: list[Path | None] = [finished(d, cfg.steps) for d in dirs]
     jobs = {
-        k: (
-            member_config(cfg, k, threads),
-            str(data_dir),
-            demonstrator,
-            str(d),
-            progress and workers == 1,
-            device,
-        )
+        k: (member_config(cfg, k, threads), str(data_dir), demonstrator, str(d), progress and workers == 1)
         for k, d in enumerate(dirs)
         if checkpoints[k] is None
     }
     if workers == 1 or len(jobs) == 1:
         for k, job in jobs.items():
-            checkpoints[k] = Path(_train_member(*job))
+            checkpoints[k] = Path(train_one(*job, device=device))
     elif jobs:
         # spawn: a forked child would inherit the parent's torch thread pool and locks
         with ProcessPoolExecutor(
             min(workers, len(jobs)), mp_context=multiprocessing.get_context("spawn")
         ) as pool:
-            futures = {k: pool.submit(_train_member, *job) for k, job in jobs.items()}
+            futures = {k: pool.submit(train_one, *job, device=device) for k, job in jobs.items()}
             for k, future in futures.items():
                 checkpoints[k] = Path(future.result())
     path = assemble(run.path, cfg, [c for c in checkpoints if c is not None])

@@ -11,10 +11,14 @@ width), ``p_0, p_1`` are learned position embeddings and ``W`` projects the clas
 
 SwAV prototypes live on the module too (``prototypes``, ``[K, dim]``), renormalised to unit
 rows after every optimiser step (``normalise_prototypes``).
+
+``EncoderEnsemble`` is ``members`` such encoders trained apart (``ensemble.py``) behind the
+same interface: ``z = [z^1, ..., z^K] / sqrt(K)``.
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import torch
@@ -128,6 +132,53 @@ class Encoder(nn.Module):
         self.prototypes.copy_(F.normalize(self.prototypes, dim=1))
 
 
+class EncoderEnsemble(nn.Module):
+    """``members`` encoders of one config behind the ``Encoder`` interface (inference only)."""
+
+    def __init__(self, cfg: EncoderConfig) -> None:
+        super().__init__()
+        if cfg.members < 2:
+            raise ValueError(f"an ensemble needs members >= 2, got {cfg.members}")
+        self.cfg = cfg
+        self.members = nn.ModuleList(
+            Encoder(cfg.replace(members=1, seed=cfg.seed + k)) for k in range(cfg.members)
+        )
+
+    @property
+    def prototypes(self) -> torch.Tensor:
+        """Every member's prototypes in its own block of the ensemble's space ``[K P, K dim]``
+        (for the diagnostics: a prototype scores ``z^k . c / sqrt(K)``)."""
+        return torch.block_diag(*(m.prototypes for m in self.members))
+
+    def frame_features(self, images: torch.Tensor) -> torch.Tensor:
+        """``[N, 3, crop, crop]`` -> the members' features side by side ``[N, K width]``."""
+        return torch.cat([m.frame_features(images) for m in self.members], dim=-1)
+
+    def _split(self, feats: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        return feats.chunk(len(self.members), dim=-1)
+
+    def trajectory_representation(self, first: torch.Tensor, last: torch.Tensor) -> torch.Tensor:
+        """The members' representations before normalisation, side by side ``[N, K dim]``."""
+        pairs = zip(self.members, self._split(first), self._split(last), strict=True)
+        return torch.cat([m.trajectory_representation(f, x) for m, f, x in pairs], dim=-1)
+
+    def from_features(self, first: torch.Tensor, last: torch.Tensor) -> torch.Tensor:
+        """``[N, K width]`` twice -> unit ``z = [z^1 .. z^K] / sqrt(K)`` ``[N, K dim]``."""
+        pairs = zip(self.members, self._split(first), self._split(last), strict=True)
+        z = torch.cat([m.from_features(f, x) for m, f, x in pairs], dim=-1)
+        return z / math.sqrt(len(self.members))
+
+    def forward(self, first: torch.Tensor, last: torch.Tensor) -> torch.Tensor:
+        feats = self.frame_features(torch.cat([first, last]))
+        return self.from_features(*feats.chunk(2))
+
+    def embed_sequence(self, images: torch.Tensor) -> torch.Tensor:
+        """As ``Encoder.embed_sequence``: ``[B, L, 3, crop, crop]`` -> ``[B, L, K dim]``."""
+        return torch.cat([m.embed_sequence(images) for m in self.members], dim=-1) / math.sqrt(
+            len(self.members)
+        )
+
+
 def load_encoder(run: str | Path, checkpoint: str | Path | None = None) -> tuple[Encoder, EncoderConfig, int]:
     """The encoder of a run (latest checkpoint unless one is named), in eval mode: ``(model, cfg, step)``.
 
@@ -138,12 +189,7 @@ def load_encoder(run: str | Path, checkpoint: str | Path | None = None) -> tuple
         raise FileNotFoundError(f"{run}: no checkpoints under {Path(run) / CHECKPOINTS}")
     state = read_checkpoint(path)
     cfg = EncoderConfig.from_dict(state["config"])
-    if cfg.members > 1:
-        from training.encoder.ensemble import EncoderEnsemble  # which imports this module
-
-        model = EncoderEnsemble(cfg)
-    else:
-        model = Encoder(cfg)
+    model = EncoderEnsemble(cfg) if cfg.members > 1 else Encoder(cfg)
     model.load_state_dict(state["model"])
     model.eval()
     return model, cfg, int(state["step"])

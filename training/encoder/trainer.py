@@ -298,7 +298,7 @@ def train(
     if cfg.members > 1 or run.config_dict().get("members", 1) > 1:
         from training.encoder.ensemble import train_ensemble
 
-        return train_ensemble(cfg, data_dir, demonstrator, out, progress, device, data=data, init=init)
+        return train_ensemble(cfg, data_dir, demonstrator, out, progress, device, data, init, train_one=train)
     state = run.resume_state()
     if state is not None:
         saved = EncoderConfig.from_dict(state["config"])
