@@ -200,6 +200,12 @@ class EncoderConfig(Config):
         if self.tcn_space not in TCN_SPACES:
             raise ValueError(f"unknown tcn_space {self.tcn_space!r}; choose one of {list(TCN_SPACES)}")
 
+    def member(self, k: int, threads: int | None = None) -> EncoderConfig:
+        """Member ``k`` of this ensemble config: one encoder, seed ``seed + k`` (ensemble.py)."""
+        return self.replace(
+            members=1, seed=self.seed + k, threads=self.threads if threads is None else threads
+        )
+
     @property
     def output_dim(self) -> int:
         """The size of phi's embeddings: ``dim``, times ``members`` for an ensemble."""

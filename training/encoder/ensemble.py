@@ -37,6 +37,7 @@ from typing import Any
 import torch
 
 from training.encoder.config import EncoderConfig
+from training.encoder.embed import checkpoint_step, run_whitening
 from training.encoder.model import EncoderEnsemble
 from training.runs import (
     CHECKPOINTS,
@@ -54,11 +55,6 @@ MEMBERS = "members"
 FREE_FIELDS = frozenset({"seed", "threads", "max_minutes"})
 
 
-def member_config(cfg: EncoderConfig, k: int, threads: int | None = None) -> EncoderConfig:
-    """Member ``k``'s config: the ensemble's, one encoder, seed ``seed + k``."""
-    return cfg.replace(members=1, seed=cfg.seed + k, threads=cfg.threads if threads is None else threads)
-
-
 def member_dirs(run: str | Path, members: int) -> list[Path]:
     return [Path(run) / MEMBERS / f"m{k}" for k in range(members)]
 
@@ -73,7 +69,7 @@ def parallel_workers(cfg: EncoderConfig, device: torch.device) -> int:
 def finished(member: Path, steps: int) -> Path | None:
     """A member run's last checkpoint if it has reached ``steps`` (then it needs no process)."""
     last = latest_checkpoint(member)
-    return last if last is not None and int(read_checkpoint(last)["step"]) >= steps else None
+    return last if last is not None and checkpoint_step(member, last) >= steps else None
 
 
 def train_ensemble(
@@ -91,9 +87,10 @@ def train_ensemble(
     """Train (or resume) every member of an ensemble run in ``out``; returns its checkpoint.
 
     A run that already has a config keeps it; only ``steps`` and ``max_minutes`` come from
-    ``cfg``, as for one encoder; ``train_one`` is ``trainer.train``, which trains a member
-    (passed in, since ``trainer.train`` hands ensembles to this function). Members that stop on ``max_minutes`` before ``steps`` leave
-    the ensemble checkpoint at the step all of them reached; running again resumes them.
+    ``cfg``, as for one encoder. ``train_one`` is ``trainer.train``, which trains a member
+    (passed in, since ``trainer.train`` hands ensembles to this function). Members that stop
+    on ``max_minutes`` before ``steps`` leave the ensemble checkpoint at the step all of them
+    reached; running again resumes them.
     """
     if data is not None or init is not None:
         raise ValueError("an ensemble (members > 1) trains from a dataset directory, without init weights")
@@ -108,21 +105,14 @@ def train_ensemble(
         raise ValueError(
             f"{run.path} was trained for demonstrator {meta['demonstrator']!r}, not {demonstrator!r}"
         )
-    meta = {
-        **run.meta(),
-        "data": str(data_dir),
-        "demonstrator": demonstrator,
-        "init": None,
-        MEMBERS: cfg.members,
-    }
-    run.write(cfg, meta)
+    run.write(cfg, {**meta, "data": str(data_dir), "demonstrator": demonstrator, "init": None})
     dev = resolve_device(device)
     workers = parallel_workers(cfg, dev)
     threads = max(1, cfg.threads // workers) if cfg.threads > 0 else 0
     dirs = member_dirs(run.path, cfg.members)
     checkpoints: list[Path | None] = [finished(d, cfg.steps) for d in dirs]
     jobs = {
-        k: (member_config(cfg, k, threads), str(data_dir), demonstrator, str(d), progress and workers == 1)
+        k: (cfg.member(k, threads), str(data_dir), demonstrator, str(d), progress and workers == 1)
         for k, d in enumerate(dirs)
         if checkpoints[k] is None
     }
@@ -139,22 +129,20 @@ def train_ensemble(
                 checkpoints[k] = Path(future.result())
     path = assemble(run.path, cfg, [c for c in checkpoints if c is not None])
     if cfg.whiten:  # the served run carries its statistics (RUN/whitening/), as one encoder does
-        from training.encoder.embed import run_whitening
-
         run_whitening(run.path, data_dir, ["robot", demonstrator], path, progress)
     return path
 
 
 def assemble(run: Path, cfg: EncoderConfig, checkpoints: list[Path]) -> Path:
     """Write the ensemble checkpoint from the members' latest ones (once per shared step)."""
-    states = [read_checkpoint(c) for c in checkpoints]
-    step = min(int(s["step"]) for s in states)
-    model = EncoderEnsemble(cfg)
-    for member, state in zip(model.members, states, strict=True):
-        member.load_state_dict(state["model"])
+    step = min(checkpoint_step(run, c) for c in checkpoints)
     target = RunDir(run).checkpoints / f"step_{step:06d}.pt"
     if target.is_file():
         return target
+    states = [read_checkpoint(c) for c in checkpoints]
+    model = EncoderEnsemble(cfg)
+    for member, state in zip(model.members, states, strict=True):
+        member.load_state_dict(state["model"])
     state: dict[str, Any] = {
         "step": step,
         "elapsed": max(float(s.get("elapsed", 0.0)) for s in states),
@@ -206,6 +194,6 @@ def ensemble_from_runs(runs: list[str | Path], out: str | Path) -> Path:
             if (Path(run) / name).is_file():
                 shutil.copy2(Path(run) / name, dest / name)
         copies.append(Path(shutil.copy2(last, dest / CHECKPOINTS / last.name)))
-    meta = {**metas[0], "init": None, MEMBERS: len(runs), "members_from": [str(r) for r in runs]}
+    meta = {**metas[0], "init": None, "members_from": [str(r) for r in runs]}
     RunDir(out).write(cfg, meta)
     return assemble(out, cfg, copies)

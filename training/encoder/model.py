@@ -140,9 +140,7 @@ class EncoderEnsemble(nn.Module):
         if cfg.members < 2:
             raise ValueError(f"an ensemble needs members >= 2, got {cfg.members}")
         self.cfg = cfg
-        self.members = nn.ModuleList(
-            Encoder(cfg.replace(members=1, seed=cfg.seed + k)) for k in range(cfg.members)
-        )
+        self.members = nn.ModuleList(Encoder(cfg.member(k)) for k in range(cfg.members))
 
     @property
     def prototypes(self) -> torch.Tensor:
