@@ -36,9 +36,9 @@ STORE = "data.zarr"
 SPLITS = ("robot", "play", "paired", "eval")
 GROUP_PREFIX = {"robot": "ep", "play": "clip", "paired": "ep", "eval": "prompt"}
 FRAME_CHUNK = 32
-GENERATOR_VERSION = (
-    "3"  # 2: DART-noisy robot episodes; 3: decimated robot meshes, expert leaves the hinge door open
-)
+# 2: DART-noisy robot episodes; 3: decimated robot meshes, expert leaves the hinge door open;
+# 4: sphere demonstrators move what the kitchen couples to a dragged joint (burner plates, light)
+GENERATOR_VERSION = "4"
 
 
 def group_path(split: str, index: int, demonstrator: str | None = None) -> str:

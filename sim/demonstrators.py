@@ -12,7 +12,10 @@
 The sphere demonstrators are kinematic: objects are animated, not simulated, but an
 object moves only while a sphere is at its contact point and exactly as the sphere
 drags it (the sphere's position is computed from the object's own kinematics at each
-frame). Every demonstration ends with its tasks complete under the D4RL success test.
+frame). A joint the kitchen couples to the dragged one (a knob raises its burner plate,
+the switch moves the light) follows it through the model's own joint equality, as the
+physics makes it follow under the robot. Every demonstration ends with its tasks complete
+under the D4RL success test.
 """
 
 from __future__ import annotations
@@ -84,6 +87,39 @@ class Demonstration:
         return len(self.qpos)
 
 
+def joint_couplings(model: mujoco.MjModel) -> dict[int, list[tuple]]:
+    """The model's joint equalities as ``{leader qpos address: [(follower address, ...)]}``.
+
+    A MuJoCo joint equality holds ``y - y0 = a0 + a1 (x - x0)`` between ``joint1`` (y, the
+    joint a sphere turns: a burner knob, the light switch) and ``joint2`` (x, what it drives:
+    the burner plate, the light), with ``y0, x0`` from ``qpos0``. Each follower is stored as
+    ``(address, x0, y0, a0, a1, lo, hi)`` and set to ``x = x0 + (y - y0 - a0) / a1`` inside
+    its joint range ``[lo, hi]`` (``follow``), as the limit holds it in the physics. Only
+    linear equalities exist in the kitchen; any other is refused rather than guessed.
+    """
+    out: dict[int, list[tuple[int, ...]]] = {}
+    for e in range(model.neq):
+        if model.eq_type[e] != mujoco.mjtEq.mjEQ_JOINT or model.eq_obj2id[e] < 0:
+            continue
+        a = model.eq_data[e, :5]
+        if a[1] == 0 or np.any(a[2:] != 0):
+            raise ValueError(f"joint equality {e} is not linear and invertible: polycoef {a.tolist()}")
+        j1, j2 = int(model.eq_obj1id[e]), int(model.eq_obj2id[e])
+        leader, follower = int(model.jnt_qposadr[j1]), int(model.jnt_qposadr[j2])
+        lo, hi = model.jnt_range[j2] if model.jnt_limited[j2] else (-np.inf, np.inf)
+        x0, y0 = float(model.qpos0[follower]), float(model.qpos0[leader])
+        out.setdefault(leader, []).append((follower, x0, y0, float(a[0]), float(a[1]), float(lo), float(hi)))
+    return out
+
+
+def follow(couplings: dict, qadr: int, value: float) -> dict[int, float]:
+    """The joint values ``qadr`` set to ``value`` implies, itself included (``joint_couplings``)."""
+    out = {qadr: value}
+    for follower, x0, y0, a0, a1, lo, hi in couplings.get(qadr, ()):
+        out[follower] = float(np.clip(x0 + (value - y0 - a0) / a1, lo, hi))
+    return out
+
+
 def _min_jerk(n: int) -> np.ndarray:
     """Smooth 0 -> 1 profile over ``n`` frames (excluding 0, including 1)."""
     s = np.arange(1, n + 1) / n
@@ -98,6 +134,7 @@ class SphereScripter:
         self.data = mujoco.MjData(model)
         self.rng = rng
         self.style = style or DemoStyle()
+        self.couplings = joint_couplings(model)
 
     def _u(self, lo_hi: tuple[float, float]) -> float:
         return float(self.rng.uniform(*lo_hi))
@@ -149,10 +186,10 @@ class SphereScripter:
         n = int(self.rng.integers(*self.style.manip_frames))
         q = qpos.copy()
         for a in _min_jerk(n):
-            v = v0 + a * (v1 - v0)
-            q[c.qadr] = v
+            moved = follow(self.couplings, c.qadr, v0 + a * (v1 - v0))
+            q[list(moved)] = list(moved.values())
             bp, br = self._body_pose(q, c.body)
-            values.append({c.qadr: v})
+            values.append(moved)
             spheres.append(bp + br @ local)
         # Let go: back off towards the room.
         last = spheres[-1]

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from sim.assets import AGENT_NAMES, robot_geom_ids
-from sim.demonstrators import CONTACTS, SphereScripter, pair_steps, single_steps
+from sim.demonstrators import CONTACTS, SphereScripter, joint_couplings, pair_steps, single_steps
 from sim.env import FrankaKitchenEnv
 from sim.render import KitchenRenderer
 from sim.tasks import TASKS, is_complete
@@ -74,3 +74,39 @@ def test_objects_move_only_with_a_sphere_and_end_complete(scene, steps):
             mujoco.mj_kinematics(env.model, d)
             gap = np.linalg.norm(agents[f] - d.site(site).xpos, axis=1).min()
             assert gap < 0.1, f"{task} moved at frame {f} with no sphere near it ({gap:.3f} m)"
+
+
+def test_joints_the_kitchen_couples_follow_the_dragged_one(scene):
+    """Turning a knob raises its burner plate and the switch moves the light, as the model's
+    joint equalities make them do under the robot's physics (the plate is what shows a
+    burner is on)."""
+    env, _, _ = scene
+    model = env.model
+    steps = single_steps(["bottom burner", "top burner", "light switch"])
+    q = np.asarray(
+        SphereScripter(model, np.random.default_rng(3)).demonstrate(steps, env.data.qpos.copy()).qpos
+    )
+    couplings = joint_couplings(model)
+    assert len(couplings) == 5  # four knobs and the light switch
+    for e in range(model.neq):
+        if model.eq_type[e] != mujoco.mjtEq.mjEQ_JOINT:
+            continue
+        y = q[:, model.jnt_qposadr[model.eq_obj1id[e]]]
+        x = q[:, model.jnt_qposadr[model.eq_obj2id[e]]]
+        lo, hi = model.jnt_range[model.eq_obj2id[e]]
+        # within what the physics left at reset (~3e-7 m); a plate travels 9e-3 m
+        np.testing.assert_allclose(x, np.clip(y / model.eq_data[e, 1], lo, hi), atol=1e-5)
+    for task in ("bottom burner", "top burner", "light switch"):
+        follower = TASKS[task].indices[1]
+        # the goals of the coupled joints are negative: -0.01 m (a plate), -0.05 m (the light)
+        assert q[-1, follower] <= 0.4 * TASKS[task].goal[1], f"{task}: its coupled joint did not move"
+
+
+def test_a_nonlinear_joint_equality_is_refused():
+    spec = mujoco.MjSpec.from_string(
+        """<mujoco><worldbody><body><joint name="a" type="slide"/><geom size=".1"/>
+        <body><joint name="b" type="slide"/><geom size=".1"/></body></body></worldbody>
+        <equality><joint joint1="a" joint2="b" polycoef="0 1 0.5 0 0"/></equality></mujoco>"""
+    )
+    with pytest.raises(ValueError, match="not linear"):
+        joint_couplings(spec.compile())
