@@ -18,7 +18,9 @@ import json
 import shutil
 from pathlib import Path
 
-TARGETS = {"sphere-easy": 0.90, "sphere-medium": 0.80, "sphere-hard": 0.70}  # OT top-1 (the encoder issue)
+# OT top-1 the encoder at the reference's scale aims for; on each, OT must also beat TCC and
+# the frame centroid (sequence-level matching is the paper's Q3 claim)
+TARGETS = {"sphere-easy": 0.90, "sphere-medium": 0.85, "sphere-hard": 0.60}
 
 
 def training_summary(run: Path) -> dict:
@@ -50,7 +52,14 @@ def main() -> None:
 
     from training.encoder.evaluate import evaluate_run, worst_confusions
 
-    report: dict = {"dataset": str(args.data), "whitened": args.whiten, "demonstrators": {}, "targets": {}}
+    card = json.loads((args.data / "card.json").read_text())
+    report: dict = {
+        "dataset": str(args.data),
+        "generator_version": card.get("generator_version"),
+        "whitened": args.whiten,
+        "demonstrators": {},
+        "targets": {},
+    }
     report["command"] = "python benchmarks/encoder_report.py " + " ".join(
         [f"--data {args.data}"]
         + (["--whiten" if args.whiten else "--no-whiten"] if args.whiten is not None else [])
@@ -74,6 +83,11 @@ def main() -> None:
             report["targets"][f"{demo} ot >= {goal:.2f}"] = {
                 "measured": round(result["ot"], 3),
                 "met": result["ot"] >= goal,
+            }
+        for other in ("tcc", "frame_centroid"):
+            report["targets"][f"{demo} ot > {other}"] = {
+                "measured": [round(result["ot"], 3), round(result[other], 3)],
+                "met": result["ot"] > result[other],
             }
         print(demo, json.dumps({m: round(result[m], 3) for m in ("ot", "tcc", "frame_centroid")}), flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)
