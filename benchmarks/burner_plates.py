@@ -41,7 +41,7 @@ def main() -> None:
     demo = SphereScripter(env.model, np.random.default_rng(args.seed)).demonstrate(single_steps(TASKS), start)
     now = np.asarray(demo.qpos[-1])
     before = now.copy()
-    followers = sorted({f[0] for fs in joint_couplings(env.model).values() for f in fs})
+    followers = sorted({c.follower for cs in joint_couplings(env.model).values() for c in cs})
     before[followers] = start[followers]  # generator 3: what a knob drives never moved
     states = np.stack([before, now]).astype(np.float32)
     agents = np.repeat(np.asarray(demo.agents[-1:], dtype=np.float32), 2, axis=0)

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import sim._gl  # noqa: F401  (MUJOCO_GL before the first import of mujoco)
 
@@ -87,17 +88,31 @@ class Demonstration:
         return len(self.qpos)
 
 
-def joint_couplings(model: mujoco.MjModel) -> dict[int, list[tuple]]:
-    """The model's joint equalities as ``{leader qpos address: [(follower address, ...)]}``.
+class Coupling(NamedTuple):
+    """A joint the kitchen drives from another: ``y - y0 = a0 + a1 (x - x0)`` (MuJoCo's joint
+    equality, ``y`` the leader a sphere turns, ``x`` this follower), ``x`` kept in ``[lo, hi]``."""
 
-    A MuJoCo joint equality holds ``y - y0 = a0 + a1 (x - x0)`` between ``joint1`` (y, the
-    joint a sphere turns: a burner knob, the light switch) and ``joint2`` (x, what it drives:
-    the burner plate, the light), with ``y0, x0`` from ``qpos0``. Each follower is stored as
-    ``(address, x0, y0, a0, a1, lo, hi)`` and set to ``x = x0 + (y - y0 - a0) / a1`` inside
-    its joint range ``[lo, hi]`` (``follow``), as the limit holds it in the physics. Only
-    linear equalities exist in the kitchen; any other is refused rather than guessed.
+    follower: int  # qpos address of x
+    x0: float
+    y0: float
+    a0: float
+    a1: float
+    lo: float
+    hi: float
+
+    def value(self, y: float) -> float:
+        """``x = x0 + (y - y0 - a0) / a1`` inside the follower's range, as its limit holds it."""
+        return float(np.clip(self.x0 + (y - self.y0 - self.a0) / self.a1, self.lo, self.hi))
+
+
+def joint_couplings(model: mujoco.MjModel) -> dict[int, list[Coupling]]:
+    """The model's joint equalities as ``{leader qpos address: [Coupling, ...]}``.
+
+    In the kitchen the leader is a burner knob or the light switch and the follower the burner
+    plate or the light, with ``y0, x0`` from ``qpos0``. Only linear equalities exist there;
+    any other is refused rather than guessed.
     """
-    out: dict[int, list[tuple[int, ...]]] = {}
+    out: dict[int, list[Coupling]] = {}
     for e in range(model.neq):
         if model.eq_type[e] != mujoco.mjtEq.mjEQ_JOINT or model.eq_obj2id[e] < 0:
             continue
@@ -108,16 +123,15 @@ def joint_couplings(model: mujoco.MjModel) -> dict[int, list[tuple]]:
         leader, follower = int(model.jnt_qposadr[j1]), int(model.jnt_qposadr[j2])
         lo, hi = model.jnt_range[j2] if model.jnt_limited[j2] else (-np.inf, np.inf)
         x0, y0 = float(model.qpos0[follower]), float(model.qpos0[leader])
-        out.setdefault(leader, []).append((follower, x0, y0, float(a[0]), float(a[1]), float(lo), float(hi)))
+        out.setdefault(leader, []).append(
+            Coupling(follower, x0, y0, float(a[0]), float(a[1]), float(lo), float(hi))
+        )
     return out
 
 
-def follow(couplings: dict, qadr: int, value: float) -> dict[int, float]:
+def follow(couplings: dict[int, list[Coupling]], qadr: int, value: float) -> dict[int, float]:
     """The joint values ``qadr`` set to ``value`` implies, itself included (``joint_couplings``)."""
-    out = {qadr: value}
-    for follower, x0, y0, a0, a1, lo, hi in couplings.get(qadr, ()):
-        out[follower] = float(np.clip(x0 + (value - y0 - a0) / a1, lo, hi))
-    return out
+    return {qadr: value} | {c.follower: c.value(value) for c in couplings.get(qadr, ())}
 
 
 def _min_jerk(n: int) -> np.ndarray:
