@@ -111,7 +111,9 @@ def test_a_tiny_run_whitens_what_it_embeds(tiny_dataset, tmp_path):
     frames = next(iter(KitchenDataset(tiny_dataset).episodes("play", "sphere-easy"))).group["frames"][:]
     model, _, _ = load_encoder(run)
     np.testing.assert_allclose(
-        runner.embed(frames), stats.apply(embed_video(model, frames), "sphere-easy"), atol=1e-6
+        runner.embed(frames),
+        stats.apply(embed_video(model, frames, embodiment="sphere-easy"), "sphere-easy"),
+        atol=1e-6,
     )
     with pytest.raises(UnknownEmbodiment, match="sphere-hard"):
         runner.embed(frames, "sphere-hard")

@@ -106,6 +106,9 @@ class EncoderConfig(Config):
     # and applied wherever z is made; the shrinkage of its covariance towards a multiple of I.
     whiten: bool = False
     whiten_shrinkage: float = 0.03
+    # Not in the reference: standardise the CNN's flattened map with each embodiment's own
+    # statistics, in training and at inference (embodiment_norm.py, domain-specific batch norm).
+    embodiment_norm: bool = False
     # Not in the reference: after whitening, rotate each demonstrator's cloud onto the robot's
     # by Wasserstein-Procrustes (training/encoder/procrustes.py), fitted on the same unpaired
     # videos; descriptors are means of ``align_window`` frames, ``align_descriptors`` of them
@@ -232,6 +235,7 @@ PRESETS: dict[str, EncoderConfig] = {
         align_window=10,
         align_descriptors=200,
         align_restarts=2,
+        embodiment_norm=True,  # as `small`, so the pipeline tests carry each video's embodiment
     ),
     # Fits 30 minutes per demonstrator on 2 CPU cores (64 px). The reference's sampling
     # (frames spread over whole videos, each window augmented on its own): its time-contrastive
@@ -245,7 +249,14 @@ PRESETS: dict[str, EncoderConfig] = {
     # whitened cloud onto the robot's) stays off: it took one sphere-easy encoder from 0.75 to
     # 0.93-0.95, but lowered a retrained sphere-easy seed 0 (0.84 -> 0.78) and sphere-medium
     # (0.74 -> 0.51) (docs/BENCHMARKS.md, "Rotating the demonstrator onto the robot").
-    "small": EncoderConfig(preset="small", sampling="spread", augment_per="window", lr_schedule="cosine"),
+    # ``embodiment_norm`` (each body's CNN features standardised with its own statistics, in
+    # training too) is ours as well: whitened OT top-1 on sphere-medium 0.72 / 0.41 -> 0.81 / 0.80
+    # and sphere-hard 0.36 / 0.45 -> 0.48 / 0.47 over two seeds (docs/BENCHMARKS.md, "Each body's
+    # features standardised on their own"); it is part of the weights, so every row's encoder
+    # has it.
+    "small": EncoderConfig(
+        preset="small", sampling="spread", augment_per="window", lr_schedule="cosine", embodiment_norm=True
+    ),
     # The reference sizes (GPU welcome).
     "paper": EncoderConfig(
         preset="paper",

@@ -37,6 +37,7 @@ from rhyme_common.atomic import atomic_path, write_text_atomic
 from rhyme_data.dataset import KitchenDataset
 from training.encoder.augment import preprocess_eval
 from training.encoder.config import EncoderConfig
+from training.encoder.embodiment_norm import embodiment_index
 from training.encoder.model import Encoder, load_encoder
 from training.encoder.procrustes import fit_rotation, window_descriptors
 from training.encoder.whitening import EmbodimentWhitening, fit_whitening
@@ -49,18 +50,22 @@ ROBOT = "robot"
 
 
 @torch.no_grad()
-def embed_video(model: Encoder, frames: np.ndarray, batch: int = 512, unit: bool = True) -> np.ndarray:
-    """phi of every frame of a uint8 video ``[T, H, W, 3]`` -> float32 ``[T, D]`` (unit rows;
-    ``unit=False``: the representation before its L2 normalisation, as the reference's
-    policies read it)."""
+def embed_video(
+    model: Encoder, frames: np.ndarray, batch: int = 512, unit: bool = True, embodiment: str | None = None
+) -> np.ndarray:
+    """phi of every frame of a uint8 video ``[T, H, W, 3]`` recorded by ``embodiment`` (None: the
+    robot) -> float32 ``[T, D]`` (unit rows; ``unit=False``: the representation before its L2
+    normalisation, as the reference's policies read it). The embodiment matters only to an
+    encoder with ``embodiment_norm``."""
     model.eval()
     cfg = model.cfg
     device = model.prototypes.device
     n = len(frames)
+    who = embodiment_index(embodiment)
     feats = torch.cat(
         [
             model.frame_features(
-                preprocess_eval(torch.from_numpy(np.asarray(frames[i : i + batch])).to(device), cfg)
+                preprocess_eval(torch.from_numpy(np.asarray(frames[i : i + batch])).to(device), cfg), who
             )
             for i in range(0, n, batch)
         ]
@@ -243,7 +248,8 @@ def whiten_from_videos(
     check_new_embodiment(run, embodiment, checkpoint)
     model, cfg, step = load_encoder(run, checkpoint)
     frames = [
-        embed_video(model, v) for v in tqdm(list(videos), desc=f"embed {embodiment}", disable=not progress)
+        embed_video(model, v, embodiment=embodiment)
+        for v in tqdm(list(videos), desc=f"embed {embodiment}", disable=not progress)
     ]
     if not frames:
         raise ValueError(f"no videos of {embodiment!r} to fit its whitening on")
@@ -303,7 +309,7 @@ def embed_dataset(
         arrays: dict[str, np.ndarray] = {}
         episodes = list(ds.episodes(split, demo))
         for ep in tqdm(episodes, desc=f"embed {name}", disable=not progress, leave=False):
-            z = embed_video(model, ep.group["frames"][:])
+            z = embed_video(model, ep.group["frames"][:], embodiment=embodiment_of(split, demo))
             arrays[ep.path] = z if whitening is None else whitening.apply(z, embodiment_of(split, demo))
         with atomic_path(folder / name) as tmp, tmp.open("wb") as fh:
             np.savez(fh, **arrays)

@@ -26,6 +26,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from training.encoder.config import EncoderConfig
+from training.encoder.embodiment_norm import EmbodimentNorm
 from training.runs import CHECKPOINTS, latest_checkpoint, read_checkpoint
 
 # ImageNet-style channel statistics are meaningless here; frames are scaled to [-1, 1].
@@ -42,7 +43,12 @@ class FrameCNN(nn.Module):
     """Per-frame features ``[N, 3, H, W]`` (float in [-1, 1]) -> ``[N, width]``."""
 
     def __init__(
-        self, image_size: int, channels: tuple[int, int, int], width: int, kernels=REFERENCE_KERNELS
+        self,
+        image_size: int,
+        channels: tuple[int, int, int],
+        width: int,
+        kernels=REFERENCE_KERNELS,
+        embodiment_norm: bool = False,
     ) -> None:
         super().__init__()
         layers: list[nn.Module] = []
@@ -55,13 +61,17 @@ class FrameCNN(nn.Module):
         if side < 1:
             raise ValueError(f"image size {image_size} is too small for the CNN")
         self.proj = nn.Linear(c_in * side * side, width)
+        # Per-embodiment standardisation of the flattened map (embodiment_norm.py; off = None).
+        self.norm = EmbodimentNorm(c_in * side * side) if embodiment_norm else None
         # Channels-last convolutions: the same maps, 1.3-1.6x faster forward and backward on
         # the CPU at 56-112 px (docs/BENCHMARKS.md, "Encoder at the reference's scale").
         self.conv.to(memory_format=torch.channels_last)
 
-    def forward(self, images: torch.Tensor) -> torch.Tensor:
+    def forward(self, images: torch.Tensor, embodiment: int | torch.Tensor | None = None) -> torch.Tensor:
+        """``embodiment`` (an index, or one per image) is needed only with ``embodiment_norm``."""
         maps = self.conv(images.contiguous(memory_format=torch.channels_last))
-        return self.proj(maps.flatten(1))  # flatten reads C, H, W in the usual order
+        flat = maps.flatten(1)  # flatten reads C, H, W in the usual order
+        return self.proj(flat if self.norm is None else self.norm(flat, embodiment))
 
 
 class Encoder(nn.Module):
@@ -71,7 +81,7 @@ class Encoder(nn.Module):
         super().__init__()
         self.cfg = cfg
         kernels = tuple(tuple(k) for k in cfg.cnn_kernels)
-        self.cnn = FrameCNN(cfg.crop, tuple(cfg.cnn_channels), cfg.width, kernels)
+        self.cnn = FrameCNN(cfg.crop, tuple(cfg.cnn_channels), cfg.width, kernels, cfg.embodiment_norm)
         self.cls = nn.Parameter(torch.zeros(1, 1, cfg.width))
         self.pos = nn.Parameter(torch.randn(1, 3, cfg.width) * 0.02)
         layer = nn.TransformerEncoderLayer(
@@ -97,9 +107,11 @@ class Encoder(nn.Module):
                 nn.Linear(cfg.adversary_width, 1),
             )
 
-    def frame_features(self, images: torch.Tensor) -> torch.Tensor:
-        """``[N, 3, crop, crop]`` -> ``[N, width]``."""
-        return self.cnn(images)
+    def frame_features(
+        self, images: torch.Tensor, embodiment: int | torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """``[N, 3, crop, crop]`` -> ``[N, width]`` (``embodiment``: see ``FrameCNN.forward``)."""
+        return self.cnn(images, embodiment)
 
     def trajectory_representation(self, first: torch.Tensor, last: torch.Tensor) -> torch.Tensor:
         """The window's representation before L2 normalisation ``[N, dim]`` (what the reference's
@@ -111,18 +123,18 @@ class Encoder(nn.Module):
         """Window embeddings from the first and last frames' features ``[N, width]`` -> ``[N, dim]``."""
         return F.normalize(self.trajectory_representation(first, last), dim=-1)
 
-    def forward(self, first: torch.Tensor, last: torch.Tensor) -> torch.Tensor:
+    def forward(self, first: torch.Tensor, last: torch.Tensor, embodiment: int | None = None) -> torch.Tensor:
         """Window embeddings from images of the first and last frames ``[N, 3, crop, crop]``."""
-        feats = self.frame_features(torch.cat([first, last]))
+        feats = self.frame_features(torch.cat([first, last]), embodiment)
         return self.from_features(*feats.chunk(2))
 
-    def embed_sequence(self, images: torch.Tensor) -> torch.Tensor:
+    def embed_sequence(self, images: torch.Tensor, embodiment: int | None = None) -> torch.Tensor:
         """Embeddings of every frame of ``[B, L, 3, crop, crop]`` with frame ``t`` paired with ``t + slide``.
 
         Frames past the end are clamped to the last frame, so the output is ``[B, L, dim]``.
         """
         b, length = images.shape[:2]
-        feats = self.frame_features(images.flatten(0, 1)).view(b, length, -1)
+        feats = self.frame_features(images.flatten(0, 1), embodiment).view(b, length, -1)
         last_idx = torch.clamp(torch.arange(length) + self.cfg.slide, max=length - 1)
         out = self.from_features(feats.flatten(0, 1), feats[:, last_idx].flatten(0, 1))
         return out.view(b, length, -1)
@@ -148,9 +160,11 @@ class EncoderEnsemble(nn.Module):
         (for the diagnostics: a prototype scores ``z^k . c / sqrt(K)``)."""
         return torch.block_diag(*(m.prototypes for m in self.members))
 
-    def frame_features(self, images: torch.Tensor) -> torch.Tensor:
+    def frame_features(
+        self, images: torch.Tensor, embodiment: int | torch.Tensor | None = None
+    ) -> torch.Tensor:
         """``[N, 3, crop, crop]`` -> the members' features side by side ``[N, K width]``."""
-        return torch.cat([m.frame_features(images) for m in self.members], dim=-1)
+        return torch.cat([m.frame_features(images, embodiment) for m in self.members], dim=-1)
 
     def _split(self, feats: torch.Tensor) -> tuple[torch.Tensor, ...]:
         return feats.chunk(len(self.members), dim=-1)
@@ -166,13 +180,13 @@ class EncoderEnsemble(nn.Module):
         z = torch.cat([m.from_features(f, x) for m, f, x in pairs], dim=-1)
         return z / math.sqrt(len(self.members))
 
-    def forward(self, first: torch.Tensor, last: torch.Tensor) -> torch.Tensor:
-        feats = self.frame_features(torch.cat([first, last]))
+    def forward(self, first: torch.Tensor, last: torch.Tensor, embodiment: int | None = None) -> torch.Tensor:
+        feats = self.frame_features(torch.cat([first, last]), embodiment)
         return self.from_features(*feats.chunk(2))
 
-    def embed_sequence(self, images: torch.Tensor) -> torch.Tensor:
+    def embed_sequence(self, images: torch.Tensor, embodiment: int | None = None) -> torch.Tensor:
         """As ``Encoder.embed_sequence``: ``[B, L, 3, crop, crop]`` -> ``[B, L, K dim]``."""
-        return torch.cat([m.embed_sequence(images) for m in self.members], dim=-1) / math.sqrt(
+        return torch.cat([m.embed_sequence(images, embodiment) for m in self.members], dim=-1) / math.sqrt(
             len(self.members)
         )
 

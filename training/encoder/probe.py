@@ -52,8 +52,8 @@ class AlignmentProbe:
 
         was_training = model.training
         robot = [(embed_video(model, f), s) for f, s in self.robot]
-        paired = [(embed_video(model, f), s) for f, s in self.paired]
-        demo = np.concatenate([embed_video(model, f) for f in self.clips])
+        paired = [(embed_video(model, f, embodiment="demonstrator"), s) for f, s in self.paired]
+        demo = np.concatenate([embed_video(model, f, embodiment="demonstrator") for f in self.clips])
         model.train(was_training)
         robot_frames = np.concatenate([z for z, _ in robot])
         protos = model.prototypes.detach().cpu().numpy()

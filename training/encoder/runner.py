@@ -104,7 +104,7 @@ class EncoderRunner:
         """
         who = embodiment or self.demonstrator or "robot"
         self.knows(who)
-        z = embed_video(self.model, frames)
+        z = embed_video(self.model, frames, embodiment=who)
         if self.whitening is None:
             return z
         return self.whitening.apply(z, who)

@@ -158,13 +158,14 @@ class EncoderTrainer:
         else:
             views = torch.cat([augment_uint8(x, cfg, self.gen) for _ in range(2)])
         # One CNN pass over both views.
+        who = self.embodiments([n_robot, n_demo] * 2, views.shape[1])
         if cfg.sampling == "spread":
             b = views.shape[0]
-            feats = self.model.frame_features(views.flatten(0, 1)).view(b, 2 * frames, -1)
+            feats = self.model.frame_features(views.flatten(0, 1), who).view(b, 2 * frames, -1)
             z = self.model.from_features(feats[:, :frames].flatten(0, 1), feats[:, frames:].flatten(0, 1))
             z = z.view(b, frames, -1)
         else:
-            z = self.model.embed_sequence(views)[:, :frames]
+            z = self.model.embed_sequence(views, who)[:, :frames]
         z1, z2 = z.chunk(2)  # [B, L, D] each: the robot sequences first, then the demonstrator's
         # One balanced assignment per embodiment (robot rows first), or one over the batch.
         groups = [slice(0, n_robot * frames), slice(n_robot * frames, (n_robot + n_demo) * frames)]
@@ -225,6 +226,14 @@ class EncoderTrainer:
         values = (total, swav, tcn, task, adversary, cross)
         return total, StepResult(*(float(v.detach()) for v in values))
 
+    def embodiments(self, counts: list[int], frames: int) -> torch.Tensor | None:
+        """The embodiment of every image of sequences that alternate robot / demonstrator blocks of
+        ``counts`` sequences, ``frames`` images each (``embodiment_norm``; None when it is off)."""
+        if not self.cfg.embodiment_norm:
+            return None
+        blocks = [torch.full((n * frames,), k % 2, dtype=torch.long) for k, n in enumerate(counts)]
+        return torch.cat(blocks).to(self.device)
+
     def cross_scale(self) -> float:
         """The cross-embodiment term's share of ``cross_weight`` at this step (0 before ``cross_start``)."""
         cfg = self.cfg
@@ -240,7 +249,7 @@ class EncoderTrainer:
         p, f = rf.shape[:2]
         imgs = torch.cat([rf, rl, df, dl]).to(self.device)  # [4 p, f, H, W, 3]
         x = augment_uint8(imgs, cfg, self.gen).flatten(0, 1)
-        feats = self.model.frame_features(x).view(4, p * f, -1)
+        feats = self.model.frame_features(x, self.embodiments([2 * p, 2 * p], f)).view(4, p * f, -1)
         robot = self.model.from_features(feats[0], feats[1]).view(p, f, -1)
         demo = self.model.from_features(feats[2], feats[3]).view(p, f, -1)
         return task_alignment_loss(robot, demo, cfg.task_temperature, cfg.task_ot_reg, cfg.task_ot_iters)

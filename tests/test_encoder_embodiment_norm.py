@@ -1,0 +1,88 @@
+"""Per-embodiment standardisation of the CNN's features (``embodiment_norm``)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from training.encoder.config import preset
+from training.encoder.data import TrainingData, VideoSet
+from training.encoder.embed import embed_video
+from training.encoder.embodiment_norm import DEMONSTRATOR, ROBOT, EmbodimentNorm, embodiment_index
+from training.encoder.model import load_encoder
+from training.encoder.trainer import EncoderTrainer, train
+
+
+def _videos(n: int, t: int, seed: int, level: int) -> VideoSet:
+    """Noise videos whose brightness ``level`` tells the two bodies apart, a square moving in each."""
+    rng = np.random.default_rng(seed)
+    out = VideoSet()
+    for i in range(n):
+        base = rng.integers(level, level + 60, size=(t, 64, 64, 3), dtype=np.uint8)
+        for k in range(t):
+            p = (k * 2 + i * 5) % 48
+            base[k, p : p + 12, p : p + 12] = 250
+        out.names.append(f"v/{i}")
+        out.videos.append(base)
+    return out
+
+
+@pytest.fixture(scope="module")
+def data() -> TrainingData:
+    return TrainingData(_videos(3, 60, 0, 0), _videos(4, 45, 1, 120), "synthetic")
+
+
+def test_each_embodiment_is_standardised_with_its_own_statistics():
+    torch.manual_seed(0)
+    norm = EmbodimentNorm(5)
+    robot, demo = torch.randn(64, 5) * 3 + 10, torch.randn(32, 5) * 0.5 - 4
+    who = torch.cat([torch.full((64,), ROBOT), torch.full((32,), DEMONSTRATOR)])
+    out = norm(torch.cat([robot, demo]), who)
+    for rows in (slice(0, 64), slice(64, None)):  # batch statistics while training
+        np.testing.assert_allclose(out[rows].mean(0).detach().numpy(), 0.0, atol=1e-5)
+        np.testing.assert_allclose(out[rows].var(0, unbiased=False).detach().numpy(), 1.0, rtol=1e-3)
+    means = [n.running_mean for n in norm.norms]
+    assert means[0].mean() > 0 > means[1].mean()  # each body's running mean moved towards its own
+    norm.eval()
+    np.testing.assert_allclose(norm(robot, ROBOT).detach().numpy(), norm.norms[0](robot).detach().numpy())
+
+
+def test_rows_without_an_embodiment_are_refused():
+    norm = EmbodimentNorm(3)
+    with pytest.raises(ValueError, match="embodiment"):
+        norm(torch.zeros(4, 3), None)
+    with pytest.raises(ValueError, match="one embodiment per row"):
+        norm(torch.zeros(4, 3), torch.zeros(3, dtype=torch.long))
+
+
+def test_a_demonstrator_and_a_new_body_share_the_demonstrators_statistics():
+    assert embodiment_index("robot") == embodiment_index(None) == ROBOT
+    assert embodiment_index("sphere-easy") == embodiment_index("human") == DEMONSTRATOR
+
+
+def test_training_round_trips_and_embeds_each_body_with_its_statistics(tmp_path, data):
+    cfg = preset("tiny", steps=2, checkpoint_every=2, embodiment_norm=True)
+    trainer = EncoderTrainer(cfg, data)
+    result = trainer.train_step()
+    assert np.isfinite(result.loss)
+    run = tmp_path / "norm"
+    train(cfg, "unused", "synthetic", run, progress=False, data=data)
+    model, loaded, _ = load_encoder(run)
+    assert loaded.embodiment_norm
+    stats = [n.running_mean for n in model.cnn.norm.norms]
+    assert not torch.allclose(stats[0], stats[1])  # the bright demonstrator has its own mean
+    video = data.demo.videos[0]
+    as_robot = embed_video(model, video, embodiment="robot")
+    as_demo = embed_video(model, video, embodiment="synthetic")
+    assert as_robot.shape == as_demo.shape and not np.allclose(as_robot, as_demo)
+    np.testing.assert_allclose(np.linalg.norm(as_demo, axis=1), 1.0, rtol=1e-5)
+
+
+def test_switched_off_the_embodiment_changes_nothing(data):
+    model = EncoderTrainer(preset("tiny", embodiment_norm=False), data).model
+    assert model.cnn.norm is None
+    video = data.robot.videos[0]
+    np.testing.assert_array_equal(
+        embed_video(model, video, embodiment="robot"), embed_video(model, video, embodiment="sphere-easy")
+    )
