@@ -80,7 +80,7 @@ def test_training_round_trips_and_embeds_each_body_with_its_statistics(tmp_path,
 
 
 def test_switched_off_the_embodiment_changes_nothing(data):
-    model = EncoderTrainer(preset("tiny", embodiment_norm=False), data).model
+    model = EncoderTrainer(preset("tiny"), data).model
     assert model.cnn.norm is None
     video = data.robot.videos[0]
     np.testing.assert_array_equal(

@@ -235,7 +235,6 @@ PRESETS: dict[str, EncoderConfig] = {
         align_window=10,
         align_descriptors=200,
         align_restarts=2,
-        embodiment_norm=True,  # as `small`, so the pipeline tests carry each video's embodiment
     ),
     # Fits 30 minutes per demonstrator on 2 CPU cores (64 px). The reference's sampling
     # (frames spread over whole videos, each window augmented on its own): its time-contrastive
