@@ -2,12 +2,14 @@
 
 For each ``--run DEMONSTRATOR=RUN``: ``rhyme encoder eval``'s figures (OT / TCC / frame-level
 top-1, OT confusion, k-NN embodiment purity, prototype overlap, paired-frame match, t-SNE
-and OT-cost PNGs) on the embeddings the run serves (whitened when ``--whiten``, the
-``small`` preset's choice), the raw embeddings' OT / TCC / centroid top-1 beside them, the
-run's training summary (steps, seconds, first and last losses) and the issue's targets.
+and OT-cost PNGs) on the embeddings the run serves (or, with ``--whiten`` / ``--no-whiten``,
+on those), the raw and the whitened embeddings' OT / TCC / centroid top-1 beside them, the
+run's training summary (steps, seconds, first and last losses), the state oracle (the same
+retrieval with the object joints as the embedding, ``encoder_state_probe.state_oracle``: what an
+encoder that kept exactly the object state would reach) and the issue's targets.
 
-    python benchmarks/encoder_report.py --data data/small --whiten \\
-        --run sphere-easy=runs/enc-spread-c --run sphere-medium=runs/enc-med-c --run sphere-hard=runs/enc-hard-c \\
+    python benchmarks/encoder_report.py --data data/small \\
+        --run sphere-easy=runs/g4/dsbn-easy --run sphere-medium=runs/g4/dsbn-medium --run sphere-hard=runs/g4/dsbn-hard \\
         --figures docs/results/encoder-small- --out docs/results/encoder-small.json
 """
 
@@ -50,13 +52,15 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("docs/results/encoder-small.json"))
     args = parser.parse_args()
 
+    from encoder_state_probe import state_oracle
+
+    from rhyme_data.dataset import KitchenDataset
     from training.encoder.evaluate import evaluate_run, worst_confusions
 
     card = json.loads((args.data / "card.json").read_text())
     report: dict = {
         "dataset": str(args.data),
         "generator_version": card.get("generator_version"),
-        "whitened": args.whiten,
         "demonstrators": {},
         "targets": {},
     }
@@ -70,10 +74,14 @@ def main() -> None:
         demo, _, run = item.partition("=")
         run_path = Path(run)
         result = evaluate_run(run_path, args.data, [demo], figures=args.figures, whiten=args.whiten)[demo]
-        raw = evaluate_run(run_path, args.data, [demo], whiten=False, diagnostics=False)[demo]
-        result["raw"] = {m: raw[m] for m in ("ot", "tcc", "frame_centroid", "frame_best")}
+        # Both views side by side, whichever one the figures above are of.
+        for view, whiten in (("raw", False), ("with_whitening", True)):
+            other = evaluate_run(run_path, args.data, [demo], whiten=whiten, diagnostics=False)[demo]
+            result[view] = {m: other[m] for m in ("ot", "tcc", "frame_centroid", "frame_best")}
         worst = worst_confusions(result.get("ot_confusion", {}))
         result["ot_worst_rows"] = {task: [other, round(share, 3)] for task, (other, share) in worst.items()}
+        # The ceiling of these queries: the same retrieval with the object state as the embedding.
+        result["state_oracle"] = state_oracle(KitchenDataset(args.data), demo)
         result["run"] = str(run_path)
         result["train"] = training_summary(run_path)
         shutil.copyfile(run_path / "losses.png", f"{args.figures}losses-{demo}.png")
@@ -90,6 +98,8 @@ def main() -> None:
                 "met": result["ot"] > result[other],
             }
         print(demo, json.dumps({m: round(result[m], 3) for m in ("ot", "tcc", "frame_centroid")}), flush=True)
+    # What the primary figures are of (``whitened`` per demonstrator when read off the runs).
+    report["whitened"] = sorted({r["whitened"] for r in report["demonstrators"].values()}) == [True]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=1) + "\n")
 

@@ -86,3 +86,29 @@ def test_switched_off_the_embodiment_changes_nothing(data):
     np.testing.assert_array_equal(
         embed_video(model, video, embodiment="robot"), embed_video(model, video, embodiment="sphere-easy")
     )
+
+
+def test_maps_are_standardised_per_channel_over_their_positions():
+    norm = EmbodimentNorm(2, spatial=True)
+    maps = torch.randn(6, 2, 4, 4) * torch.tensor([5.0, 0.5]).view(1, 2, 1, 1) + 3
+    out = norm(maps.contiguous(memory_format=torch.channels_last), torch.tensor([0, 0, 0, 1, 1, 1]))
+    for rows in (slice(0, 3), slice(3, None)):
+        per_channel = out[rows].transpose(0, 1).flatten(1)
+        np.testing.assert_allclose(per_channel.mean(1).detach().numpy(), 0.0, atol=1e-5)
+        np.testing.assert_allclose(per_channel.var(1, unbiased=False).detach().numpy(), 1.0, rtol=1e-3)
+
+
+def test_the_convolutions_norms_train_and_load_with_the_encoder(tmp_path, data):
+    with pytest.raises(ValueError, match="embodiment_norm=true"):
+        preset("tiny", embodiment_norm_convs=True)
+    cfg = preset("tiny", steps=2, checkpoint_every=2, embodiment_norm=True, embodiment_norm_convs=True)
+    run = tmp_path / "convs"
+    train(cfg, "unused", "synthetic", run, progress=False, data=data)
+    model, loaded, _ = load_encoder(run)
+    assert loaded.embodiment_norm_convs and len(model.cnn.conv_norms) == len(cfg.cnn_channels)
+    first = [n.running_mean for n in model.cnn.conv_norms[0].norms]
+    assert not torch.allclose(first[0], first[1])  # per body, from the first convolution on
+    video = data.demo.videos[0]
+    assert not np.allclose(
+        embed_video(model, video, embodiment="robot"), embed_video(model, video, embodiment="x")
+    )

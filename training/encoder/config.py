@@ -109,6 +109,8 @@ class EncoderConfig(Config):
     # Not in the reference: standardise the CNN's flattened map with each embodiment's own
     # statistics, in training and at inference (embodiment_norm.py, domain-specific batch norm).
     embodiment_norm: bool = False
+    # ... and every convolution's output per channel as well (before its ReLU); needs embodiment_norm.
+    embodiment_norm_convs: bool = False
     # Not in the reference: after whitening, rotate each demonstrator's cloud onto the robot's
     # by Wasserstein-Procrustes (training/encoder/procrustes.py), fitted on the same unpaired
     # videos; descriptors are means of ``align_window`` frames, ``align_descriptors`` of them
@@ -176,6 +178,8 @@ class EncoderConfig(Config):
                 f"align_window >= 1, align_descriptors >= 8 and align_restarts >= 1 required, got "
                 f"{self.align_window}, {self.align_descriptors}, {self.align_restarts}"
             )
+        if self.embodiment_norm_convs and not self.embodiment_norm:
+            raise ValueError("embodiment_norm_convs adds to embodiment_norm: set embodiment_norm=true too")
         if self.task_weight > 0 and self.paired_share == 0:
             raise ValueError("task_weight > 0 needs paired data: paired_share is 0")
         if self.lr_schedule not in LR_SCHEDULES:

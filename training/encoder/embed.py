@@ -307,10 +307,11 @@ def embed_dataset(
         if model is None:
             model, cfg, step = load_encoder(run, checkpoint)
         arrays: dict[str, np.ndarray] = {}
+        who = embodiment_of(split, demo)
         episodes = list(ds.episodes(split, demo))
         for ep in tqdm(episodes, desc=f"embed {name}", disable=not progress, leave=False):
-            z = embed_video(model, ep.group["frames"][:], embodiment=embodiment_of(split, demo))
-            arrays[ep.path] = z if whitening is None else whitening.apply(z, embodiment_of(split, demo))
+            z = embed_video(model, ep.group["frames"][:], embodiment=who)
+            arrays[ep.path] = z if whitening is None else whitening.apply(z, who)
         with atomic_path(folder / name) as tmp, tmp.open("wb") as fh:
             np.savez(fh, **arrays)
         manifest["files"][name] = {"split": split, "demonstrator": demo, "episodes": len(arrays)}

@@ -13,6 +13,10 @@ transformer and the losses see the features, which the per-embodiment whitening 
 (``whitening.py``) can only do after training. AdaBN (Li et al. 2016) and domain-specific
 batch norm (Chang et al. 2019) are the same idea for classifiers.
 
+With ``embodiment_norm_convs`` every convolution's output is standardised too, per channel
+(over the batch and the map's positions, before its ReLU: ``spatial=True``), as DSBN places its
+norms; the flattened map's standardisation stays.
+
 An embodiment the encoder was not trained on (a user's human videos) is standardised with the
 demonstrator's statistics (index 1): ``embodiment_index``.
 """
@@ -31,14 +35,16 @@ def embodiment_index(name: str | None) -> int:
 
 
 class EmbodimentNorm(nn.Module):
-    """``[N, F]`` features and an embodiment per row -> each row standardised with its body's statistics."""
+    """``[N, F]`` features (or ``[N, C, H, W]`` maps, ``spatial``) and an embodiment per row ->
+    each row standardised with its body's statistics (per feature, or per channel)."""
 
     momentum = 0.05
 
-    def __init__(self, features: int, embodiments: int = 2) -> None:
+    def __init__(self, features: int, embodiments: int = 2, spatial: bool = False) -> None:
         super().__init__()
+        norm = nn.BatchNorm2d if spatial else nn.BatchNorm1d
         self.norms = nn.ModuleList(
-            nn.BatchNorm1d(features, affine=False, momentum=self.momentum) for _ in range(embodiments)
+            norm(features, affine=False, momentum=self.momentum) for _ in range(embodiments)
         )
 
     def forward(self, x: torch.Tensor, embodiment: int | torch.Tensor | None) -> torch.Tensor:

@@ -49,6 +49,7 @@ class FrameCNN(nn.Module):
         width: int,
         kernels=REFERENCE_KERNELS,
         embodiment_norm: bool = False,
+        embodiment_norm_convs: bool = False,
     ) -> None:
         super().__init__()
         layers: list[nn.Module] = []
@@ -57,6 +58,13 @@ class FrameCNN(nn.Module):
             layers += [nn.Conv2d(c_in, c_out, kernel, stride), nn.ReLU(inplace=True)]
             c_in = c_out
         self.conv = nn.Sequential(*layers)
+        # Per-embodiment, per-channel standardisation of each convolution's output (before its
+        # ReLU; kept apart from ``conv`` so checkpoints without it load as before).
+        self.conv_norms = (
+            nn.ModuleList(EmbodimentNorm(c, spatial=True) for c in channels)
+            if embodiment_norm_convs
+            else None
+        )
         side = conv_output_size(image_size, kernels)
         if side < 1:
             raise ValueError(f"image size {image_size} is too small for the CNN")
@@ -69,7 +77,13 @@ class FrameCNN(nn.Module):
 
     def forward(self, images: torch.Tensor, embodiment: int | torch.Tensor | None = None) -> torch.Tensor:
         """``embodiment`` (an index, or one per image) is needed only with ``embodiment_norm``."""
-        maps = self.conv(images.contiguous(memory_format=torch.channels_last))
+        maps = images.contiguous(memory_format=torch.channels_last)
+        if self.conv_norms is None:
+            maps = self.conv(maps)
+        else:
+            convs = [m for m in self.conv if isinstance(m, nn.Conv2d)]
+            for conv, norm in zip(convs, self.conv_norms, strict=True):
+                maps = F.relu(norm(conv(maps), embodiment))
         flat = maps.flatten(1)  # flatten reads C, H, W in the usual order
         return self.proj(flat if self.norm is None else self.norm(flat, embodiment))
 
@@ -81,7 +95,14 @@ class Encoder(nn.Module):
         super().__init__()
         self.cfg = cfg
         kernels = tuple(tuple(k) for k in cfg.cnn_kernels)
-        self.cnn = FrameCNN(cfg.crop, tuple(cfg.cnn_channels), cfg.width, kernels, cfg.embodiment_norm)
+        self.cnn = FrameCNN(
+            cfg.crop,
+            tuple(cfg.cnn_channels),
+            cfg.width,
+            kernels,
+            cfg.embodiment_norm,
+            cfg.embodiment_norm_convs,
+        )
         self.cls = nn.Parameter(torch.zeros(1, 1, cfg.width))
         self.pos = nn.Parameter(torch.randn(1, 3, cfg.width) * 0.02)
         layer = nn.TransformerEncoderLayer(
