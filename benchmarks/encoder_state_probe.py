@@ -75,7 +75,13 @@ def pixel_r2(ds: KitchenDataset, demonstrator: str, frames: int) -> dict[str, di
     return out
 
 
-def state_oracle(ds: KitchenDataset, demonstrator: str, slide: int = 8, velocity_weight: float = 3.0) -> dict:
+def state_embeddings(
+    ds: KitchenDataset, demonstrator: str, slide: int = 8, velocity_weight: float = 3.0
+) -> dict[str, np.ndarray]:
+    """Per-frame "embeddings" of the robot's and the demonstrator's play episodes (keyed by
+    episode path) from the object state alone: ``z_t = normalise([(q_t - m) / s,
+    w (q_{t+slide} - q_t) / s_d])`` with ``q`` the 21 object joints, ``m, s`` their mean and
+    standard deviation and ``s_d`` that of their change over both embodiments' frames."""
     raw = {}
     for split, demo in (("robot", None), ("play", demonstrator)):
         for ep in ds.episodes(split, demo):
@@ -89,6 +95,11 @@ def state_oracle(ds: KitchenDataset, demonstrator: str, slide: int = 8, velocity
     for path, (o, d) in raw.items():
         z = np.concatenate([(o - mean) / std, velocity_weight * d / dstd], 1)
         emb[path] = (z / np.linalg.norm(z, axis=1, keepdims=True)).astype(np.float32)
+    return emb
+
+
+def state_oracle(ds: KitchenDataset, demonstrator: str, slide: int = 8, velocity_weight: float = 3.0) -> dict:
+    emb = state_embeddings(ds, demonstrator, slide, velocity_weight)
     robot = {k: v for k, v in emb.items() if k.startswith("robot/")}
     play = {k: v for k, v in emb.items() if not k.startswith("robot/")}
     result, _ = evaluate_demonstrator(ds, robot, play, demonstrator)

@@ -12,6 +12,11 @@ tasks: the ceiling the segmentation alone sets, had every clip been a hit. Equal
 that are too few drop a short task between two long ones, so the imagined demo omits a task
 the robot then does.
 
+With ``--state-oracle`` each demonstrator also gets ``state_oracle``: the same chunks of the
+same episodes answered by the same OT over the object state instead of the encoder's embeddings
+(``encoder_state_probe.state_embeddings``), what an encoder that kept exactly the object state
+would imagine: the ceiling these scores have under Imagine-Demo's equal chunks.
+
 With ``--keep 0.25,0.5`` each run is scored again on the episodes a policy trained with
 ``imagine_keep`` would use: the share Imagine-Demo is surest of (lowest largest-segment
 distance, ``training.policy.prompts.confident_episodes``).
@@ -29,7 +34,7 @@ from collections import Counter
 from pathlib import Path
 
 from rhyme_data.dataset import KitchenDataset
-from training.policy.prompts import confident_episodes
+from training.policy.prompts import clip_id_of, confident_episodes
 
 
 def dominant_task(segments: list[tuple[str, int, int]], start: int, end: int) -> str:
@@ -65,11 +70,35 @@ def score_run(answers: dict, robot_segments: dict, clip_tasks: dict[str, set[str
     }
 
 
+def state_oracle_answers(ds: KitchenDataset, answers: dict, demonstrator: str, frames: int = 30) -> dict:
+    """``answers``' chunks (same episodes, same ``[start, end)``) retrieved by OT top-1 over the
+    state embeddings of every play clip, each sequence resampled to ``frames`` as Imagine-Demo does."""
+    import numpy as np
+    from encoder_state_probe import state_embeddings
+
+    from retrieval.distances.ot import sinkhorn_distances
+    from retrieval.resample import resample_frames
+
+    emb = state_embeddings(ds, demonstrator)
+    clips = [ep.path for ep in ds.episodes("play", demonstrator)]
+    pool = np.stack([resample_frames(emb[path], frames) for path in clips])
+    out = {}
+    for episode, answer in answers.items():
+        segments = []
+        for seg in answer["segments"]:
+            query = resample_frames(emb[episode][seg["start"] : seg["end"]], frames)
+            best = clips[int(np.argmin(sinkhorn_distances(query, pool)))]
+            segments.append({"start": seg["start"], "end": seg["end"], "clip_id": clip_id_of(best)})
+        out[episode] = {"segments": segments}
+    return out
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--run", type=Path, required=True, help="A `rhyme reproduce` output folder.")
     p.add_argument("--data", type=Path, required=True)
     p.add_argument("--out", type=Path)
+    p.add_argument("--state-oracle", action="store_true", help="Score the state oracle's answers too.")
     p.add_argument("--keep", default="", help="Comma-separated shares of surest episodes to score too.")
     args = p.parse_args()
     keeps = [float(k) for k in args.keep.split(",") if k]
@@ -93,6 +122,9 @@ def main() -> None:
                     {e: a for e, a in answers.items() if e in kept}, robot_segments, clip_tasks
                 )
             report.setdefault(demo, {})[mode] = scores
+            if args.state_oracle and mode == "rhyme-ot":
+                oracle = state_oracle_answers(ds, answers, demo)
+                report[demo]["state_oracle"] = score_run(oracle, robot_segments, clip_tasks)
     text = json.dumps(report, indent=2)
     print(text)
     if args.out:
