@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from encoder_fixtures import synthetic_videos
 
 from training.encoder.config import preset
 from training.encoder.data import TrainingData, VideoSet
@@ -15,17 +16,8 @@ from training.encoder.trainer import EncoderTrainer, train
 
 
 def _videos(n: int, t: int, seed: int, level: int) -> VideoSet:
-    """Noise videos whose brightness ``level`` tells the two bodies apart, a square moving in each."""
-    rng = np.random.default_rng(seed)
-    out = VideoSet()
-    for i in range(n):
-        base = rng.integers(level, level + 60, size=(t, 64, 64, 3), dtype=np.uint8)
-        for k in range(t):
-            p = (k * 2 + i * 5) % 48
-            base[k, p : p + 12, p : p + 12] = 250
-        out.names.append(f"v/{i}")
-        out.videos.append(base)
-    return out
+    """Videos whose brightness ``level`` tells the two bodies apart."""
+    return synthetic_videos(n, t, seed, level=level, square=250)
 
 
 @pytest.fixture(scope="module")

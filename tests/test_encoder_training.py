@@ -7,32 +7,19 @@ import json
 import numpy as np
 import pytest
 import torch
+from encoder_fixtures import synthetic_videos
 
 from training.encoder.config import EncoderConfig, preset
-from training.encoder.data import TrainingData, VideoSet
+from training.encoder.data import TrainingData
 from training.encoder.embed import embed_video
 from training.encoder.model import load_encoder
 from training.encoder.trainer import EncoderTrainer, train
 from training.runs import checkpoint_paths
 
 
-def _videos(n: int, t: int, seed: int) -> VideoSet:
-    rng = np.random.default_rng(seed)
-    # Smooth synthetic videos: a moving bright square on noise, so time matters.
-    out = VideoSet()
-    for i in range(n):
-        base = rng.integers(0, 60, size=(t, 64, 64, 3), dtype=np.uint8)
-        for k in range(t):
-            p = (k * 2 + i * 5) % 48
-            base[k, p : p + 12, p : p + 12] = 220
-        out.names.append(f"v/{i}")
-        out.videos.append(base)
-    return out
-
-
 @pytest.fixture(scope="module")
 def data() -> TrainingData:
-    return TrainingData(_videos(3, 60, 0), _videos(4, 45, 1), "synthetic")
+    return TrainingData(synthetic_videos(3, 60, 0), synthetic_videos(4, 45, 1), "synthetic")
 
 
 def _params(model: torch.nn.Module) -> torch.Tensor:
