@@ -147,7 +147,7 @@ def test_per_embodiment_balancing_makes_each_embodiment_use_every_prototype():
 
 def test_the_trainer_balances_each_embodiment_separately(monkeypatch):
     """``swav_balance="embodiment"`` hands swav_loss one row range per embodiment, in order."""
-    from test_encoder_training import _videos
+    from encoder_fixtures import synthetic_videos as _videos
 
     import training.encoder.trainer as trainer_mod
     from training.encoder.config import preset
@@ -248,7 +248,7 @@ def test_cross_embodiment_term_pulls_each_window_to_its_transported_partner():
 
 @pytest.mark.parametrize("kind", ["ot", "nce"])
 def test_the_trainer_ramps_the_cross_embodiment_term_in(kind):
-    from test_encoder_training import _videos
+    from encoder_fixtures import synthetic_videos as _videos
 
     from training.encoder.config import preset
     from training.encoder.data import TrainingData
