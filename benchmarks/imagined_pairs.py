@@ -10,7 +10,11 @@ exactly the robot's tasks, none missing and none extra (as sets: sphere-hard's c
 at once), and ``chop_bound`` the share whose segments' dominant tasks cover the robot's
 tasks: the ceiling the segmentation alone sets, had every clip been a hit. Equal segments
 that are too few drop a short task between two long ones, so the imagined demo omits a task
-the robot then does.
+the robot then does. ``pool_bound`` is the share for which the play pool holds one clip per
+segment that shows that segment's dominant task and, all together, exactly the robot's tasks:
+the ceiling the chunks and the pool set together, had every clip been a hit. With one task per
+clip it is ``chop_bound`` (wherever every task has a clip); with two (sphere-hard) a hit brings
+a second task that must be one of the robot's too.
 
 With ``--state-oracle`` each demonstrator also gets ``state_oracle``: the same chunks of the
 same episodes answered by the same OT over the object state instead of the encoder's embeddings
@@ -45,28 +49,41 @@ def dominant_task(segments: list[tuple[str, int, int]], start: int, end: int) ->
     return overlap.most_common(1)[0][0]
 
 
+def pool_can_show_exactly(truths: list[str], robot_tasks: set[str], task_sets: set[frozenset[str]]) -> bool:
+    """Whether one clip per segment, the ``i``-th showing ``truths[i]``, can together show exactly
+    ``robot_tasks``: each pick must lie inside ``robot_tasks`` and the picks must cover it."""
+    options = [[t for t in task_sets if truth in t and t <= robot_tasks] for truth in truths]
+    reachable: set[frozenset[str]] = {frozenset()}
+    for picks in options:  # the unions the first segments' picks can reach; at most 2^|robot_tasks|
+        reachable = {shown | pick for shown in reachable for pick in picks}
+    return frozenset(robot_tasks) in reachable
+
+
 def score_run(answers: dict, robot_segments: dict, clip_tasks: dict[str, set[str]]) -> dict:
     hits, total, chance = 0, 0, 0.0
-    complete = bound = 0
+    complete = bound = pool = 0
+    task_sets = {frozenset(t) for t in clip_tasks.values()}
     for episode, answer in answers.items():
         shown: set[str] = set()
-        truths: set[str] = set()
+        truths: list[str] = []
         for seg in answer["segments"]:
             truth = dominant_task(robot_segments[episode], seg["start"], seg["end"])
             hits += truth in clip_tasks[seg["clip_id"]]
             chance += sum(truth in t for t in clip_tasks.values()) / len(clip_tasks)
             total += 1
             shown |= clip_tasks[seg["clip_id"]]
-            truths.add(truth)
+            truths.append(truth)
         robot_tasks = {task for task, _, _ in robot_segments[episode]}
         complete += shown == robot_tasks
-        bound += truths == robot_tasks
+        bound += set(truths) == robot_tasks
+        pool += pool_can_show_exactly(truths, robot_tasks, task_sets)
     return {
         "segments": total,
         "task_hit_rate": hits / total,
         "chance": chance / total,
         "episodes_complete": complete / len(answers),
         "chop_bound": bound / len(answers),
+        "pool_bound": pool / len(answers),
     }
 
 
