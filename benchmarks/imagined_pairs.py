@@ -87,27 +87,44 @@ def score_run(answers: dict, robot_segments: dict, clip_tasks: dict[str, set[str
     }
 
 
-def state_oracle_answers(ds: KitchenDataset, answers: dict, demonstrator: str, frames: int = 30) -> dict:
-    """``answers``' chunks (same episodes, same ``[start, end)``) retrieved by OT top-1 over the
-    state embeddings of every play clip, each sequence resampled to ``frames`` as Imagine-Demo does."""
+def ot_answers(
+    emb: dict, clips: list[str], chunks: dict[str, list[tuple[int, int]]], frames: int = 30
+) -> dict:
+    """Each episode's chunks ``[start, end)`` answered by OT top-1 over ``clips``, every sequence
+    of ``emb`` (``{episode path: [T, D]}``, robot episodes and play clips) resampled to ``frames``
+    as Imagine-Demo does, rows unit-normalised (the OT cost is the cosine distance):
+    ``{episode: {"segments": [{"start", "end", "clip_id"}]}}``."""
     import numpy as np
-    from encoder_state_probe import state_embeddings
 
     from retrieval.distances.ot import sinkhorn_distances
     from retrieval.resample import resample_frames
 
-    emb = state_embeddings(ds, demonstrator)
-    clips = [ep.path for ep in ds.episodes("play", demonstrator)]
+    emb = {path: z / np.linalg.norm(z, axis=1, keepdims=True) for path, z in emb.items()}
     pool = np.stack([resample_frames(emb[path], frames) for path in clips])
     out = {}
-    for episode, answer in answers.items():
+    for episode, spans in chunks.items():
         segments = []
-        for seg in answer["segments"]:
-            query = resample_frames(emb[episode][seg["start"] : seg["end"]], frames)
+        for start, end in spans:
+            query = resample_frames(emb[episode][start:end], frames)
             best = clips[int(np.argmin(sinkhorn_distances(query, pool)))]
-            segments.append({"start": seg["start"], "end": seg["end"], "clip_id": clip_id_of(best)})
+            segments.append({"start": start, "end": end, "clip_id": clip_id_of(best)})
         out[episode] = {"segments": segments}
     return out
+
+
+def state_oracle_answers(ds: KitchenDataset, answers: dict, demonstrator: str, frames: int = 30) -> dict:
+    """``answers``' chunks (same episodes, same ``[start, end)``) retrieved by OT top-1 over the
+    state embeddings of every play clip, each sequence resampled to ``frames`` as Imagine-Demo does."""
+    from encoder_state_probe import state_embeddings
+
+    clips = [ep.path for ep in ds.episodes("play", demonstrator)]
+    chunks = {e: [(seg["start"], seg["end"]) for seg in a["segments"]] for e, a in answers.items()}
+    return ot_answers(state_embeddings(ds, demonstrator), clips, chunks, frames)
+
+
+def clip_task_sets(ds: KitchenDataset, demonstrator: str) -> dict[str, set[str]]:
+    """``{clip id: the tasks the play clip shows}`` for one demonstrator's play split."""
+    return {clip_id_of(ep.path): set(ep.tasks) for ep in ds.episodes("play", demonstrator)}
 
 
 def main() -> None:
@@ -126,9 +143,7 @@ def main() -> None:
     }
     for demo_dir in sorted((args.run / "policies").iterdir()):
         demo = demo_dir.name
-        clip_tasks = {
-            f"play:{demo}:{ep.path.rsplit('/', 1)[-1]}": set(ep.tasks) for ep in ds.episodes("play", demo)
-        }
+        clip_tasks = clip_task_sets(ds, demo)
         for answers_file in sorted(demo_dir.glob("rhyme-*/prompts/imagined-*.json")):
             mode = answers_file.parents[1].name
             answers = json.loads(answers_file.read_text())
