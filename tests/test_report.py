@@ -82,6 +82,14 @@ def test_missing_results_are_not_measured_rather_than_failed():
     assert "not measured" in targets_table(check_targets(partial))
 
 
+def test_the_widest_gap_needs_another_demonstrator_to_be_widest_against():
+    hard_only = _results({"sphere-hard": PAPER_LIKE["sphere-hard"]})
+    widest = {t["target"]: t for t in check_targets(hard_only)}[
+        "the RHyME-OT - XSkill gap is widest on sphere-hard"
+    ]
+    assert widest["met"] is None and widest["decided"] is None
+
+
 def test_write_report_leads_with_prompt_following_and_draws_the_blind_ceiling(tmp_path):
     from PIL import Image
 

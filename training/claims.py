@@ -132,19 +132,21 @@ def check_targets(results: dict, robot_prompts: dict | None = None) -> list[dict
             )
         )
         if HARD in gaps and figure == psr:
+            # Against no other demonstrator the claim is not measured (not vacuously met).
+            widest = [
+                judge.contrast(
+                    [(HARD, "rhyme-ot"), (d, "xskill")], [(HARD, "xskill"), (d, "rhyme-ot")], figure
+                )
+                for d in results
+                if d != HARD
+            ] or [None]
             out.append(
                 judge.target(
                     "the RHyME-OT - XSkill gap is widest on sphere-hard",
                     figure,
                     gaps,
                     lambda v: all(v[HARD] > g for d, g in v.items() if d != HARD),
-                    [
-                        judge.contrast(
-                            [(HARD, "rhyme-ot"), (d, "xskill")], [(HARD, "xskill"), (d, "rhyme-ot")], figure
-                        )
-                        for d in results
-                        if d != HARD
-                    ],
+                    widest,
                     signed=True,
                 )
             )
