@@ -9,10 +9,12 @@ its length on either side (clipped to the episode; ``4:1`` queries three chunks'
 around each of four centres). Every scheme is answered twice, by the encoder's embeddings
 (``RUN/encoders/D``, the served ones) and by the object state (``state_embeddings``, the state
 oracle), and scored as ``imagined_pairs.score_run`` scores a run (``episodes_complete``: the share
-of episodes whose imagined demo shows exactly the robot's tasks).
+of episodes whose imagined demo shows exactly the robot's tasks). ``--hub-k K`` answers the
+encoder's windows once more by CSLS (``imagined_pairs.ot_answers``: each clip's distance less
+its mean distance to its K nearest queries), which takes the pull of "hub" clips away.
 
     python benchmarks/imagine_windows.py --run runs/reproduce-small --data data/small \\
-        --demonstrator sphere-hard --windows 4,2,3,4:0.5,4:1 --out docs/results/imagine-windows.json
+        --demonstrator sphere-hard --windows 4,2,3,4:0.5,4:1 --hub-k 20 --out docs/results/imagine-windows.json
 
 Windows change what the policy is prompted with; this measures the retrieval side only.
 """
@@ -55,8 +57,11 @@ def windows(length: int, chunks: int, widen: float) -> list[tuple[int, int]]:
     return spans
 
 
-def measure(ds: KitchenDataset, emb: dict, demonstrator: str, schemes: list[str]) -> dict[str, dict]:
-    """``{scheme: score_run scores}`` for one set of embeddings over every robot episode."""
+def measure(
+    ds: KitchenDataset, emb: dict, demonstrator: str, schemes: list[str], hub_k: int = 0
+) -> dict[str, dict]:
+    """``{scheme: score_run scores}`` for one set of embeddings over every robot episode
+    (``hub_k``: CSLS over that many nearest queries, 0 for Imagine-Demo's top-1)."""
     robot = {ep.path: ep.segments for ep in ds.episodes("robot")}
     clips = [ep.path for ep in ds.episodes("play", demonstrator)]
     tasks = clip_task_sets(ds, demonstrator)
@@ -64,7 +69,7 @@ def measure(ds: KitchenDataset, emb: dict, demonstrator: str, schemes: list[str]
     for scheme in schemes:
         k, w = parse_window(scheme)
         chunks = {episode: windows(len(emb[episode]), k, w) for episode in robot}
-        out[scheme] = score_run(ot_answers(emb, clips, chunks), robot, tasks)
+        out[scheme] = score_run(ot_answers(emb, clips, chunks, hub_k=hub_k), robot, tasks)
         print(f"{scheme}: {out[scheme]}", file=sys.stderr, flush=True)
     return out
 
@@ -75,6 +80,9 @@ def main() -> None:
     p.add_argument("--data", type=Path, required=True)
     p.add_argument("--demonstrator", default="sphere-hard")
     p.add_argument("--windows", default="4,2,3,4:0.5,4:1", help="Comma-separated K or K:W schemes.")
+    p.add_argument(
+        "--hub-k", type=int, default=0, help="Also answer the encoder's windows by CSLS over K queries."
+    )
     p.add_argument("--out", type=Path)
     args = p.parse_args()
     schemes = [s for s in args.windows.split(",") if s]
@@ -90,6 +98,9 @@ def main() -> None:
         "encoder": measure(ds, emb, args.demonstrator, schemes),
         "state_oracle": measure(ds, state_embeddings(ds, args.demonstrator), args.demonstrator, schemes),
     }
+    if args.hub_k > 0:
+        report["hub_k"] = args.hub_k
+        report["encoder_csls"] = measure(ds, emb, args.demonstrator, schemes, hub_k=args.hub_k)
     text = json.dumps(report, indent=2)
     print(text)
     if args.out:

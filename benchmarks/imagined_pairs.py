@@ -16,6 +16,10 @@ the ceiling the chunks and the pool set together, had every clip been a hit. Wit
 clip it is ``chop_bound`` (wherever every task has a clip); with two (sphere-hard) a hit brings
 a second task that must be one of the robot's too.
 
+``clips_used`` counts the distinct play clips the answers name and ``top10_share`` the share
+of segments the ten most retrieved of them answer: a few "hub" clips near every query make
+the imagined demos alike, whatever the robot did.
+
 With ``--state-oracle`` each demonstrator also gets ``state_oracle``: the same chunks of the
 same episodes answered by the same OT over the object state instead of the encoder's embeddings
 (``encoder_state_probe.state_embeddings``), what an encoder that kept exactly the object state
@@ -63,6 +67,7 @@ def score_run(answers: dict, robot_segments: dict, clip_tasks: dict[str, set[str
     hits, total, chance = 0, 0, 0.0
     complete = bound = pool = 0
     task_sets = {frozenset(t) for t in clip_tasks.values()}
+    used: Counter = Counter()
     for episode, answer in answers.items():
         shown: set[str] = set()
         truths: list[str] = []
@@ -72,6 +77,7 @@ def score_run(answers: dict, robot_segments: dict, clip_tasks: dict[str, set[str
             chance += sum(truth in t for t in clip_tasks.values()) / len(clip_tasks)
             total += 1
             shown |= clip_tasks[seg["clip_id"]]
+            used[seg["clip_id"]] += 1
             truths.append(truth)
         robot_tasks = {task for task, _, _ in robot_segments[episode]}
         complete += shown == robot_tasks
@@ -84,16 +90,23 @@ def score_run(answers: dict, robot_segments: dict, clip_tasks: dict[str, set[str
         "episodes_complete": complete / len(answers),
         "chop_bound": bound / len(answers),
         "pool_bound": pool / len(answers),
+        "clips_used": len(used),
+        "top10_share": sum(n for _, n in used.most_common(10)) / total,
     }
 
 
 def ot_answers(
-    emb: dict, clips: list[str], chunks: dict[str, list[tuple[int, int]]], frames: int = 30
+    emb: dict, clips: list[str], chunks: dict[str, list[tuple[int, int]]], frames: int = 30, hub_k: int = 0
 ) -> dict:
     """Each episode's chunks ``[start, end)`` answered by OT top-1 over ``clips``, every sequence
     of ``emb`` (``{episode path: [T, D]}``, robot episodes and play clips) resampled to ``frames``
     as Imagine-Demo does, rows unit-normalised (the OT cost is the cosine distance):
-    ``{episode: {"segments": [{"start", "end", "clip_id"}]}}``."""
+    ``{episode: {"segments": [{"start", "end", "clip_id"}]}}``.
+
+    ``hub_k > 0`` answers by CSLS instead (cross-domain similarity local scaling, Conneau et al.
+    2018) over every chunk at once: ``argmin_c d(q, c) - r_c``, with ``r_c`` the mean of clip
+    ``c``'s ``hub_k`` smallest distances to the queries, so a clip near every query (a hub)
+    loses its pull. Not Imagine-Demo's: it needs the whole batch of queries."""
     import numpy as np
 
     from retrieval.distances.ot import sinkhorn_distances
@@ -101,14 +114,13 @@ def ot_answers(
 
     emb = {path: z / np.linalg.norm(z, axis=1, keepdims=True) for path, z in emb.items()}
     pool = np.stack([resample_frames(emb[path], frames) for path in clips])
-    out = {}
-    for episode, spans in chunks.items():
-        segments = []
-        for start, end in spans:
-            query = resample_frames(emb[episode][start:end], frames)
-            best = clips[int(np.argmin(sinkhorn_distances(query, pool)))]
-            segments.append({"start": start, "end": end, "clip_id": clip_id_of(best)})
-        out[episode] = {"segments": segments}
+    keys = [(episode, start, end) for episode, spans in chunks.items() for start, end in spans]
+    dist = np.stack([sinkhorn_distances(resample_frames(emb[e][a:b], frames), pool) for e, a, b in keys])
+    if hub_k > 0:
+        dist = dist - np.sort(dist, axis=0)[: min(hub_k, len(dist))].mean(axis=0)
+    out: dict = {episode: {"segments": []} for episode in chunks}
+    for (episode, start, end), best in zip(keys, dist.argmin(axis=1), strict=True):
+        out[episode]["segments"].append({"start": start, "end": end, "clip_id": clip_id_of(clips[int(best)])})
     return out
 
 

@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "imagine_windows.py"
@@ -43,7 +44,7 @@ def test_each_scheme_is_scored_for_the_encoder_and_the_state_oracle(
     out = tmp_path / "windows.json"
     args = ["--run", str(tiny_reproduction), "--data", str(tiny_dataset), "--demonstrator", demo]
     subprocess.run(
-        [sys.executable, str(SCRIPT), *args, "--windows", "4,2:0.5", "--out", str(out)],
+        [sys.executable, str(SCRIPT), *args, "--windows", "4,2:0.5", "--hub-k", "3", "--out", str(out)],
         check=True,
         capture_output=True,
     )
@@ -52,9 +53,35 @@ def test_each_scheme_is_scored_for_the_encoder_and_the_state_oracle(
     imagined = json.loads(
         next((tiny_reproduction / "policies" / demo).glob("rhyme-ot/prompts/imagined-ot.json")).read_text()
     )
-    for source in ("encoder", "state_oracle"):
+    assert report["hub_k"] == 3
+    for source in ("encoder", "state_oracle", "encoder_csls"):
         assert set(report[source]) == {"4", "2:0.5"}
         assert report[source]["4"]["segments"] == 4 * len(imagined)
         assert report[source]["2:0.5"]["segments"] == 2 * len(imagined)
         for scores in report[source].values():
             assert 0.0 <= scores["episodes_complete"] <= 1.0 and 0.0 <= scores["task_hit_rate"] <= 1.0
+
+
+def _still(degrees: float) -> np.ndarray:
+    """Six identical frames of a unit vector at ``degrees`` in a plane: OT between two such
+    sequences is the cosine distance of their vectors."""
+    angle = np.deg2rad(degrees)
+    return np.tile([np.cos(angle), np.sin(angle), 0.0], (6, 1))
+
+
+def test_csls_moves_answers_off_a_clip_that_is_nearest_to_every_query():
+    from imagined_pairs import ot_answers
+
+    # q0 at 0 deg, q1 at 90; their own clips 50 deg off on the far side, a hub 45 deg from both.
+    emb = {"robot/q0": _still(0), "robot/q1": _still(90)}
+    emb |= {"play/d/c0": _still(-50), "play/d/c1": _still(140), "play/d/hub": _still(45)}
+    clips = ["play/d/c0", "play/d/c1", "play/d/hub"]
+    chunks = {"robot/q0": [(0, 6)], "robot/q1": [(0, 6)]}
+
+    def picks(**kw):
+        return {
+            e: a["segments"][0]["clip_id"] for e, a in ot_answers(emb, clips, chunks, frames=4, **kw).items()
+        }
+
+    assert picks() == {"robot/q0": "play:d:hub", "robot/q1": "play:d:hub"}
+    assert picks(hub_k=2) == {"robot/q0": "play:d:c0", "robot/q1": "play:d:c1"}

@@ -89,3 +89,4 @@ def test_score_run_reports_the_pool_bound_beside_the_chop_bound():
     assert scores["chop_bound"] == 0.0  # two chunks cannot name three tasks by their dominant ones
     assert scores["pool_bound"] == 1.0  # but x then y shows exactly a, b, c
     assert scores["episodes_complete"] == 0.0  # z brought d
+    assert scores["clips_used"] == 2 and scores["top10_share"] == 1.0
