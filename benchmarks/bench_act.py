@@ -17,7 +17,6 @@ Measures, through the SDK over loopback:
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
 import sys
@@ -26,6 +25,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _results import emit
 from _serve import start_server
 
 REPO = Path(__file__).resolve().parents[1]
@@ -162,11 +162,7 @@ def main() -> None:
         "act": act,
         "session": session,
     }
-    text = json.dumps(report, indent=2)
-    print(text)
-    if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(text + "\n")
+    emit(report, args.out)
     m = act["median_ms"]
     print(
         f"\n/act {PROMPT_FRAMES}-frame prompt, {args.max_steps} steps (median of {args.repeats}): "

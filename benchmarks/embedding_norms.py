@@ -17,12 +17,10 @@ demonstrator's mean norm to the robot's::
 from __future__ import annotations
 
 import argparse
-import json
-import shlex
-import sys
 from pathlib import Path
 
 import numpy as np
+from _results import command_line, emit
 
 from rhyme_data.dataset import KitchenDataset
 from training.encoder.embed import embed_video
@@ -70,14 +68,10 @@ def main() -> None:
     args = p.parse_args()
     ds = KitchenDataset(args.data)
     report: dict = {
-        "command": " ".join(["python", "benchmarks/embedding_norms.py", *map(shlex.quote, sys.argv[1:])]),
+        "command": command_line("embedding_norms.py"),
         "encoders": [encoder_norms(e, ds, args.max_videos) for e in args.encoder],
     }
-    text = json.dumps(report, indent=2)
-    print(text)
-    if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(text + "\n")
+    emit(report, args.out)
 
 
 if __name__ == "__main__":

@@ -22,11 +22,10 @@ Windows change what the policy is prompted with; this measures the retrieval sid
 from __future__ import annotations
 
 import argparse
-import json
-import shlex
 import sys
 from pathlib import Path
 
+from _results import command_line, emit
 from encoder_state_probe import state_embeddings
 from imagined_pairs import clip_task_sets, ot_answers, score_run
 
@@ -93,7 +92,7 @@ def main() -> None:
     emb = load_embeddings(encoder, args.data, "robot")
     emb.update(load_embeddings(encoder, args.data, "play", args.demonstrator))
     report = {
-        "command": " ".join(["python", "benchmarks/imagine_windows.py", *map(shlex.quote, sys.argv[1:])]),
+        "command": command_line("imagine_windows.py"),
         "demonstrator": args.demonstrator,
         "encoder": measure(ds, emb, args.demonstrator, schemes),
         "state_oracle": measure(ds, state_embeddings(ds, args.demonstrator), args.demonstrator, schemes),
@@ -101,11 +100,7 @@ def main() -> None:
     if args.hub_k > 0:
         report["hub_k"] = args.hub_k
         report["encoder_csls"] = measure(ds, emb, args.demonstrator, schemes, hub_k=args.hub_k)
-    text = json.dumps(report, indent=2)
-    print(text)
-    if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(text + "\n")
+    emit(report, args.out)
 
 
 if __name__ == "__main__":

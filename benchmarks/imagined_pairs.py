@@ -36,10 +36,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import shlex
-import sys
 from collections import Counter
 from pathlib import Path
+
+from _results import command_line, emit
 
 from rhyme_data.dataset import KitchenDataset
 from training.policy.prompts import clip_id_of, confident_episodes
@@ -150,9 +150,7 @@ def main() -> None:
     keeps = [float(k) for k in args.keep.split(",") if k]
     ds = KitchenDataset(args.data)
     robot_segments = {ep.path: ep.segments for ep in ds.episodes("robot")}
-    report: dict = {
-        "command": " ".join(["python", "benchmarks/imagined_pairs.py", *map(shlex.quote, sys.argv[1:])])
-    }
+    report: dict = {"command": command_line("imagined_pairs.py")}
     for demo_dir in sorted((args.run / "policies").iterdir()):
         demo = demo_dir.name
         clip_tasks = clip_task_sets(ds, demo)
@@ -169,11 +167,7 @@ def main() -> None:
             if args.state_oracle and mode == "rhyme-ot":
                 oracle = state_oracle_answers(ds, answers, demo)
                 report[demo]["state_oracle"] = score_run(oracle, robot_segments, clip_tasks)
-    text = json.dumps(report, indent=2)
-    print(text)
-    if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(text + "\n")
+    emit(report, args.out)
 
 
 if __name__ == "__main__":

@@ -19,9 +19,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import shlex
-import sys
 from pathlib import Path
+
+from _results import command_line
 
 from training.evaluation.summary import pool_seeds
 from training.manifest import Manifest
@@ -94,7 +94,7 @@ def main() -> None:
     p.add_argument("--out", type=Path, required=True)
     args = p.parse_args()
     report: dict = {
-        "command": " ".join(["python", "benchmarks/xskill_robustness.py", *map(shlex.quote, sys.argv[1:])]),
+        "command": command_line("xskill_robustness.py"),
         "run": str(args.run),
         "ablation": OFF,
         "demonstrators": {},
