@@ -2,7 +2,8 @@
 
 For every eval prompt of ``--demonstrator``, the policy's SAT reads the standard start
 observation and the prompt's snapshot and predicts a skill ``z_hat``; the nearest first-step
-embedding ``z_0`` among the robot training episodes names the task that episode starts with.
+skill target ``z_0`` (the policy's own rule: with a lookahead, ``z`` a few
+frames into the first task) among the robot training episodes names the task that episode starts with.
 A hit is that task being the prompt's first task. Every robot episode starts from the same
 state, so ``z_0`` separates them by their first task alone (1-NN agreement among the training
 episodes is printed as ``z0_separability``).
@@ -22,7 +23,7 @@ import torch
 
 from rhyme_data.dataset import KitchenDataset
 from training.encoder.embed import load_embeddings
-from training.policy.data import snapshot_indices
+from training.policy.data import episode_skill_targets, skill_rule, snapshot_indices
 from training.policy.runner import PolicyRunner
 
 
@@ -31,7 +32,11 @@ def probe(policy: Path, encoder: Path, data: Path, demonstrator: str) -> dict:
     robot = load_embeddings(encoder, data, "robot")
     episodes = [ep for ep in ds.episodes("robot") if ep.path in robot]
     first = [ep.tasks[0] for ep in episodes]
-    z0 = np.stack([robot[ep.path][0] for ep in episodes])
+    runner = PolicyRunner.load(policy)
+    # What the SAT is trained to predict at t = 0: the skill target under the policy's own rule
+    # (with a lookahead, a frame into the first task, not the start frame every episode shares).
+    rule = skill_rule(runner.cfg)
+    z0 = np.stack([episode_skill_targets(robot[ep.path], ep.segments, *rule)[0] for ep in episodes])
     sim_z0 = z0 @ z0.T
     np.fill_diagonal(sim_z0, -np.inf)
     separability = float(
@@ -39,7 +44,6 @@ def probe(policy: Path, encoder: Path, data: Path, demonstrator: str) -> dict:
     )
     start = episodes[0]["states"][:1].astype(np.float32)
     obs = torch.from_numpy(np.concatenate([start, start])[None])  # history at t = 0: the start twice
-    runner = PolicyRunner.load(policy)
     prompts = load_embeddings(encoder, data, "eval", demonstrator)
     hits = []
     for ep in ds.episodes("eval", demonstrator):
