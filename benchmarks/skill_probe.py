@@ -2,9 +2,9 @@
 
 For every eval prompt of ``--demonstrator``, the policy's SAT reads the standard start
 observation and the prompt's snapshot and predicts a skill ``z_hat``; the nearest first-step
-skill target ``z_0`` (the policy's own rule: with a lookahead, ``z`` a few
-frames into the first task) among the robot training episodes names the task that episode starts with.
-A hit is that task being the prompt's first task. Every robot episode starts from the same
+skill target ``z_0`` (under the policy's own rule: with a lookahead, a frame a few steps into
+the first task) among the robot training episodes names the task that episode starts with. A
+hit is that task being the prompt's first task. Every robot episode starts from the same
 state, so ``z_0`` separates them by their first task alone (1-NN agreement among the training
 episodes is printed as ``z0_separability``).
 
