@@ -1,7 +1,7 @@
 """Does a policy read a demonstrator's real video as well as the prompts it trained on? (no rollouts)
 
 At every task start ``s`` of every robot training episode, the policy's skill alignment
-transformer (SAT) reads the observation history ``(s - 1, s)`` and one prompt's snapshot
+transformer (SAT) reads the observation history ending at ``s`` and one prompt's snapshot
 (evenly spaced frames, as at test time) and predicts a skill ``z_hat``. The nearest entry of a
 bank of the robot episodes' own skill targets (every 4th step, each labelled with the task the
 robot is doing at that step) names the task the SAT asks for; a *decision* is a hit when that is
@@ -75,7 +75,8 @@ def asked_tasks(
 ) -> list[str]:
     """The task the SAT asks for at each of ``steps`` of one episode (``states [T, obs]``)."""
     snap = prompt[snapshot_indices(len(prompt), runner.cfg.snapshot)].astype(np.float32)
-    history = np.stack([np.stack([states[max(t - 1, 0)], states[t]]) for t in steps]).astype(np.float32)
+    back = np.arange(1 - runner.cfg.obs_horizon, 1)  # the history ending at t, clamped at the start
+    history = np.stack([states[np.maximum(t + back, 0)] for t in steps]).astype(np.float32)
     z_hat = runner.model.predict_skill(
         torch.from_numpy(history), torch.from_numpy(snap)[None].expand(len(steps), -1, -1)
     ).numpy()
