@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from _results import command_line, emit
-from imagined_pairs import clip_task_sets, score_run
+from collect_results import dataset_labels, imagined_scores
 
 from rhyme_data.dataset import KitchenDataset
 from training.encoder.embed import load_embeddings
@@ -45,6 +45,7 @@ from training.policy.prompts import PROMPTS, paired_prompts
 from training.policy.runner import PolicyRunner
 
 BANK_STRIDE = 4
+IMAGINED_FIGURES = ("segments", "task_hit_rate", "episodes_complete", "clips_used")
 
 
 def step_tasks(length: int, segments: list[tuple]) -> np.ndarray:
@@ -84,14 +85,21 @@ def asked_tasks(
     return list(tasks[np.argmax(z_hat @ targets.T, axis=1)])
 
 
-def read_source(runner: PolicyRunner, episodes: list, prompts: dict[str, np.ndarray], bank: tuple) -> dict:
-    """``decision_hit`` / ``first_decision_hit`` of one prompt source over the episodes it covers."""
+def read_source(
+    runner: PolicyRunner,
+    episodes: list,
+    states: dict[str, np.ndarray],
+    prompts: dict[str, np.ndarray],
+    bank: tuple,
+) -> dict:
+    """``decision_hit`` / ``first_decision_hit`` of one prompt source over the episodes it covers
+    (``states``: each episode's ``[T, obs]``)."""
     hits, firsts = [], []
     for ep in episodes:
         if ep.path not in prompts or not ep.segments:
             continue
         starts = [int(s) for _, s, _ in ep.segments]
-        asked = asked_tasks(runner, ep["states"][:], starts, prompts[ep.path], bank)
+        asked = asked_tasks(runner, states[ep.path], starts, prompts[ep.path], bank)
         ok = [a == task for a, (task, _, _) in zip(asked, ep.segments, strict=True)]
         hits += ok
         firsts.append(ok[0])
@@ -103,17 +111,6 @@ def read_source(runner: PolicyRunner, episodes: list, prompts: dict[str, np.ndar
         "decisions": len(hits),
         "episodes": len(firsts),
     }
-
-
-def imagined_demos(policy: Path, ds: KitchenDataset, demonstrator: str) -> dict | None:
-    """How right the policy's imagined demos are (``imagined_pairs.score_run``: segments that
-    show the robot's task, demos that show exactly its tasks, clips used), or None."""
-    answers = sorted((policy / PROMPTS).glob("imagined-*.json"))
-    if not answers:
-        return None
-    robot = {ep.path: ep.segments for ep in ds.episodes("robot")}
-    scores = score_run(json.loads(answers[0].read_text()), robot, clip_task_sets(ds, demonstrator))
-    return {k: scores[k] for k in ("segments", "task_hit_rate", "episodes_complete", "clips_used")}
 
 
 def imagined_of(policy: Path) -> dict[str, np.ndarray] | None:
@@ -135,6 +132,7 @@ def probe(policy: Path, data: Path | None = None) -> dict:
     robot = load_embeddings(encoder, data, "robot", progress=False)
     episodes = [ep for ep in ds.episodes("robot") if ep.path in robot]
     bank = skill_bank(runner, robot, episodes)
+    states = {ep.path: ep["states"][:] for ep in episodes}
     sources = {"robot": robot, "imagined": imagined_of(policy)}
     if any(True for _ in ds.episodes("paired", demonstrator)):
         sources["paired"] = paired_prompts(encoder, data, demonstrator)
@@ -142,14 +140,18 @@ def probe(policy: Path, data: Path | None = None) -> dict:
         "mode": runner.cfg.mode,
         "demonstrator": demonstrator,
         "imagine_segments": runner.cfg.imagine_segments,
-        **{name: read_source(runner, episodes, p, bank) for name, p in sources.items() if p is not None},
+        **{
+            name: read_source(runner, episodes, states, p, bank)
+            for name, p in sources.items()
+            if p is not None
+        },
     }
-    demos = imagined_demos(policy, ds, demonstrator)
-    if demos is not None:
-        report["imagined_demos"] = demos
+    scores = imagined_scores(policy, lambda: dataset_labels(data, demonstrator))
+    if scores is not None:
+        report["imagined_demos"] = {k: scores[k] for k in IMAGINED_FIGURES}
     evals = list(ds.episodes("eval", demonstrator))
     if evals:
-        start = episodes[0]["states"][:1]
+        start = states[episodes[0].path][:1]
         prompts = load_embeddings(encoder, data, "eval", demonstrator, progress=False)
         asked = [asked_tasks(runner, start, [0], prompts[ep.path], bank)[0] for ep in evals]
         report["eval"] = {

@@ -20,10 +20,11 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from prompt_reading import asked_tasks
 
 from rhyme_data.dataset import KitchenDataset
 from training.encoder.embed import load_embeddings
-from training.policy.data import episode_skill_targets, skill_rule, snapshot_indices
+from training.policy.data import episode_skill_targets, skill_rule
 from training.policy.runner import PolicyRunner
 
 
@@ -42,16 +43,13 @@ def probe(policy: Path, encoder: Path, data: Path, demonstrator: str) -> dict:
     separability = float(
         np.mean([first[int(np.argmax(row))] == f for row, f in zip(sim_z0, first, strict=True)])
     )
-    start = episodes[0]["states"][:1].astype(np.float32)
-    obs = torch.from_numpy(np.concatenate([start, start])[None])  # history at t = 0: the start twice
+    start = episodes[0]["states"][:1]
     prompts = load_embeddings(encoder, data, "eval", demonstrator)
-    hits = []
-    for ep in ds.episodes("eval", demonstrator):
-        p = prompts[ep.path]
-        snap = torch.from_numpy(p[snapshot_indices(len(p), runner.cfg.snapshot)])[None]
-        with torch.no_grad():
-            z_hat = runner.model.predict_skill(obs, snap)[0].numpy()
-        hits.append(first[int(np.argmax(z0 @ z_hat))] == ep.tasks[0])
+    bank = (z0, np.array(first, dtype=object))  # the first-step targets, named by first task
+    hits = [
+        asked_tasks(runner, start, [0], prompts[ep.path], bank)[0] == ep.tasks[0]
+        for ep in ds.episodes("eval", demonstrator)
+    ]
     return {
         "first_task_hit_rate": float(np.mean(hits)),
         "prompts": len(hits),
