@@ -30,6 +30,9 @@ With ``--keep 0.25,0.5`` each run is scored again on the episodes a policy train
 distance, ``training.policy.prompts.confident_episodes``).
 
     python benchmarks/imagined_pairs.py --run runs/reproduce-small --data data/small --out runs/imagined-pairs.json
+
+A `rhyme reproduce-combine` folder needs no ``--data``: its ``sources.json`` names each
+demonstrator's run and dataset.
 """
 
 from __future__ import annotations
@@ -139,20 +142,31 @@ def clip_task_sets(ds: KitchenDataset, demonstrator: str) -> dict[str, set[str]]
     return {clip_id_of(ep.path): set(ep.tasks) for ep in ds.episodes("play", demonstrator)}
 
 
+def demonstrator_runs(run: Path, data: Path | None) -> list[tuple[str, Path, Path]]:
+    """``(demonstrator, its policies' folder, its dataset)`` for each demonstrator of ``run``:
+    a `rhyme reproduce` folder (on ``data``), or a `rhyme reproduce-combine` one, whose
+    ``sources.json`` names each demonstrator's run and dataset."""
+    if (run / "sources.json").is_file():
+        sources = json.loads((run / "sources.json").read_text())
+        return [(d, Path(s["run"]) / "policies" / d, Path(s["data"])) for d, s in sources.items()]
+    if data is None:
+        raise SystemExit(f"--data is needed: {run} is not a `rhyme reproduce-combine` folder")
+    return [(d.name, d, data) for d in sorted((run / "policies").iterdir())]
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--run", type=Path, required=True, help="A `rhyme reproduce` output folder.")
-    p.add_argument("--data", type=Path, required=True)
+    p.add_argument("--run", type=Path, required=True, help="A `rhyme reproduce` (or -combine) output folder.")
+    p.add_argument("--data", type=Path, help="The run's dataset (a combined run names its own).")
     p.add_argument("--out", type=Path)
     p.add_argument("--state-oracle", action="store_true", help="Score the state oracle's answers too.")
     p.add_argument("--keep", default="", help="Comma-separated shares of surest episodes to score too.")
     args = p.parse_args()
     keeps = [float(k) for k in args.keep.split(",") if k]
-    ds = KitchenDataset(args.data)
-    robot_segments = {ep.path: ep.segments for ep in ds.episodes("robot")}
     report: dict = {"command": command_line("imagined_pairs.py")}
-    for demo_dir in sorted((args.run / "policies").iterdir()):
-        demo = demo_dir.name
+    for demo, demo_dir, data in demonstrator_runs(args.run, args.data):
+        ds = KitchenDataset(data)
+        robot_segments = {ep.path: ep.segments for ep in ds.episodes("robot")}
         clip_tasks = clip_task_sets(ds, demo)
         for answers_file in sorted(demo_dir.glob("rhyme-*/prompts/imagined-*.json")):
             mode = answers_file.parents[1].name

@@ -69,7 +69,9 @@ def _steps(run: RunDir) -> list[int]:
     return [r["step"] for r in run.metrics()]
 
 
-def test_the_loop_logs_checkpoints_and_stops_on_its_budget(tmp_path: Path) -> None:
+def test_the_loop_logs_checkpoints_and_stops_on_its_budget(
+    tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
     run = RunDir(tmp_path / "run")
     run.path.mkdir()
     trainer, plots = _Counter(), []
@@ -89,6 +91,8 @@ def test_the_loop_logs_checkpoints_and_stops_on_its_budget(tmp_path: Path) -> No
     assert _steps(run) == [1, 3, 6, 7]  # step 1, every 3rd, and the last
     assert [p.name for p in run.checkpoint_paths()] == ["step_000004.pt", "step_000007.pt"]
     assert plots == [4]
+    warned = capsys.readouterr().err
+    assert "stopped by its time budget" in warned and "after 7 of 100 steps" in warned
 
     # Resumed with a larger budget: the saved newest checkpoint is not rewritten, the log goes on.
     run.truncate_logs(trainer.step)
@@ -103,6 +107,7 @@ def test_the_loop_logs_checkpoints_and_stops_on_its_budget(tmp_path: Path) -> No
         progress=False,
     )
     assert trainer.step == 9 and _steps(run) == [1, 3, 6, 7, 9]
+    assert "time budget" not in capsys.readouterr().err  # it reached its steps
     assert [p.name for p in run.checkpoint_paths()][-2:] == ["step_000008.pt", "step_000009.pt"]
 
 

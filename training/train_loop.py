@@ -14,6 +14,7 @@ resumes in its checkpoints), so a budget spent before a restart stays spent.
 from __future__ import annotations
 
 import json
+import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import IO, Any, Protocol
@@ -97,3 +98,11 @@ def run_steps(
     bar.close()
     if saved != trainer.step:
         run.save(state(), schedule.keep_checkpoints)
+    if trainer.step < schedule.steps:
+        # A run that stops short looks finished to every later stage: say so where it is seen.
+        print(
+            f"{run.path}: stopped by its time budget ({schedule.max_minutes:g} min of training, "
+            f"time the process was paused included) after {trainer.step} of {schedule.steps} steps; "
+            "train it on with a larger max_minutes (0 = no limit)",
+            file=sys.stderr,
+        )

@@ -13,7 +13,7 @@ import typer
 from training.cli.encoder import encoder_app
 from training.cli.options import config_overrides, parse_settings
 from training.cli.policy import eval_command, policy_app
-from training.cli.reproduce import reproduce_command, reproduce_q5_command
+from training.cli.reproduce import reproduce_combine_command, reproduce_command, reproduce_q5_command
 
 __all__ = ["config_overrides", "parse_settings", "register"]
 
@@ -25,4 +25,5 @@ def register(app: typer.Typer) -> None:
     app.add_typer(policy_app, name="policy")
     app.command("reproduce")(reproduce_command)
     app.command("reproduce-q5")(reproduce_q5_command)
+    app.command("reproduce-combine")(reproduce_combine_command)
     app.command("eval", help="Alias of `rhyme policy eval`: Task Recall and Task Imprecision.")(eval_command)

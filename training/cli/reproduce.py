@@ -79,6 +79,22 @@ def reproduce_command(
     typer.echo(f"results: {out / 'results.json'}  report: {out / 'REPORT.md'}")
 
 
+def reproduce_combine_command(
+    runs: list[Path] = typer.Argument(..., help="Reproduction runs, each of some demonstrators."),
+    out: Path = typer.Option(..., "--out", help="Folder for the combined report (a new one)."),
+) -> None:
+    """One report (results.json, REPORT.md, results.png) from runs of single demonstrators."""
+    from training.combine import combine
+    from training.report import markdown_table
+
+    try:
+        document = combine(list(runs), out, command_line())
+    except (ValueError, FileNotFoundError) as exc:
+        fail(str(exc))
+    typer.echo(markdown_table(document["results"]))
+    typer.echo(f"results: {out / 'results.json'}  report: {out / 'REPORT.md'}")
+
+
 def reproduce_q5_command(
     preset_name: str = typer.Option("small", "--preset", help="tiny, small or paper (as `rhyme reproduce`)."),
     out: Path = typer.Option(
