@@ -49,6 +49,7 @@ def test_combined_runs_report_what_the_single_run_reported(tiny_reproduction, ti
     doc = json.loads((out / "results.json").read_text())
     assert doc["results"] == full["results"] and doc["robot_prompts"] == full["robot_prompts"]
     assert doc["targets"] == full["targets"] and doc["holdout"] == full["holdout"]
+    assert doc["task_steering"] == full["task_steering"] and set(doc["task_steering"]) == set(full["results"])
     assert doc["config"]["demonstrators"] == ["sphere-easy", "sphere-medium", "sphere-hard"]
     lines = doc["command"].split(" && ")  # each run's commands, then this one's (here pytest's argv)
     assert lines[:2] == [(b / "commands.txt").read_text().strip(), (a / "commands.txt").read_text().strip()]
@@ -57,7 +58,7 @@ def test_combined_runs_report_what_the_single_run_reported(tiny_reproduction, ti
     assert set(doc["stage_seconds"]) == {k for k in full["stage_seconds"]}
     sources = json.loads((out / "sources.json").read_text())
     assert sources["sphere-easy"]["run"] == str(a) and sources["sphere-hard"]["run"] == str(b)
-    assert (out / "REPORT.md").is_file() and (out / "results.png").is_file()
+    assert "Task steering" in (out / "REPORT.md").read_text() and (out / "results.png").is_file()
     imagined = [sys.executable, str(Path(__file__).resolve().parents[1] / "benchmarks" / "imagined_pairs.py")]
     subprocess.run([*imagined, "--run", str(out), "--out", str(tmp_path / "c.json")], check=True)
     subprocess.run(

@@ -14,6 +14,7 @@ from training.evaluation.prompting import (
     prompt_following,
     prompt_set,
     prompts_per_composition,
+    task_steering,
 )
 from training.evaluation.summary import evaluation_figures, pool_seeds
 
@@ -146,3 +147,36 @@ def test_perfect_following_is_the_scale_of_prompt_specific_recall():
     assert perfect_following([A, B])["prompt_specific_recall"] == pytest.approx(0.75)
     held = [tuple(c) for c in DEFAULT_HOLDOUT]
     assert 0.4 < perfect_following(held)["prompt_specific_recall"] < 0.6
+
+
+def test_task_steering_is_done_when_shown_minus_done_when_not():
+    """A policy that does microwave exactly when shown, kettle always and the hinge cabinet
+    never: steering 1, 0 and 0; a task no trial was prompted with has no steering."""
+    trials = [
+        trial(0, A, ["microwave", "kettle", "light switch"]),  # A: misses the slide cabinet
+        trial(1, A, ["microwave", "kettle", "slide cabinet"]),
+        trial(2, B, ["kettle", "bottom burner", "top burner"]),
+        trial(3, B, ["kettle", "bottom burner", "light switch"]),
+    ]
+    steering = task_steering(trials)
+    assert list(steering) == [
+        "microwave",
+        "kettle",
+        "bottom burner",
+        "top burner",
+        "light switch",
+        "slide cabinet",
+        "hinge cabinet",
+    ]
+    assert steering["microwave"] == {
+        "prompted": 1.0,
+        "unprompted": 0.0,
+        "steering": 1.0,
+        "trials_prompted": 2,
+        "trials_unprompted": 2,
+    }
+    assert steering["kettle"]["steering"] is None and steering["kettle"]["prompted"] == 1.0  # in A and B
+    assert steering["top burner"]["steering"] == pytest.approx(0.5)  # B: 1 of 2; A: 0 of 2
+    assert steering["light switch"]["steering"] == pytest.approx(0.0)  # A: 1 of 2; B: 1 of 2
+    assert steering["slide cabinet"]["steering"] == pytest.approx(0.5)
+    assert steering["hinge cabinet"]["steering"] == pytest.approx(0.0)  # never done

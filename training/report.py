@@ -73,6 +73,24 @@ def null_prompt_table(results: dict) -> str:
     return _table(results, text)
 
 
+def steering_table(steering: dict) -> str:
+    """One row per demonstrator and mode, one column per task: ``task_steering``'s differences."""
+    from sim.compositions import CANONICAL_ORDER
+
+    rows = [
+        "| demonstrator | mode | " + " | ".join(CANONICAL_ORDER) + " |",
+        "|---|---|" + "---|" * len(CANONICAL_ORDER),
+    ]
+    for demo, per_mode in steering.items():
+        for mode, tasks in per_mode.items():
+            cells = [
+                "-" if tasks[t]["steering"] is None else f"{tasks[t]['steering']:+.2f}"
+                for t in CANONICAL_ORDER
+            ]
+            rows.append(f"| {demo} | {MODE_LABELS.get(mode, mode)} | " + " | ".join(cells) + " |")
+    return "\n".join(rows)
+
+
 def plot_results(results: dict, path: str | Path, blind: dict | None = None) -> None:
     """Prompt-specific recall, exact match and task recall per demonstrator and mode (± SE),
     with the prompt set's blind ceiling drawn on the exact-match and recall panels."""
@@ -190,6 +208,14 @@ def write_report(document: dict, markdown_path: str | Path, chart_path: str | Pa
         markdown_table(results, "task_recall"),
         "",
     ]
+    if document.get("task_steering"):
+        lines += [
+            "Task steering: per task, the share of trials that completed it when the prompt showed it"
+            " minus the share when it did not (1: done exactly when shown; 0: the video does not move it).",
+            "",
+            steering_table(document["task_steering"]),
+            "",
+        ]
     if any((r or {}).get("null_prompt") for per_mode in results.values() for r in per_mode.values()):
         lines += [
             "Null-prompt control (the same checkpoints prompted with a still of the start state in the"

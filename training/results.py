@@ -8,7 +8,9 @@ into one cell per demonstrator and mode, the prompt design, and ``RUN/results.js
 ``results.json`` holds, at top level, the ``command`` that wrote the run, the ``holdout``
 compositions, ``prompts_per_composition`` and the prompt set's ``blind_ceiling``; per
 demonstrator and mode a cell (``training.evaluation.summary.pool_seeds``) with its
-per-trial records; the robot-prompt cells; and the claims (``training.claims``).
+per-trial records; the robot-prompt cells; ``task_steering`` per demonstrator, mode and task (how far the video
+moves each task, ``training.evaluation.prompting.task_steering``); and the claims
+(``training.claims``).
 """
 
 from __future__ import annotations
@@ -110,6 +112,18 @@ def prompt_design(results: dict) -> dict:
     }
 
 
+def steering_by_cell(results: dict) -> dict:
+    """``{demo: {mode: task_steering(...)}}`` over each cell's trials (``prompting.task_steering``)."""
+    from training.evaluation.prompting import task_steering
+
+    return {
+        demo: {
+            mode: task_steering(cell["per_trial"]) for mode, cell in per_mode.items() if cell.get("per_trial")
+        }
+        for demo, per_mode in results.items()
+    }
+
+
 def write_results(run: Path, preset: str, config: dict, timing: dict) -> dict:
     """``RUN/results.json`` (and REPORT.md, results.png) from every evaluation in ``RUN/eval``."""
     from training.claims import check_targets
@@ -122,6 +136,7 @@ def write_results(run: Path, preset: str, config: dict, timing: dict) -> dict:
         **prompt_design(results),
         "results": results,
         "robot_prompts": robot_results,
+        "task_steering": steering_by_cell(results),
         "targets": check_targets(results, robot_results),
         "config": config,
         "wall_time_s": timing["wall_time_s"],

@@ -16,6 +16,10 @@ too):
 * the **blind ceiling** of a prompt set P: max over the 35 canonical compositions c of
   mean_{p in P} recall(p, c) (and likewise exact match), the best any one fixed behaviour,
   executed perfectly, can score without looking at the prompt;
+* **task steering**, per task k: P(k completed | k in prompt) - P(k completed | k not in
+  prompt), over the trials: how far the video moves that one task (1: done exactly when
+  shown; 0: done, or not, whatever the video; a task the policy always does scores 0 however
+  well it executes it);
 * the **null-prompt control**: the same checkpoints prompted with a video that shows no task
   (a still frame of the start state in the demonstrator's embodiment); a null trial's recall
   is its mean recall over C, and ``tasks_per_trial`` how much it does unprompted.
@@ -30,7 +34,7 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 
-from sim.compositions import Composition, all_compositions
+from sim.compositions import CANONICAL_ORDER, Composition, all_compositions
 from training.evaluation.metrics import exact_match, task_recall
 
 
@@ -167,3 +171,24 @@ def null_prompt_summary(null_trials: Sequence[Mapping], compositions: Sequence[C
         "tasks_per_trial": sum(len(completed_tasks(t)) for t in null_trials) / len(null_trials),
         "trials": len(null_trials),
     }
+
+
+def task_steering(trials: Sequence[Mapping]) -> dict[str, dict[str, float | int | None]]:
+    """Per task, in the canonical order: ``prompted`` = P(completed | in the prompt),
+    ``unprompted`` = P(completed | not in it), ``steering`` = their difference, and the trial
+    counts behind each (a side without trials gives None)."""
+    out: dict[str, dict[str, float | int | None]] = {}
+    for task in CANONICAL_ORDER:
+        shown = [task in completed_tasks(t) for t in trials if task in prompt_tasks(t)]
+        hidden = [task in completed_tasks(t) for t in trials if task not in prompt_tasks(t)]
+        prompted = sum(shown) / len(shown) if shown else None
+        unprompted = sum(hidden) / len(hidden) if hidden else None
+        steering = prompted - unprompted if prompted is not None and unprompted is not None else None
+        out[task] = {
+            "prompted": prompted,
+            "unprompted": unprompted,
+            "steering": steering,
+            "trials_prompted": len(shown),
+            "trials_unprompted": len(hidden),
+        }
+    return out
