@@ -40,6 +40,7 @@ from collect_results import dataset_labels, imagined_scores
 
 from rhyme_data.dataset import KitchenDataset
 from training.encoder.embed import load_embeddings
+from training.encoder.identity import check_trained_on
 from training.policy.data import episode_skill_targets, skill_rule, snapshot_indices
 from training.policy.prompts import PROMPTS, paired_prompts
 from training.policy.runner import PolicyRunner
@@ -128,6 +129,7 @@ def probe(policy: Path, data: Path | None = None) -> dict:
     meta = runner.meta
     data = data or Path(meta["data"])
     encoder, demonstrator = meta["encoder"], meta["demonstrator"]
+    check_trained_on(meta, encoder, policy)  # its encoder's folder may hold a retrained one by now
     ds = KitchenDataset(data)
     robot = load_embeddings(encoder, data, "robot", progress=False)
     episodes = [ep for ep in ds.episodes("robot") if ep.path in robot]

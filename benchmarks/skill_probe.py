@@ -24,6 +24,7 @@ from prompt_reading import asked_tasks
 
 from rhyme_data.dataset import KitchenDataset
 from training.encoder.embed import load_embeddings
+from training.encoder.identity import check_trained_on
 from training.policy.data import episode_skill_targets, skill_rule
 from training.policy.runner import PolicyRunner
 
@@ -34,6 +35,7 @@ def probe(policy: Path, encoder: Path, data: Path, demonstrator: str) -> dict:
     episodes = [ep for ep in ds.episodes("robot") if ep.path in robot]
     first = [ep.tasks[0] for ep in episodes]
     runner = PolicyRunner.load(policy)
+    check_trained_on(runner.meta, encoder, policy)
     # What the SAT is trained to predict at t = 0: the skill target under the policy's own rule
     # (with a lookahead, a frame into the first task, not the start frame every episode shares).
     rule = skill_rule(runner.cfg)

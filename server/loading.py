@@ -143,6 +143,7 @@ class LoadedPolicy:
             "head": cfg.head,
             "trained_with_encoder": meta.get("encoder"),
             "trained_with_encoder_step": meta.get("encoder_step"),
+            "trained_with_encoder_digest": meta.get("encoder_digest"),
             "obs_dim": self.obs_dim,
             "action_dim": self.action_dim,
             "obs_horizon": int(cfg.obs_horizon),
@@ -180,8 +181,19 @@ def load_models(
         mode = paths.mode or runner.cfg.mode
         demonstrator = paths.demonstrator or meta.get("demonstrator")
         policy = LoadedPolicy(runner, paths.policy_run, mode, demonstrator)
+        from training.encoder.identity import EncoderMismatch, check_trained_on
+
+        try:
+            check_trained_on(meta, paths.encoder_run, paths.policy_run)
+        except EncoderMismatch as exc:
+            raise ModelConfigError(str(exc)) from None
         trained = meta.get("encoder")
-        if trained and Path(trained).resolve() != Path(paths.encoder_run).resolve():
+        # Without a recorded digest (a policy trained before it existed) the path is all there is.
+        if (
+            not meta.get("encoder_digest")
+            and trained
+            and Path(trained).resolve() != Path(paths.encoder_run).resolve()
+        ):
             log.warning(
                 "policy %s was trained on encoder %s; serving with %s",
                 paths.policy_run,

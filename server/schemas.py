@@ -231,6 +231,7 @@ class PolicyInfo(BaseModel):
     head: str | None = None  # "chunk" or "diffusion"
     trained_with_encoder: str | None = None
     trained_with_encoder_step: int | None = None
+    trained_with_encoder_digest: str | None = None  # training.encoder.identity: checked at load
     obs_dim: int
     action_dim: int
     obs_horizon: int

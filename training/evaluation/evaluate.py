@@ -34,6 +34,7 @@ import numpy as np
 
 from rhyme_data.dataset import Episode, KitchenDataset
 from training.encoder.embed import embodiment_of, load_embeddings
+from training.encoder.identity import check_trained_on
 from training.evaluation.metrics import exact_match, task_imprecision, task_recall
 from training.evaluation.summary import diagnostics, evaluation_figures, summarise
 from training.policy.env_runner import DEFAULT_MAX_STEPS
@@ -69,7 +70,6 @@ def evaluate_policy(
     prompts = list(ds.episodes("eval", demonstrator))[:max_prompts]
     if not prompts:
         raise ValueError(f"{data_dir}: no eval prompts for {demonstrator!r}")
-    embeddings = load_embeddings(encoder_run, data_dir, "eval", demonstrator)
     paths = PolicyRunner.checkpoints(policy_run, checkpoints)
     if not paths:
         raise FileNotFoundError(f"{policy_run}: no policy checkpoints")
@@ -77,6 +77,8 @@ def evaluate_policy(
     # A bad override fails here, not in a worker.
     runner = PolicyRunner.load(policy_run, paths[-1], execution=execution)
     check_embeddings(runner.cfg.mode, encoder_run)  # the prompts embedded as the policy was trained
+    check_trained_on(runner.meta, encoder_run, policy_run)  # ... and by the weights it was trained on
+    embeddings = load_embeddings(encoder_run, data_dir, "eval", demonstrator)
     jobs = [
         TrialJob(
             str(path),

@@ -38,6 +38,7 @@ from rhyme_common.atomic import write_text_atomic
 from rhyme_data.dataset import KitchenDataset
 from sim.tasks import TASK_NAMES
 from training.encoder.embed import load_embeddings
+from training.encoder.identity import check_trained_on
 from training.evaluation.evaluate import BASE_SEED, evaluate_policy
 from training.evaluation.skill_trials import SkillTrial, expert_steps, run_skill_trials
 from training.evaluation.summary import diagnostics, summarise
@@ -162,6 +163,7 @@ def _measure_head(
     execution: Execution,
 ) -> dict:
     runner = PolicyRunner.load(run, paths[-1], execution=execution)
+    check_trained_on(runner.meta, encoder_run, run)
     state = read_checkpoint(paths[-1])
     out: dict = {"run": str(run), "head": runner.cfg.head, "mode": runner.cfg.mode, "step": runner.step}
     out["action_horizon"] = runner.cfg.action_horizon

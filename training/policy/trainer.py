@@ -196,6 +196,7 @@ def train(
     progress: bool = True,
 ) -> Path:
     """Train (or resume) a policy run in ``out``; returns the last checkpoint's path."""
+    from training.encoder.identity import check_trained_on, encoder_digest
     from training.encoder.model import load_encoder
 
     run = RunDir(out)
@@ -210,6 +211,8 @@ def train(
         cfg = saved.replace(steps=cfg.steps, max_minutes=cfg.max_minutes)
     _, enc_cfg, enc_step = load_encoder(encoder_run)
     check_embeddings(cfg.mode, encoder_run)
+    if state is not None:  # resumed on other weights, its first steps and its last would disagree
+        check_trained_on(state["meta"], encoder_run, run.path)
     cfg = cfg.replace(emb_dim=enc_cfg.output_dim)
     if state is None:  # sizes come from the data: the kitchen's 30 / 9, or an imported robot's own
         obs_dim, action_dim = robot_dims(data_dir)
@@ -218,6 +221,7 @@ def train(
         "data": str(data_dir),
         "encoder": str(encoder_run),
         "encoder_step": enc_step,
+        "encoder_digest": encoder_digest(encoder_run),
         "demonstrator": demonstrator,
         "store": str(store_dir) if store_dir else None,
         "imagine_url": imagine_url,
