@@ -91,9 +91,12 @@ def steering_table(steering: dict) -> str:
     return "\n".join(rows)
 
 
-def plot_results(results: dict, path: str | Path, blind: dict | None = None) -> None:
+def plot_results(
+    results: dict, path: str | Path, blind: dict | None = None, perfect: dict | None = None
+) -> None:
     """Prompt-specific recall, exact match and task recall per demonstrator and mode (± SE),
-    with the prompt set's blind ceiling drawn on the exact-match and recall panels."""
+    with the prompt set's blind ceiling drawn on the exact-match and recall panels and the
+    prompt-specific recall of doing exactly each prompt (``perfect``) on the first."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -119,6 +122,8 @@ def plot_results(results: dict, path: str | Path, blind: dict | None = None) -> 
             )
         if blind and key in blind:
             ax.axhline(blind[key], color="k", ls="--", lw=1, label="blind ceiling")
+        if key == "prompt_specific_recall" and (perfect or {}).get(key) is not None:
+            ax.axhline(perfect[key], color="k", ls=":", lw=1, label="doing exactly each prompt")
         ax.set_xticks(x, demos)
         ax.set_ylim(
             min(0.0, np.nanmin([c.get(key) or 0 for d in demos for c in results[d].values()]) - 0.05), 1
@@ -165,7 +170,7 @@ def plot_q5(document: dict, path: str | Path) -> None:
 def write_report(document: dict, markdown_path: str | Path, chart_path: str | Path) -> None:
     results = document["results"]
     blind = document.get("blind_ceiling")
-    plot_results(results, chart_path, blind)
+    plot_results(results, chart_path, blind, document.get("perfect_following"))
     lines = [f"# RHyME reproduction ({document['preset']} preset)", ""]
     if document.get("holdout"):
         per = document.get("prompts_per_composition") or {}
