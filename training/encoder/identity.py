@@ -21,7 +21,6 @@ from typing import Any
 from training.runs import latest_checkpoint
 
 DIGEST_CHARS = 16
-CHUNK_BYTES = 1 << 20
 
 
 class EncoderMismatch(ValueError):
@@ -33,11 +32,8 @@ def encoder_digest(run: str | Path) -> str:
     path = latest_checkpoint(run)
     if path is None:
         raise FileNotFoundError(f"{run}: no encoder checkpoints")
-    digest = hashlib.sha256()
     with open(path, "rb") as f:
-        while chunk := f.read(CHUNK_BYTES):
-            digest.update(chunk)
-    return digest.hexdigest()[:DIGEST_CHARS]
+        return hashlib.file_digest(f, "sha256").hexdigest()[:DIGEST_CHARS]
 
 
 def check_trained_on(meta: dict[str, Any], encoder_run: str | Path, policy: str | Path) -> None:
